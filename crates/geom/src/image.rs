@@ -1,0 +1,82 @@
+//! The in-memory image type shared by every crate.
+
+use serde::{Deserialize, Serialize};
+
+/// A row-major image with `channels` interleaved channels: pixel (x, y) channel c is at
+/// `data[(y * width + x) * channels + c]`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Image<T> {
+    pub width: u32,
+    pub height: u32,
+    pub channels: u32,
+    pub data: Vec<T>,
+}
+
+/// Depth in metres along the optical axis; a value that is not finite or not > 0 is invalid.
+pub type DepthMap = Image<f32>;
+/// Confidence in [0, 1].
+pub type ConfidenceMap = Image<f32>;
+
+impl<T: Copy + Default> Image<T> {
+    pub fn new(width: u32, height: u32, channels: u32) -> Self {
+        Self { width, height, channels, data: vec![T::default(); (width * height * channels) as usize] }
+    }
+    pub fn filled(width: u32, height: u32, channels: u32, v: T) -> Self {
+        Self { width, height, channels, data: vec![v; (width * height * channels) as usize] }
+    }
+}
+
+impl<T: Copy> Image<T> {
+    /// Wraps a buffer; `None` when its length does not match the size.
+    pub fn from_vec(width: u32, height: u32, channels: u32, data: Vec<T>) -> Option<Self> {
+        (data.len() == (width as usize) * (height as usize) * (channels as usize)).then_some(Self {
+            width,
+            height,
+            channels,
+            data,
+        })
+    }
+    #[inline]
+    pub fn idx(&self, x: u32, y: u32) -> usize {
+        ((y * self.width + x) * self.channels) as usize
+    }
+    #[inline]
+    pub fn get(&self, x: u32, y: u32, c: u32) -> T {
+        self.data[self.idx(x, y) + c as usize]
+    }
+    #[inline]
+    pub fn set(&mut self, x: u32, y: u32, c: u32, v: T) {
+        let i = self.idx(x, y) + c as usize;
+        self.data[i] = v;
+    }
+    #[inline]
+    pub fn pixel(&self, x: u32, y: u32) -> &[T] {
+        let i = self.idx(x, y);
+        &self.data[i..i + self.channels as usize]
+    }
+    pub fn num_pixels(&self) -> usize {
+        (self.width * self.height) as usize
+    }
+    pub fn same_size<U>(&self, o: &Image<U>) -> bool {
+        self.width == o.width && self.height == o.height
+    }
+}
+
+impl Image<f32> {
+    /// Bilinear sample of channel `c` at a continuous position (pixel centres at +0.5), clamped to the border.
+    pub fn sample_bilinear(&self, px: f64, py: f64, c: u32) -> f32 {
+        let x = (px - 0.5).clamp(0.0, (self.width - 1) as f64);
+        let y = (py - 0.5).clamp(0.0, (self.height - 1) as f64);
+        let (x0, y0) = (x.floor() as u32, y.floor() as u32);
+        let (x1, y1) = ((x0 + 1).min(self.width - 1), (y0 + 1).min(self.height - 1));
+        let (fx, fy) = ((x - x0 as f64) as f32, (y - y0 as f64) as f32);
+        let a = self.get(x0, y0, c) * (1.0 - fx) + self.get(x1, y0, c) * fx;
+        let b = self.get(x0, y1, c) * (1.0 - fx) + self.get(x1, y1, c) * fx;
+        a * (1.0 - fy) + b * fy
+    }
+    /// True when the depth value is valid (finite and > 0).
+    #[inline]
+    pub fn valid_depth(v: f32) -> bool {
+        v.is_finite() && v > 0.0
+    }
+}

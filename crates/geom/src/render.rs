@@ -1,0 +1,46 @@
+//! The seam through which stereo pair synthesis and Mv-CG use a radiance field (or any renderer with
+//! exact geometry, such as the synthetic ray tracer) without depending on its internals.
+
+use crate::{DepthMap, Image, Pinhole, Pose};
+use nalgebra::Vector6;
+
+/// One rendered view.
+#[derive(Clone, Debug)]
+pub struct RenderedView {
+    /// RGB in [0, 1], 3 channels.
+    pub rgb: Image<f32>,
+    /// Median depth (where the accumulated weight crosses 0.5), metres along the optical axis; invalid = NaN or <= 0.
+    pub depth: DepthMap,
+    /// Expected depth `sum w t / sum w`, when the renderer has it.
+    pub expected_depth: Option<DepthMap>,
+    /// Accumulated opacity in [0, 1], when the renderer has it.
+    pub accumulation: Option<Image<f32>>,
+}
+
+/// Photometric loss of a batch of pixels and its gradient with respect to a camera pose.
+#[derive(Clone, Debug)]
+pub struct PoseGradient {
+    /// Mean loss over the pixels.
+    pub loss: f64,
+    /// d loss / d xi for the left increment `exp(xi) * pose` (xi = (rho, phi), see [`Pose::retract`]).
+    pub grad: Vector6<f64>,
+}
+
+/// Something that renders a pinhole camera at a pose, in the scene's own frame and units.
+pub trait ViewRenderer: Sync {
+    /// Renders the full image of `cam` at camera-to-world `pose`.
+    fn render(&self, cam: &Pinhole, pose: &Pose) -> Result<RenderedView, String>;
+
+    /// The photometric loss between the render at `pose` of the given continuous pixel positions and the
+    /// target colours (RGB in [0, 1]), with its gradient with respect to the pose. `None` when the renderer
+    /// cannot differentiate with respect to the pose.
+    fn photometric_pose_gradient(
+        &self,
+        _cam: &Pinhole,
+        _pose: &Pose,
+        _pixels: &[[f64; 2]],
+        _target: &[[f32; 3]],
+    ) -> Option<Result<PoseGradient, String>> {
+        None
+    }
+}
