@@ -4,7 +4,9 @@
 //! and COLMAP (world-to-camera) or OpenGL-axis formats (nerfstudio, Blender) live here and nowhere else.
 
 pub mod atomic;
+pub mod image_io;
 pub mod mesh;
+pub mod ply;
 pub mod scene;
 pub mod shared;
 
