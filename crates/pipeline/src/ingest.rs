@@ -1,0 +1,49 @@
+//! Ingest: copy the input images into the run folder, downscaled to the preset's working size.
+
+use anyhow::{Context, Result};
+use rayon::prelude::*;
+use std::path::{Path, PathBuf};
+
+/// One ingested image.
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
+pub struct Ingested {
+    pub name: String,
+    pub source: PathBuf,
+    pub width: u32,
+    pub height: u32,
+    /// Output size / input size.
+    pub scale: f64,
+}
+
+/// Writes every image of `sources` into `out` (same file name, PNG or JPEG kept), downscaled with a
+/// Lanczos filter so that its width is at most `max_width` (0 = keep the size). Fails on the first image that
+/// does not decode, naming it.
+pub fn ingest_images(sources: &[PathBuf], out: &Path, max_width: u32) -> Result<Vec<Ingested>> {
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    sources
+        .par_iter()
+        .map(|src| {
+            let name = src.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+            let img = image::ImageReader::open(src)
+                .with_context(|| format!("{}: cannot open", src.display()))?
+                .with_guessed_format()
+                .with_context(|| format!("{}: cannot read", src.display()))?
+                .decode()
+                .with_context(|| format!("{}: cannot decode image", src.display()))?;
+            let (w, h) = (img.width(), img.height());
+            let (img, scale) = if max_width > 0 && w > max_width {
+                let nh = ((h as f64) * max_width as f64 / w as f64).round().max(1.0) as u32;
+                (img.resize_exact(max_width, nh, image::imageops::FilterType::Lanczos3), max_width as f64 / w as f64)
+            } else {
+                (img, 1.0)
+            };
+            let dst = out.join(&name);
+            let rgb = image::DynamicImage::ImageRgb8(img.into_rgb8());
+            let mut buf = std::io::Cursor::new(Vec::new());
+            let fmt = image::ImageFormat::from_path(&dst).unwrap_or(image::ImageFormat::Png);
+            rgb.write_to(&mut buf, fmt).with_context(|| format!("encoding {}", dst.display()))?;
+            nevstereo_io::write_atomic(&dst, buf.get_ref())?;
+            Ok(Ingested { name, source: src.clone(), width: rgb.width(), height: rgb.height(), scale })
+        })
+        .collect()
+}

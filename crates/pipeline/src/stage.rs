@@ -1,0 +1,237 @@
+//! Stage folders, manifests and resume.
+//!
+//! Every stage writes into `OUT/<NN>_<name>.partial/`, then a `manifest.json`, then the folder is renamed to
+//! `OUT/<NN>_<name>/`. A stage is finished exactly when its folder (with its manifest) exists. Its cache key is
+//! the hash of its name, its resolved config and the keys of the stages it reads; a rerun skips a finished stage
+//! whose key is unchanged and redoes it (and, through the keys, everything after it) otherwise.
+
+use serde::{Deserialize, Serialize};
+use sha2::{Digest, Sha256};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// Version of the stage-folder layout; a manifest of another version is not reused.
+pub const LAYOUT_VERSION: u32 = 1;
+
+/// What a finished stage leaves in its folder.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct Manifest {
+    pub stage: String,
+    pub layout_version: u32,
+    pub nevstereo_version: String,
+    /// Cache key: hash of stage name, config and input keys.
+    pub key: String,
+    /// Hash of the stage's resolved config alone.
+    pub config_hash: String,
+    /// Keys of the stages (or input data) this stage read, by name.
+    pub inputs: BTreeMap<String, String>,
+    /// The resolved config, for reproduction.
+    pub config: serde_json::Value,
+    pub seconds: f64,
+    pub finished_unix: u64,
+    /// Free-form facts the stage reports (counts, fallbacks, warnings).
+    pub notes: Vec<String>,
+}
+
+/// Hex SHA-256 of bytes.
+pub fn sha256_hex(bytes: &[u8]) -> String {
+    hex::encode(Sha256::digest(bytes))
+}
+
+/// The cache key of a stage.
+pub fn stage_key(name: &str, config: &serde_json::Value, inputs: &BTreeMap<String, String>) -> String {
+    let mut h = Sha256::new();
+    h.update(name.as_bytes());
+    h.update([0]);
+    h.update(serde_json::to_vec(config).unwrap_or_default());
+    for (k, v) in inputs {
+        h.update([0]);
+        h.update(k.as_bytes());
+        h.update([1]);
+        h.update(v.as_bytes());
+    }
+    hex::encode(h.finalize())
+}
+
+/// A hash that identifies input data on disk: file names, sizes and modification times of every file under
+/// `path` (recursively, sorted), not their contents, so it is cheap on large photo sets.
+pub fn data_key(path: &Path) -> String {
+    let mut entries = vec![];
+    fn walk(p: &Path, out: &mut Vec<String>) {
+        if let Ok(rd) = std::fs::read_dir(p) {
+            let mut v: Vec<_> = rd.flatten().collect();
+            v.sort_by_key(|e| e.file_name());
+            for e in v {
+                let path = e.path();
+                if path.is_dir() {
+                    walk(&path, out);
+                } else if let Ok(m) = e.metadata() {
+                    let t = m
+                        .modified()
+                        .ok()
+                        .and_then(|t| t.duration_since(std::time::UNIX_EPOCH).ok())
+                        .map(|d| d.as_nanos())
+                        .unwrap_or(0);
+                    out.push(format!("{}|{}|{}", path.display(), m.len(), t));
+                }
+            }
+        } else if let Ok(m) = std::fs::metadata(p) {
+            out.push(format!("{}|{}", p.display(), m.len()));
+        }
+    }
+    walk(path, &mut entries);
+    sha256_hex(entries.join("\n").as_bytes())
+}
+
+/// What happened to a stage in this run.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct StageRecord {
+    pub name: String,
+    /// Seconds of the stage's work (from its manifest when it was skipped).
+    pub seconds: f64,
+    /// True when a finished stage with the same key was reused.
+    pub skipped: bool,
+    pub notes: Vec<String>,
+}
+
+/// Errors of a stage, with the stage's name.
+#[derive(Debug, thiserror::Error)]
+#[error("stage '{stage}' failed: {source:#}")]
+pub struct StageError {
+    pub stage: String,
+    pub source: anyhow::Error,
+}
+
+/// One stage of a run: where it lives and how it is keyed.
+pub struct StageSpec<'a> {
+    /// Position in the pipeline, for the folder name.
+    pub index: usize,
+    pub name: &'a str,
+    pub config: serde_json::Value,
+    pub inputs: BTreeMap<String, String>,
+}
+
+impl StageSpec<'_> {
+    pub fn dir_name(&self) -> String {
+        format!("{:02}_{}", self.index, self.name)
+    }
+    pub fn key(&self) -> String {
+        stage_key(self.name, &self.config, &self.inputs)
+    }
+}
+
+/// Reads a stage folder's manifest.
+pub fn read_manifest(dir: &Path) -> Option<Manifest> {
+    let bytes = std::fs::read(dir.join("manifest.json")).ok()?;
+    serde_json::from_slice(&bytes).ok()
+}
+
+/// The folder of a finished stage with this spec's key, if any.
+pub fn finished(out: &Path, spec: &StageSpec) -> Option<(PathBuf, Manifest)> {
+    let dir = out.join(spec.dir_name());
+    let m = read_manifest(&dir)?;
+    (m.key == spec.key() && m.layout_version == LAYOUT_VERSION).then_some((dir, m))
+}
+
+/// Runs a stage unless it is finished with the same key. `work(dir, notes)` writes the stage's outputs into
+/// `dir` (a fresh `.partial` folder) and may push notes. Returns the finished folder, the record and the key.
+pub fn run_stage(
+    out: &Path,
+    spec: &StageSpec,
+    force: bool,
+    work: impl FnOnce(&Path, &mut Vec<String>) -> anyhow::Result<()>,
+) -> Result<(PathBuf, StageRecord, String), StageError> {
+    let key = spec.key();
+    let err = |e: anyhow::Error| StageError { stage: spec.name.to_string(), source: e };
+    if !force && let Some((dir, m)) = finished(out, spec) {
+        tracing::info!("stage {}: finished earlier with the same inputs and config, skipped", spec.name);
+        return Ok((
+            dir,
+            StageRecord { name: spec.name.to_string(), seconds: m.seconds, skipped: true, notes: m.notes },
+            key,
+        ));
+    }
+    let final_dir = out.join(spec.dir_name());
+    let partial = out.join(format!("{}.partial", spec.dir_name()));
+    if partial.exists() {
+        std::fs::remove_dir_all(&partial)
+            .map_err(|e| err(anyhow::anyhow!("cannot clear {}: {e}", partial.display())))?;
+    }
+    std::fs::create_dir_all(&partial).map_err(|e| err(anyhow::anyhow!("cannot create {}: {e}", partial.display())))?;
+    let t0 = Instant::now();
+    let mut notes = vec![];
+    tracing::info!("stage {}: running", spec.name);
+    work(&partial, &mut notes).map_err(err)?;
+    let seconds = t0.elapsed().as_secs_f64();
+    let manifest = Manifest {
+        stage: spec.name.to_string(),
+        layout_version: LAYOUT_VERSION,
+        nevstereo_version: env!("CARGO_PKG_VERSION").to_string(),
+        key: key.clone(),
+        config_hash: sha256_hex(&serde_json::to_vec(&spec.config).unwrap_or_default()),
+        inputs: spec.inputs.clone(),
+        config: spec.config.clone(),
+        seconds,
+        finished_unix: std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map(|d| d.as_secs())
+            .unwrap_or(0),
+        notes: notes.clone(),
+    };
+    let bytes = serde_json::to_vec_pretty(&manifest).map_err(|e| err(e.into()))?;
+    nevstereo_io::write_atomic(&partial.join("manifest.json"), &bytes).map_err(|e| err(e.into()))?;
+    if final_dir.exists() {
+        std::fs::remove_dir_all(&final_dir)
+            .map_err(|e| err(anyhow::anyhow!("cannot replace {}: {e}", final_dir.display())))?;
+    }
+    std::fs::rename(&partial, &final_dir)
+        .map_err(|e| err(anyhow::anyhow!("cannot finish {}: {e}", final_dir.display())))?;
+    tracing::info!("stage {}: done in {:.1} s", spec.name, seconds);
+    Ok((final_dir, StageRecord { name: spec.name.to_string(), seconds, skipped: false, notes }, key))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn finished_stage_is_skipped_and_a_changed_config_reruns() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut spec = StageSpec { index: 1, name: "a", config: serde_json::json!({"x": 1}), inputs: BTreeMap::new() };
+        let mut runs = 0;
+        let (d, r, k1) = run_stage(dir.path(), &spec, false, |p, _| {
+            runs += 1;
+            std::fs::write(p.join("out.txt"), "1")?;
+            Ok(())
+        })
+        .unwrap();
+        assert!(!r.skipped && d.join("out.txt").exists() && d.join("manifest.json").exists());
+        let (_, r, k2) = run_stage(dir.path(), &spec, false, |_, _| {
+            runs += 1;
+            Ok(())
+        })
+        .unwrap();
+        assert!(r.skipped);
+        assert_eq!(k1, k2);
+        spec.config = serde_json::json!({"x": 2});
+        let (_, r, k3) = run_stage(dir.path(), &spec, false, |_, _| {
+            runs += 1;
+            Ok(())
+        })
+        .unwrap();
+        assert!(!r.skipped);
+        assert_ne!(k1, k3);
+        assert_eq!(runs, 2);
+    }
+
+    #[test]
+    fn failed_stage_leaves_no_finished_folder_and_keeps_the_old_one() {
+        let dir = tempfile::tempdir().unwrap();
+        let spec = StageSpec { index: 2, name: "b", config: serde_json::json!(1), inputs: BTreeMap::new() };
+        run_stage(dir.path(), &spec, false, |p, _| Ok(std::fs::write(p.join("o"), "ok")?)).unwrap();
+        let e = run_stage(dir.path(), &spec, true, |_, _| anyhow::bail!("disk full (simulated)")).unwrap_err();
+        assert!(e.to_string().contains("stage 'b' failed") && e.to_string().contains("disk full"));
+        assert_eq!(std::fs::read_to_string(dir.path().join("02_b/o")).unwrap(), "ok");
+    }
+}
