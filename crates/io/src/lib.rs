@@ -4,11 +4,16 @@
 //! and COLMAP (world-to-camera) or OpenGL-axis formats (nerfstudio, Blender) live here and nowhere else.
 
 pub mod atomic;
+pub mod colmap;
+pub mod detect;
+pub mod formats;
 pub mod mesh;
 pub mod scene;
 pub mod shared;
+pub mod transforms;
 
 pub use atomic::{write_atomic, write_atomic_with};
+pub use detect::{SceneReport, read_scene, read_scene_report};
 pub use mesh::{Mesh, PointCloud};
 pub use scene::{CameraId, DepthRef, Frame, Scene, SparsePoint, SparsePoints, Split};
 
