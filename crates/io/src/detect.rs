@@ -149,3 +149,29 @@ pub fn read_scene_report(path: &Path) -> Result<SceneReport> {
     }
     Ok(SceneReport { scene, missing })
 }
+
+/// Reads the image of frame `i` as RGB in [0, 1] and checks its size against the frame's camera.
+pub fn load_rgb(scene: &Scene, i: usize) -> Result<nevstereo_geom::Image<f32>> {
+    let f = &scene.frames[i];
+    let c = scene.camera(f);
+    let img = crate::image_io::read_rgb(&f.image)?;
+    if (img.width, img.height) != (c.width, c.height) {
+        return Err(IoError::Size {
+            path: f.image.clone(),
+            got_w: img.width,
+            got_h: img.height,
+            want_w: c.width,
+            want_h: c.height,
+        });
+    }
+    Ok(img)
+}
+
+/// Reads the GT depth of frame `i` in metres (`None` when the frame has none) and checks its size against the
+/// frame's camera.
+pub fn load_depth_gt(scene: &Scene, i: usize) -> Result<Option<nevstereo_geom::DepthMap>> {
+    let f = &scene.frames[i];
+    let Some(d) = &f.depth_gt else { return Ok(None) };
+    let c = scene.camera(f);
+    crate::image_io::read_depth_sized(&d.path, Some(d.scale), c.width, c.height).map(Some)
+}

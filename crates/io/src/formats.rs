@@ -87,13 +87,10 @@ fn check_rotation(m: &Matrix4<f64>, path: &Path, what: &str) -> Result<()> {
 /// The file in `dir` with stem `stem` holding depth: `.exr`, `.pfm`, `.npy` (metres, scale 1) preferred,
 /// else `.png` (16-bit, stored value times `png_scale` = metres).
 pub fn depth_file(dir: &Path, stem: &str, png_scale: f64) -> Option<DepthRef> {
-    for (ext, scale) in [("exr", 1.0), ("pfm", 1.0), ("npy", 1.0), ("png", png_scale)] {
-        let p = dir.join(format!("{stem}.{ext}"));
-        if p.is_file() {
-            return Some(DepthRef { path: p, scale });
-        }
-    }
-    None
+    crate::image_io::find_depth(dir, stem).map(|path| {
+        let scale = if crate::transforms::is_metric(&path) { 1.0 } else { png_scale };
+        DepthRef { path, scale }
+    })
 }
 
 /// Sets `depth_gt` of every frame for which `depth_dir` holds a depth file of the frame's stem (see

@@ -15,7 +15,7 @@ pub mod shared;
 pub mod transforms;
 
 pub use atomic::{write_atomic, write_atomic_with};
-pub use detect::{SceneReport, read_scene, read_scene_report};
+pub use detect::{SceneReport, load_depth_gt, load_rgb, read_scene, read_scene_report};
 pub use mesh::{Mesh, PointCloud};
 pub use scene::{CameraId, DepthRef, Frame, Scene, SparsePoint, SparsePoints, Split};
 
