@@ -92,7 +92,8 @@ fn kermit_bundler_reprojects_its_points() {
         for &(fi, xy) in &p.track {
             let f = &s.frames[fi];
             let Some(pose) = f.pose else { continue };
-            let px = s.camera(f).project(&pose.inverse().transform_point(&p.xyz)).expect("point in front of the camera");
+            let px =
+                s.camera(f).project(&pose.inverse().transform_point(&p.xyz)).expect("point in front of the camera");
             errs.push((px - Vector2::new(xy[0], xy[1])).norm());
         }
     }
