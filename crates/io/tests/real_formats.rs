@@ -60,7 +60,7 @@ fn open3d_rgbd_redwood_log_reprojects_depth() {
     for y in (0..d0.height).step_by(4) {
         for x in (0..d0.width).step_by(4) {
             let z = d0.get(x, y, 0);
-            if !(z > 0.0) {
+            if !nevstereo_geom::DepthMap::valid_depth(z) {
                 continue;
             }
             let x4 = to4.transform_point(&pin.unproject_pixel(x, y, z as f64));
