@@ -2,5 +2,6 @@
 //! the SfM driver (COLMAP) and the reports.
 
 pub mod ingest;
+pub mod report;
 pub mod sfm;
 pub mod stage;
