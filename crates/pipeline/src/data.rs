@@ -1,0 +1,177 @@
+//! The working data set of a run: the input scene, ingested (downscaled) into the run folder in the
+//! synthetic/COLMAP layout (`images/`, `sparse/0/`, `transforms.json`, `depth/`, `split.json`, `gt_mesh.ply`),
+//! which every later stage reads with `nevstereo_io::read_scene`.
+
+use anyhow::{Context, Result, bail};
+use nevstereo_geom::{Camera, DepthMap, Image};
+use nevstereo_io::{Scene, image_io};
+use std::path::Path;
+
+/// Nearest-neighbour resampling of a depth map to a new size (no mixing across depth edges).
+pub fn resize_depth_nearest(d: &DepthMap, width: u32, height: u32) -> DepthMap {
+    let mut out = Image::new(width, height, 1);
+    for y in 0..height {
+        let sy = (((y as f64 + 0.5) * d.height as f64 / height as f64) as u32).min(d.height - 1);
+        for x in 0..width {
+            let sx = (((x as f64 + 0.5) * d.width as f64 / width as f64) as u32).min(d.width - 1);
+            out.set(x, y, 0, d.get(sx, sy, 0));
+        }
+    }
+    out
+}
+
+/// Writes the scene's posed layout into `dir`: `sparse/0/` (COLMAP text), `transforms.json`, `split.json`.
+pub fn write_layout(scene: &Scene, dir: &Path) -> Result<()> {
+    if scene.has_poses() {
+        nevstereo_io::colmap::write_text(scene, &dir.join("sparse/0"))?;
+        nevstereo_io::transforms::write(scene, &dir.join("transforms.json"))?;
+    }
+    if let Some(s) = &scene.split {
+        nevstereo_io::write_atomic(&dir.join("split.json"), &serde_json::to_vec_pretty(s)?)?;
+    }
+    Ok(())
+}
+
+/// Ingests the data set at `input` into `out`: images downscaled to at most `max_width` (0 = keep), intrinsics,
+/// sparse-point tracks and GT depth scaled with them, the GT mesh copied. Returns the scene as read back from
+/// `out` and notes for the manifest.
+pub fn ingest_scene(input: &Path, out: &Path, max_width: u32) -> Result<(Scene, Vec<String>)> {
+    let rep =
+        nevstereo_io::read_scene_report(input).with_context(|| format!("reading the data set {}", input.display()))?;
+    let mut scene = rep.scene;
+    let mut notes = vec![format!("format {}, {} frames", scene.format, scene.frames.len())];
+    if scene.frames.is_empty() {
+        bail!("{}: no images found (expected a folder of photos or a data set)", input.display());
+    }
+    if !rep.missing.is_empty() {
+        notes.push(format!("{} files named by the data set are missing (skipped)", rep.missing.len()));
+    }
+    let sources: Vec<_> = scene.frames.iter().map(|f| f.image.clone()).collect();
+    let ing = crate::ingest::ingest_images(&sources, &out.join("images"), max_width)?;
+    // cameras: scale each frame's camera to its ingested size (frames of one camera share the scale)
+    let mut cams: Vec<Option<Camera>> = vec![None; scene.cameras.len()];
+    for (f, i) in scene.frames.iter().zip(&ing) {
+        let c = &scene.cameras[f.camera];
+        if c.width != 0 && (c.width as f64 - i.width as f64 / i.scale).abs() > 1.5 {
+            bail!(
+                "{}: image is {}x{} but its camera says {}x{}",
+                f.image.display(),
+                (i.width as f64 / i.scale).round(),
+                (i.height as f64 / i.scale).round(),
+                c.width,
+                c.height
+            );
+        }
+        if cams[f.camera].is_none() {
+            let mut nc = c.clone();
+            if i.scale != 1.0 {
+                let (sx, sy) = (i.width as f64 / c.width as f64, i.height as f64 / c.height as f64);
+                let p = &mut nc.params;
+                match nc.model {
+                    nevstereo_geom::CameraModel::SimplePinhole
+                    | nevstereo_geom::CameraModel::SimpleRadial
+                    | nevstereo_geom::CameraModel::Radial => {
+                        p[0] *= sx;
+                        p[1] *= sx;
+                        p[2] *= sy;
+                    }
+                    _ => {
+                        p[0] *= sx;
+                        p[1] *= sy;
+                        p[2] *= sx;
+                        p[3] *= sy;
+                    }
+                }
+                nc.width = i.width;
+                nc.height = i.height;
+            }
+            cams[f.camera] = Some(nc);
+        }
+    }
+    let distorted = cams.iter().flatten().filter(|c| !c.is_pinhole()).count();
+    if distorted > 0 && scene.has_poses() {
+        let msg = format!(
+            "{distorted} camera(s) have lens distortion; it is dropped (pinhole part kept) because the given poses are used as they are"
+        );
+        tracing::warn!("{msg}");
+        notes.push(msg);
+    }
+    scene.cameras = cams.into_iter().enumerate().map(|(k, c)| c.unwrap_or_else(|| scene.cameras[k].clone())).collect();
+    if let Some(pts) = &mut scene.points {
+        for p in &mut pts.points {
+            for (fi, xy) in &mut p.track {
+                let s = ing[*fi].scale;
+                *xy = [xy[0] * s, xy[1] * s];
+            }
+        }
+    }
+    // GT depth at the ingested size
+    let mut depth_frames = 0;
+    for (k, f) in scene.frames.iter_mut().enumerate() {
+        f.image = out.join("images").join(&ing[k].name);
+        if let Some(d) = f.depth_gt.take() {
+            let dm = image_io::read_depth(&d.path, Some(d.scale))
+                .with_context(|| format!("reading GT depth {}", d.path.display()))?;
+            let dm = if dm.width != ing[k].width || dm.height != ing[k].height {
+                resize_depth_nearest(&dm, ing[k].width, ing[k].height)
+            } else {
+                dm
+            };
+            let p = out.join("depth").join(format!("{}.exr", f.stem()));
+            image_io::write_depth_exr(&p, &dm)?;
+            f.depth_gt = Some(nevstereo_io::DepthRef { path: p, scale: 1.0 });
+            depth_frames += 1;
+        }
+    }
+    if depth_frames > 0 {
+        notes.push(format!("GT depth for {depth_frames} frames"));
+    }
+    if let Some(m) = scene.gt_mesh.take() {
+        let dst = out.join("gt_mesh.ply");
+        std::fs::copy(&m, &dst).with_context(|| format!("copying the GT mesh {}", m.display()))?;
+        scene.gt_mesh = Some(dst);
+    }
+    scene.root = out.to_path_buf();
+    write_layout(&scene, out)?;
+    if !scene.has_poses() {
+        notes.push("no poses: SfM is needed".into());
+    }
+    Ok((scene, notes))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn ingest_downscales_lund_door_and_keeps_poses_and_tracks_consistent() {
+        let src = nevstereo_io::shared::shared_data("multiview/lund_door/colmap_ground_truth");
+        let orig = nevstereo_io::read_scene(&src).unwrap();
+        let dir = tempfile::tempdir().unwrap();
+        let (scene, _notes) = ingest_scene(&src, dir.path(), 320).unwrap();
+        let back = nevstereo_io::read_scene(dir.path()).unwrap();
+        assert_eq!(back.frames.len(), orig.frames.len());
+        let c = &back.cameras[back.frames[0].camera];
+        assert_eq!(c.width, 320);
+        let s = 320.0 / orig.cameras[0].width as f64;
+        assert!((c.params[0] - orig.cameras[0].params[0] * s).abs() < 1e-9);
+        for (a, b) in back.frames.iter().zip(&orig.frames) {
+            let (pa, pb) = (a.pose.unwrap(), b.pose.unwrap());
+            assert!((pa.t - pb.t).norm() < 1e-9 && (pa.r - pb.r).norm() < 1e-9);
+        }
+        // scaled tracks still reproject: median error below 0.5 px at the new size
+        let pts = scene.points.as_ref().unwrap();
+        let mut errs = vec![];
+        for p in pts.points.iter().take(2000) {
+            for &(fi, xy) in &p.track {
+                let f = &scene.frames[fi];
+                let xc = f.pose.unwrap().inverse().transform_point(&p.xyz);
+                if let Some(q) = scene.cameras[f.camera].project(&xc) {
+                    errs.push(((q.x - xy[0]).powi(2) + (q.y - xy[1]).powi(2)).sqrt());
+                }
+            }
+        }
+        errs.sort_by(f64::total_cmp);
+        assert!(errs[errs.len() / 2] < 0.5, "median reprojection {}", errs[errs.len() / 2]);
+    }
+}
