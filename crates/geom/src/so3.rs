@@ -27,15 +27,17 @@ pub fn exp(w: &Vector3<f64>) -> Matrix3<f64> {
 
 /// Axis-angle vector of a rotation matrix (angle in [0, pi]).
 pub fn log(r: &Matrix3<f64>) -> Vector3<f64> {
+    let s = vee(r); // sin(th) n
     let cos = ((r.trace() - 1.0) * 0.5).clamp(-1.0, 1.0);
-    let th = cos.acos();
+    // atan2 keeps full precision at small angles, where acos(cos) loses half the digits
+    let th = s.norm().atan2(cos);
     if th < 1e-5 {
-        // first order: R ~ I + [w]x
-        return vee(r) * (1.0 + th * th / 6.0);
+        // first order: R ~ I + [w]x, w = s th / sin(th)
+        return s * (1.0 + th * th / 6.0);
     }
-    if std::f64::consts::PI - th < 1e-4 {
-        // near pi: use the symmetric part, R = I + 2 n n^T - 2 I (for th = pi) -> n n^T = (R + I)/2
-        let m = (r + Matrix3::identity()) * 0.5;
+    if std::f64::consts::PI - th < 1e-3 {
+        // near pi sin(th) -> 0: take the axis from the symmetric part, (R + R^T)/2 = cos I + (1 - cos) n n^T
+        let m = ((r + r.transpose()) * 0.5 - Matrix3::identity() * cos) / (1.0 - cos);
         let mut best = 0;
         for i in 1..3 {
             if m[(i, i)] > m[(best, best)] {
@@ -43,16 +45,14 @@ pub fn log(r: &Matrix3<f64>) -> Vector3<f64> {
             }
         }
         let mut n = Vector3::new(m[(0, best)], m[(1, best)], m[(2, best)]);
-        n /= m[(best, best)].max(1e-300).sqrt();
         n.normalize_mut();
-        // fix the sign with the antisymmetric part
-        let s = vee(r);
+        // the sign from the antisymmetric part (sin(th) n)
         if s.dot(&n) < 0.0 {
             n = -n;
         }
         return n * th;
     }
-    vee(r) * (th / th.sin())
+    s * (th / th.sin())
 }
 
 /// Left Jacobian of SO(3): `J(w) = I + (1-cos)/th^2 [w] + (th - sin)/th^3 [w]^2`.
@@ -117,4 +117,71 @@ pub fn orthonormalize(m: &Matrix3<f64>) -> Matrix3<f64> {
         d[(2, 2)] = -1.0;
     }
     u * d * vt
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn log_inverts_exp_at_every_angle_including_near_pi() {
+        let axes = [Vector3::new(1.0, 2.0, -0.5), Vector3::new(-0.3, 0.1, 0.9), Vector3::new(0.0, 0.0, 1.0)];
+        let angles = [
+            0.0,
+            1e-9,
+            1e-6,
+            1e-5,
+            3e-5,
+            1e-3,
+            0.5,
+            2.0,
+            3.0,
+            3.1405,
+            std::f64::consts::PI - 1e-4,
+            std::f64::consts::PI - 1e-7,
+        ];
+        for a in axes {
+            let n = a.normalize();
+            for &th in &angles {
+                let w = n * th;
+                let back = log(&exp(&w));
+                assert!(
+                    (back - w).norm() < 1e-9 * (1.0 + th),
+                    "th = {th}: |log(exp(w)) - w| = {:e}",
+                    (back - w).norm()
+                );
+            }
+        }
+        // exactly pi: the axis up to sign
+        let w = Vector3::new(0.0, 0.6, 0.8) * std::f64::consts::PI;
+        let back = log(&exp(&w));
+        assert!((back - w).norm() < 1e-9 || (back + w).norm() < 1e-9);
+    }
+
+    #[test]
+    fn left_jacobian_matches_finite_differences() {
+        // exp(w + dw) ~ exp(J(w) dw) exp(w)
+        for w in [Vector3::new(0.3, -0.2, 0.5), Vector3::new(1e-7, 0.0, 2e-7), Vector3::new(2.0, 1.0, -0.5)] {
+            let j = left_jacobian(&w);
+            let h = 1e-6;
+            for k in 0..3 {
+                let mut e = Vector3::zeros();
+                e[k] = h;
+                let d = (log(&(exp(&(w + e)) * exp(&w).transpose())) - log(&(exp(&(w - e)) * exp(&w).transpose())))
+                    / (2.0 * h);
+                assert!((d - j.column(k)).norm() < 1e-7, "column {k}: {d:?} vs {:?}", j.column(k));
+            }
+            assert!((left_jacobian_inv(&w) * j - Matrix3::identity()).abs().max() < 1e-10);
+        }
+    }
+
+    #[test]
+    fn quaternion_round_trip() {
+        for w in [Vector3::new(0.3, -0.2, 0.5), Vector3::new(0.0, 3.1, 0.1)] {
+            let r = exp(&w);
+            let q = to_quaternion(&r);
+            assert!(q[0] >= 0.0);
+            assert!((from_quaternion(q[0], q[1], q[2], q[3]) - r).abs().max() < 1e-14);
+        }
+    }
 }
