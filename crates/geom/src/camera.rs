@@ -91,6 +91,28 @@ impl Camera {
     pub fn from_pinhole(p: &Pinhole) -> Self {
         Self { model: CameraModel::Pinhole, width: p.width, height: p.height, params: vec![p.fx, p.fy, p.cx, p.cy] }
     }
+    /// The camera at another image resolution: focal lengths and principal point scale with the size (pixel
+    /// centres at +0.5 stay consistent); distortion acts on normalised coordinates and is unchanged.
+    pub fn scaled(&self, width: u32, height: u32) -> Self {
+        let sx = width as f64 / self.width as f64;
+        let sy = height as f64 / self.height as f64;
+        let mut params = self.params.clone();
+        match self.model {
+            CameraModel::SimplePinhole | CameraModel::SimpleRadial | CameraModel::Radial => {
+                // one focal length: use the mean scale
+                params[0] *= 0.5 * (sx + sy);
+                params[1] *= sx;
+                params[2] *= sy;
+            }
+            _ => {
+                params[0] *= sx;
+                params[1] *= sy;
+                params[2] *= sx;
+                params[3] *= sy;
+            }
+        }
+        Self { model: self.model, width, height, params }
+    }
     /// (fx, fy, cx, cy) of the model.
     pub fn focal_principal(&self) -> (f64, f64, f64, f64) {
         let p = &self.params;

@@ -13,6 +13,7 @@ pub mod render;
 pub mod se3;
 pub mod sim3;
 pub mod so3;
+pub mod undistort;
 
 pub use camera::{Camera, CameraModel, Pinhole};
 pub use image::{ConfidenceMap, DepthMap, Image};

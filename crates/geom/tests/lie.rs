@@ -168,5 +168,5 @@ fn umeyama_recovers_a_known_similarity() {
     assert!((est.t - rigid.t).norm() < 1e-9);
     // degenerate inputs are errors, not panics
     assert!(umeyama(&src[..2], &dst[..2], true).is_err());
-    assert!(umeyama(&vec![Vector3::zeros(); 5], &dst[..5], true).is_err());
+    assert!(umeyama(&[Vector3::zeros(); 5], &dst[..5], true).is_err());
 }
