@@ -2,6 +2,9 @@
 
 use clap::{Parser, Subcommand};
 
+mod convert;
+mod info;
+
 #[derive(Parser)]
 #[command(
     name = "nevstereo",
@@ -23,6 +26,10 @@ struct Cli {
 enum Command {
     /// Print the version.
     Version,
+    /// Show what a data set holds: format, frames, cameras, image sizes, poses, GT depth and mesh, missing files.
+    Info(info::InfoArgs),
+    /// Write a data set as a COLMAP model (text or binary) or a nerfstudio transforms.json.
+    Convert(convert::ConvertArgs),
 }
 
 fn main() {
@@ -42,6 +49,8 @@ fn main() {
             println!("nevstereo {}", env!("CARGO_PKG_VERSION"));
             Ok(())
         }
+        Command::Info(a) => info::run(&a),
+        Command::Convert(a) => convert::run(&a),
     };
     if let Err(e) = res {
         eprintln!("error: {e:#}");

@@ -1,0 +1,105 @@
+//! `nevstereo convert DATA --to colmap-text|colmap-bin|transforms OUT`: writes a data set in another format.
+
+use anyhow::{Context, bail};
+use clap::{Args, ValueEnum};
+use std::path::{Path, PathBuf};
+
+/// Output formats of `nevstereo convert`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum Target {
+    /// COLMAP text model in OUT/sparse/0 (OUT/images links to the images).
+    ColmapText,
+    /// COLMAP binary model in OUT/sparse/0 (OUT/images links to the images).
+    ColmapBin,
+    /// nerfstudio / instant-ngp OUT/transforms.json (or OUT itself when it ends in .json).
+    Transforms,
+}
+
+/// Arguments of `nevstereo convert`.
+#[derive(Args)]
+pub struct ConvertArgs {
+    /// The data set to read (any format `nevstereo info` understands).
+    pub data: PathBuf,
+    /// The output format.
+    #[arg(long, value_enum)]
+    pub to: Target,
+    /// The output folder (or .json file for `transforms`).
+    pub out: PathBuf,
+    /// Print one JSON object on the last line of stdout.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// The single folder that holds every image of the scene, if there is one.
+fn common_image_dir(scene: &nevstereo_io::Scene) -> Option<PathBuf> {
+    let mut dir: Option<PathBuf> = None;
+    for f in &scene.frames {
+        let rel = Path::new(&f.name);
+        // the image path is <dir>/<name>
+        let mut d = f.image.clone();
+        for _ in rel.components() {
+            d = d.parent()?.to_path_buf();
+        }
+        match &dir {
+            None => dir = Some(d),
+            Some(x) if *x == d => {}
+            Some(_) => return None,
+        }
+    }
+    dir
+}
+
+/// Runs `nevstereo convert`.
+pub fn run(args: &ConvertArgs) -> anyhow::Result<()> {
+    let scene = nevstereo_io::read_scene(&args.data)
+        .with_context(|| format!("reading the data set {}", args.data.display()))?;
+    if !scene.frames.iter().any(|f| f.pose.is_some()) {
+        bail!("{}: the data set has no poses ({}); run structure from motion first", args.data.display(), scene.format);
+    }
+    let written = match args.to {
+        Target::ColmapText | Target::ColmapBin => {
+            let model = args.out.join("sparse").join("0");
+            if args.to == Target::ColmapText {
+                nevstereo_io::colmap::write_text(&scene, &model)
+            } else {
+                nevstereo_io::colmap::write_binary(&scene, &model)
+            }
+            .with_context(|| format!("writing the COLMAP model {}", model.display()))?;
+            // COLMAP names images relative to one folder: link it so that OUT reads back as a data set
+            let link = args.out.join("images");
+            match common_image_dir(&scene) {
+                Some(src) if !link.exists() => {
+                    let src = std::path::absolute(&src).unwrap_or(src);
+                    #[cfg(unix)]
+                    std::os::unix::fs::symlink(&src, &link)
+                        .with_context(|| format!("linking {} -> {}", link.display(), src.display()))?;
+                    tracing::info!("{} -> {}", link.display(), src.display());
+                }
+                Some(_) => {}
+                None => tracing::warn!(
+                    "the images do not share one folder: COLMAP image names are frame names, images not linked"
+                ),
+            }
+            model
+        }
+        Target::Transforms => {
+            let file = if args.out.extension().is_some_and(|e| e == "json") {
+                args.out.clone()
+            } else {
+                args.out.join("transforms.json")
+            };
+            nevstereo_io::transforms::write(&scene, &file).with_context(|| format!("writing {}", file.display()))?;
+            file
+        }
+    };
+    let posed = scene.frames.iter().filter(|f| f.pose.is_some()).count();
+    if args.json {
+        println!(
+            "{}",
+            serde_json::json!({"format": scene.format, "to": format!("{:?}", args.to).to_lowercase(), "frames": posed, "out": written.display().to_string()})
+        );
+    } else {
+        println!("{} ({}, {} frames) -> {}", args.data.display(), scene.format, posed, written.display());
+    }
+    Ok(())
+}
