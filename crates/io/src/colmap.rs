@@ -112,6 +112,9 @@ fn read_cameras_text(path: &Path) -> Result<Vec<(u64, Camera)>> {
             .map_err(|_| IoError::format(path, format!("line {ln}: unsupported camera model '{model_name}'")))?;
         let w: u32 = parse_int(it.next(), path, ln, "width")?;
         let h: u32 = parse_int(it.next(), path, ln, "height")?;
+        if w == 0 || h == 0 {
+            return Err(IoError::format(path, format!("line {ln}: image size {w}x{h}")));
+        }
         let params = it.map(|t| parse_f64(Some(t), path, ln, "parameter")).collect::<Result<Vec<_>>>()?;
         let cam = Camera::new(model, w, h, params).map_err(|e| IoError::format(path, format!("line {ln}: {e}")))?;
         out.push((id, cam));
@@ -144,13 +147,10 @@ fn read_images_text(path: &Path) -> Result<Vec<RawImage>> {
             *v = parse_f64(it.next(), path, ln, &format!("translation component {j}"))?;
         }
         let camera_id: u64 = parse_int(it.next(), path, ln, "camera id")?;
-        // the name is the rest of the line (it may contain spaces)
-        let name = header
-            .trim()
-            .splitn(10, char::is_whitespace)
-            .filter(|s| !s.is_empty())
-            .nth(9)
+        // the name is the rest of the line after 9 fields (it may contain spaces)
+        let name = rest_after_fields(header, 9)
             .map(|s| s.trim().to_string())
+            .filter(|s| !s.is_empty())
             .ok_or_else(|| IoError::format(path, format!("line {ln}: missing image name")))?;
         let toks: Vec<&str> = pts.split_whitespace().collect();
         if !toks.len().is_multiple_of(3) {
@@ -167,6 +167,16 @@ fn read_images_text(path: &Path) -> Result<Vec<RawImage>> {
         out.push(RawImage { id, q, t, camera_id, name, points2d });
     }
     Ok(out)
+}
+
+/// The text of `line` after its first `n` whitespace-separated fields.
+fn rest_after_fields(line: &str, n: usize) -> Option<&str> {
+    let mut rest = line.trim_start();
+    for _ in 0..n {
+        let end = rest.find(char::is_whitespace)?;
+        rest = rest[end..].trim_start();
+    }
+    Some(rest)
 }
 
 fn read_points_text(path: &Path) -> Result<Vec<RawPoint>> {

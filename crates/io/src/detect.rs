@@ -150,21 +150,30 @@ pub fn read_scene_report(path: &Path) -> Result<SceneReport> {
     Ok(SceneReport { scene, missing })
 }
 
-/// Reads the image of frame `i` as RGB in [0, 1] and checks its size against the frame's camera.
+/// Reads the image of frame `i` as RGB in [0, 1] and checks its size against the frame's camera. An image with
+/// transparency (Blender synthetic RGBA) is composited on white.
 pub fn load_rgb(scene: &Scene, i: usize) -> Result<nevstereo_geom::Image<f32>> {
     let f = &scene.frames[i];
     let c = scene.camera(f);
-    let img = crate::image_io::read_rgb(&f.image)?;
-    if (img.width, img.height) != (c.width, c.height) {
+    let rgba = crate::image_io::read_rgba(&f.image)?;
+    if (rgba.width, rgba.height) != (c.width, c.height) {
         return Err(IoError::Size {
             path: f.image.clone(),
-            got_w: img.width,
-            got_h: img.height,
+            got_w: rgba.width,
+            got_h: rgba.height,
             want_w: c.width,
             want_h: c.height,
         });
     }
-    Ok(img)
+    let data = rgba
+        .data
+        .chunks_exact(4)
+        .flat_map(|p| {
+            let a = p[3];
+            [p[0] * a + (1.0 - a), p[1] * a + (1.0 - a), p[2] * a + (1.0 - a)]
+        })
+        .collect();
+    Ok(nevstereo_geom::Image { width: rgba.width, height: rgba.height, channels: 3, data })
 }
 
 /// Reads the GT depth of frame `i` in metres (`None` when the frame has none) and checks its size against the

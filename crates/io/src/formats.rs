@@ -629,7 +629,7 @@ pub fn read_bundler(bundle: &Path, image_dir: &Path) -> Result<Scene> {
     }
     let flip = Matrix3::from_diagonal(&Vector3::new(1.0, -1.0, -1.0));
     let mut scene = Scene { format: "bundler".into(), root: image_dir.to_path_buf(), ..Default::default() };
-    let mut centres = Vec::with_capacity(nc);
+    let mut centres = Vec::with_capacity(nc.min(1 << 20));
     for (c, img) in images.iter().enumerate() {
         let what = format!("camera {c}");
         let (ln, fk) = next(&what)?;
@@ -674,13 +674,18 @@ pub fn read_bundler(bundle: &Path, image_dir: &Path) -> Result<Scene> {
         );
         scene.frames.push(Frame { name: file_name(img), image: img.clone(), camera, pose, depth_gt: None });
     }
-    let mut points = Vec::with_capacity(np);
+    let mut points = Vec::with_capacity(np.min(1 << 20));
     for p in 0..np {
         let what = format!("point {p}");
         let (ln, xyz) = next(&what)?;
         let (_, rgb) = next(&what)?;
         let (vl, view) = next(&what)?;
-        if xyz.len() != 3 || rgb.len() != 3 || view.is_empty() || view.len() != 1 + 4 * view[0] as usize {
+        let n_obs = view.first().map(|&n| n as usize).unwrap_or(0);
+        if xyz.len() != 3
+            || rgb.len() != 3
+            || view.is_empty()
+            || Some(view.len()) != n_obs.checked_mul(4).and_then(|k| k.checked_add(1))
+        {
             return Err(IoError::format(
                 bundle,
                 format!("line {ln}: {what}: expected 'x y z', 'r g b', 'n (cam key x y)*'"),

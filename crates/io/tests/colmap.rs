@@ -161,8 +161,26 @@ fn corrupt_text_model_names_file_and_line() {
     let tmp = tempfile::tempdir().unwrap();
     colmap::write_text(&small_scene(tmp.path()), tmp.path()).unwrap();
     let p = tmp.path().join("cameras.txt");
-    let t = std::fs::read_to_string(&p).unwrap().replace("PINHOLE 64 48", "PINHOLE 64 forty-eight");
-    std::fs::write(&p, t).unwrap();
+    let good = std::fs::read_to_string(&p).unwrap();
+    std::fs::write(&p, good.replace("PINHOLE 64 48", "PINHOLE 64 forty-eight")).unwrap();
     let msg = colmap::read_text(tmp.path()).unwrap_err().to_string();
     assert!(msg.contains("cameras.txt") && msg.contains("line 4") && msg.contains("height"), "{msg}");
+    std::fs::write(&p, good.replace("PINHOLE 64 48 50.5", "PINHOLE 64 48")).unwrap();
+    let msg = colmap::read_text(tmp.path()).unwrap_err().to_string();
+    assert!(msg.contains("cameras.txt") && msg.contains("PINHOLE needs 4 parameters"), "{msg}");
+    std::fs::write(&p, good).unwrap();
+    // image names with spaces and fields separated by several blanks
+    let ip = tmp.path().join("images.txt");
+    let t = std::fs::read_to_string(&ip).unwrap().replace(" img_0001.png", "   my image 1.png").replacen(" ", "  ", 40);
+    std::fs::write(&ip, t).unwrap();
+    let s = colmap::read_text(tmp.path()).unwrap();
+    assert!(s.frame_index("my image 1.png").is_some(), "{:?}", s.frames.iter().map(|f| &f.name).collect::<Vec<_>>());
+    // a 2D point line with a missing value, a track pointing at a missing 2D point
+    std::fs::write(&ip, "1 1 0 0 0 0 0 0 1 a.png\n1.0 2.0\n").unwrap();
+    let msg = colmap::read_text(tmp.path()).unwrap_err().to_string();
+    assert!(msg.contains("images.txt") && msg.contains("line 2"), "{msg}");
+    std::fs::write(&ip, "1 1 0 0 0 0 0 0 1 a.png\n1.0 2.0 1\n").unwrap();
+    std::fs::write(tmp.path().join("points3D.txt"), "1 0 0 1 255 0 0 0.5 1 3\n").unwrap();
+    let msg = colmap::read_text(tmp.path()).unwrap_err().to_string();
+    assert!(msg.contains("points3D.txt") && msg.contains("no 2D point 3"), "{msg}");
 }

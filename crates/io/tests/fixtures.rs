@@ -264,3 +264,39 @@ fn undecodable_image_and_wrong_size_depth_are_clear_errors() {
     let msg = read_scene(&d).unwrap_err().to_string();
     assert!(msg.contains("b.jpg"), "{msg}");
 }
+
+/// Every truncation of the text formats is read without a panic, and the errors name the file.
+#[test]
+fn truncated_text_formats_never_panic() {
+    let tmp = tempfile::tempdir().unwrap();
+    let s = small_scene(tmp.path());
+    for f in &s.frames {
+        let c = &s.cameras[f.camera];
+        write_png(&f.image, c.width, c.height);
+    }
+    nevstereo_io::transforms::write(&s, &tmp.path().join("transforms.json")).unwrap();
+    let text = std::fs::read(tmp.path().join("transforms.json")).unwrap();
+    let bundle =
+        std::fs::read(nevstereo_io::shared::shared_data("multiview/kermit/results.example/bundle.out")).unwrap();
+    let bdir = tmp.path().join("kermit");
+    for img in formats_list("multiview/kermit") {
+        std::fs::create_dir_all(&bdir).unwrap();
+        std::fs::copy(&img, bdir.join(img.file_name().unwrap())).unwrap();
+    }
+    for n in (0..text.len()).step_by(7) {
+        std::fs::write(tmp.path().join("transforms.json"), &text[..n]).unwrap();
+        if let Err(e) = read_scene(&tmp.path().join("transforms.json")) {
+            assert!(e.to_string().contains("transforms.json"), "{e}");
+        }
+    }
+    for n in (0..bundle.len()).step_by(997) {
+        std::fs::write(bdir.join("bundle.out"), &bundle[..n]).unwrap();
+        if let Err(e) = read_scene(&bdir) {
+            assert!(e.to_string().contains("bundle.out"), "{e}");
+        }
+    }
+}
+
+fn formats_list(rel: &str) -> Vec<std::path::PathBuf> {
+    nevstereo_io::formats::list_images(&nevstereo_io::shared::shared_data(rel)).unwrap()
+}

@@ -27,6 +27,11 @@ fn blender_tiny_lego_focal_and_split() {
         let to_origin = (-p.t).normalize();
         assert!(p.forward().dot(&to_origin) > 0.9, "camera does not look at the scene centre");
     }
+    // RGBA composited on white: the transparent corner is white, the lego in the middle is not
+    let img = nevstereo_io::load_rgb(&s, 0).unwrap();
+    assert_eq!(img.channels, 3);
+    assert_eq!(img.pixel(0, 0), &[1.0, 1.0, 1.0]);
+    assert!(img.pixel(25, 25).iter().sum::<f32>() < 2.9);
     let split = s.split.as_ref().unwrap();
     assert_eq!(split.train, vec!["train/r_0.png".to_string()]);
     assert_eq!(split.val, vec!["val/r_0.png".to_string()]);
