@@ -19,10 +19,10 @@ pub type ConfidenceMap = Image<f32>;
 
 impl<T: Copy + Default> Image<T> {
     pub fn new(width: u32, height: u32, channels: u32) -> Self {
-        Self { width, height, channels, data: vec![T::default(); (width * height * channels) as usize] }
+        Self { width, height, channels, data: vec![T::default(); width as usize * height as usize * channels as usize] }
     }
     pub fn filled(width: u32, height: u32, channels: u32, v: T) -> Self {
-        Self { width, height, channels, data: vec![v; (width * height * channels) as usize] }
+        Self { width, height, channels, data: vec![v; width as usize * height as usize * channels as usize] }
     }
 }
 
@@ -38,7 +38,7 @@ impl<T: Copy> Image<T> {
     }
     #[inline]
     pub fn idx(&self, x: u32, y: u32) -> usize {
-        ((y * self.width + x) * self.channels) as usize
+        (y as usize * self.width as usize + x as usize) * self.channels as usize
     }
     #[inline]
     pub fn get(&self, x: u32, y: u32, c: u32) -> T {
@@ -55,7 +55,7 @@ impl<T: Copy> Image<T> {
         &self.data[i..i + self.channels as usize]
     }
     pub fn num_pixels(&self) -> usize {
-        (self.width * self.height) as usize
+        self.width as usize * self.height as usize
     }
     pub fn same_size<U>(&self, o: &Image<U>) -> bool {
         self.width == o.width && self.height == o.height

@@ -152,6 +152,10 @@ pub fn umeyama(src: &[Vector3<f64>], dst: &[Vector3<f64>], with_scale: bool) -> 
     if n < 3 {
         return Err(GeomError::Degenerate(format!("umeyama: needs at least 3 points, got {n}")));
     }
+    // nalgebra's sorted SVD panics on NaN: refuse non-finite input
+    if let Some(i) = src.iter().chain(dst).position(|p| !p.iter().all(|v| v.is_finite())) {
+        return Err(GeomError::Degenerate(format!("umeyama: point {} is not finite", i % n)));
+    }
     let nf = n as f64;
     let mu_s = src.iter().fold(Vector3::zeros(), |a, p| a + p) / nf;
     let mu_d = dst.iter().fold(Vector3::zeros(), |a, p| a + p) / nf;

@@ -169,4 +169,7 @@ fn umeyama_recovers_a_known_similarity() {
     // degenerate inputs are errors, not panics
     assert!(umeyama(&src[..2], &dst[..2], true).is_err());
     assert!(umeyama(&[Vector3::zeros(); 5], &dst[..5], true).is_err());
+    let mut nan = dst[..5].to_vec();
+    nan[3].y = f64::NAN;
+    assert!(umeyama(&src[..5], &nan, true).is_err(), "NaN input is an error, not a panic");
 }
