@@ -13,13 +13,14 @@ pub mod render;
 pub mod se3;
 pub mod sim3;
 pub mod so3;
+pub mod undistort;
 
 pub use camera::{Camera, CameraModel, Pinhole};
 pub use image::{ConfidenceMap, DepthMap, Image};
 pub use nalgebra::{Matrix3, Matrix4, Matrix6, Point3, Vector2, Vector3, Vector6};
 pub use render::{PoseGradient, RenderedView, ViewRenderer};
 pub use se3::Pose;
-pub use sim3::{Sim3, umeyama};
+pub use sim3::{Matrix3x7, Matrix7, Sim3, Vector7, umeyama};
 
 /// Errors of the geometry layer.
 #[derive(Debug, thiserror::Error)]
