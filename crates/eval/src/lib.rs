@@ -10,8 +10,12 @@
 //!
 //! Every result struct serialises to lower-case snake_case keys (the `--json` output of `nevstereo eval`).
 
+pub mod depth;
+pub mod dist;
+pub mod figures;
 pub mod mesh;
-
+pub mod nvs;
+pub mod pose;
 pub mod stereo;
 
 /// Errors of the evaluation functions; each names what is wrong with the input.
