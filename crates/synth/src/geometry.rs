@@ -203,10 +203,4 @@ impl Geometry {
         }
         (lo, hi)
     }
-
-    /// Area of triangle `i`.
-    pub fn tri_area(&self, i: usize) -> f64 {
-        let [a, b, c] = self.tris[i].map(|v| self.pos[v as usize]);
-        (b - a).cross(&(c - a)).norm() * 0.5
-    }
 }

@@ -19,6 +19,7 @@
 //! ```
 
 mod bvh;
+pub mod dataset;
 mod geometry;
 mod render;
 mod scenes;

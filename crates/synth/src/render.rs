@@ -58,6 +58,13 @@ impl SynthScene {
         refine_t(&self.layout.geo, hit.tri, o, d).filter(|t| *t > 0.0)
     }
 
+    /// Like [`SynthScene::trace_exact`], also giving the triangle and the barycentrics of the hit.
+    pub(crate) fn trace_hit(&self, o: &Vector3<f64>, d: &Vector3<f64>) -> Option<(f64, u32, f32, f32)> {
+        let hit = self.bvh.intersect(f3(o), f3(d), f32::INFINITY)?;
+        let t = refine_t(&self.layout.geo, hit.tri, o, d).filter(|t| *t > 0.0)?;
+        Some((t, hit.tri, hit.u, hit.v))
+    }
+
     /// The exact GT depth map of a view (one ray through each pixel centre); 0 where nothing is hit.
     pub fn render_depth(&self, cam: &Pinhole, pose: &Pose) -> DepthMap {
         let (w, h) = (cam.width, cam.height);

@@ -7,20 +7,14 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 impl SynthScene {
-    /// Up to `n` points drawn uniformly (area-weighted) on the surface, each with its track: the views
-    /// (indices into `poses`) that see it unoccluded inside the image, with the exact projected pixel
-    /// positions (centres at +0.5). Only points seen by at least two views are kept; up to `8 n` candidates
-    /// are drawn. Deterministic for the scene's seed and `n`.
+    /// Up to `n` points on the visible surface, each with its track: the views (indices into `poses`) that see
+    /// it unoccluded inside the image, with the exact projected pixel positions (centres at +0.5). Candidates
+    /// are drawn like SfM points: a random view and a random pixel position, back-projected with the exact
+    /// depth. Only points seen by at least two views are kept; up to `8 n` candidates are drawn.
+    /// Deterministic for the scene's seed and `n`.
     pub fn sparse_points(&self, poses: &[Pose], cam: &Pinhole, n: usize) -> SparsePoints {
-        let g = &self.layout.geo;
-        let mut cdf = Vec::with_capacity(g.tris.len());
-        let mut total = 0.0;
-        for i in 0..g.tris.len() {
-            total += g.tri_area(i);
-            cdf.push(total);
-        }
         let mut out = SparsePoints::default();
-        if total <= 0.0 || poses.is_empty() || n == 0 {
+        if poses.is_empty() || n == 0 || cam.width == 0 || cam.height == 0 {
             return out;
         }
         let extent = self.extent();
@@ -30,14 +24,11 @@ impl SynthScene {
             if out.points.len() >= n {
                 break;
             }
-            let r = rng.random_range(0.0..total);
-            let tri = cdf.partition_point(|&c| c < r).min(g.tris.len() - 1);
-            let (mut u, mut v) = (rng.random::<f64>(), rng.random::<f64>());
-            if u + v > 1.0 {
-                (u, v) = (1.0 - u, 1.0 - v);
-            }
-            let [a, b, c] = g.tris[tri].map(|k| g.pos[k as usize]);
-            let x = a + (b - a) * u + (c - a) * v;
+            let v0 = rng.random_range(0..poses.len());
+            let (px, py) = (rng.random_range(0.0..cam.width as f64), rng.random_range(0.0..cam.height as f64));
+            let (o, d) = cam.ray(&poses[v0], px, py);
+            let Some((t, tri, bu, bv)) = self.trace_hit(&o, &d) else { continue };
+            let x = o + d * t;
             let mut track = Vec::new();
             for (vi, (pose, w2c)) in poses.iter().zip(&inv).enumerate() {
                 let xc = w2c.transform_point(&x);
@@ -56,7 +47,7 @@ impl SynthScene {
                 }
             }
             if track.len() >= 2 {
-                let albedo = self.albedo_of(tri as u32, u as f32, v as f32);
+                let albedo = self.albedo_of(tri, bu, bv);
                 out.points.push(SparsePoint {
                     xyz: x,
                     rgb: albedo.map(|c| (c.clamp(0.0, 1.0) * 255.0).round() as u8),

@@ -135,12 +135,51 @@ fn gt_mesh_matches_backprojected_depth() {
 
 #[test]
 fn tessellation_is_close_to_analytic_surfaces() {
-    // a sphere of radius r with the default segments: the mesh vertices lie on the sphere and the
-    // face centres deviate less than 1e-4 of the tabletop scene size
-    let scene = SynthScene::new(SceneKind::Tabletop, 0);
-    let seg = scene.config().segments as f64;
-    let sag = 0.04 * (1.0 - (std::f64::consts::PI / seg).cos()) * 2.0;
-    assert!(sag < 1e-4 * scene.extent(), "tessellation sag {sag} vs extent {}", scene.extent());
+    // the largest curved primitives of the room with the default segments: every point of every triangle
+    // (checked at the centroid and edge midpoints, where the chord sag is largest) lies within 1e-4 of the
+    // scene size of the analytic surface
+    use crate::geometry::{Geometry, Place};
+    let seg = SynthConfig::default().segments;
+    let tol = 1e-4 * SynthScene::with_config(SceneKind::Room, 0, fast()).extent();
+    let c = Vector3::new(0.3, -0.2, 0.5);
+    let (r, big, small, h) = (0.18, 0.1, 0.03, 0.5);
+    let mut worst = [0.0f64; 3];
+    for (k, g) in [
+        {
+            let mut g = Geometry::default();
+            g.sphere(Place::at(c), r, seg, 0, 0);
+            g
+        },
+        {
+            let mut g = Geometry::default();
+            g.torus(Place::at(c), big, small, seg, 0, 0);
+            g
+        },
+        {
+            let mut g = Geometry::default();
+            g.cylinder(Place::at(c), r, h, seg, 0, 0);
+            g
+        },
+    ]
+    .iter()
+    .enumerate()
+    {
+        for t in &g.tris {
+            let [a, b, q] = t.map(|v| g.pos[v as usize]);
+            for p in [(a + b + q) / 3.0, (a + b) * 0.5, (b + q) * 0.5, (a + q) * 0.5] {
+                let l = p - c;
+                let d = match k {
+                    0 => (l.norm() - r).abs(),
+                    1 => ((l.x.hypot(l.y) - big).hypot(l.z) - small).abs(),
+                    // all tessellated points are inside or on the closed cylinder
+                    _ => (r - l.x.hypot(l.y)).abs().min(l.z.abs()).min((l.z - h).abs()),
+                };
+                worst[k] = worst[k].max(d);
+            }
+        }
+    }
+    assert!(worst.iter().all(|&w| w < tol), "tessellation error {worst:?} vs tolerance {tol}");
+    assert!(worst[0] > 0.0, "the test must see the chord sag");
 }
 
 #[test]
