@@ -1,1 +1,10 @@
-//! placeholder
+//! nevstereo-field: a ZipNeRF-style radiance field trained on the CPU with hand-derived gradients.
+//!
+//! Public surface: [`FieldConfig`] (every size and weight, serde), [`train()`] (views in, [`TrainedField`] out),
+//! [`TrainedField`] (`save` / `load` / `render` / [`nevstereo_geom::ViewRenderer`]), and the benchmarks in
+//! [`bench`]. The kernels live behind the seam in [`backend`].
+
+pub mod backend;
+pub mod real;
+
+pub use real::Real;

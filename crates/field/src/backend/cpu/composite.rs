@@ -1,0 +1,164 @@
+//! Alpha compositing along one ray: weights `w_i = (1 - exp(-sigma_i delta_i)) prod_{k<i} exp(-sigma_k delta_k)`,
+//! colour `sum w_i c_i + (1 - sum w_i) bg`, accumulation, expected and median distance; and the backward pass
+//! to densities and colours (with extra weight gradients from the regularisers).
+
+use crate::real::Real;
+
+/// Per-ray outputs of [`composite_forward`].
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Composited<R> {
+    /// Composited colour (background included).
+    pub rgb: [R; 3],
+    /// Accumulated opacity `sum w`.
+    pub acc: R,
+    /// Expected distance `sum w t_mid / sum w` (NaN when `sum w` is 0).
+    pub expected: R,
+    /// Distance where the accumulated weight crosses 0.5 (linear inside the interval); NaN when it never does.
+    pub median: R,
+}
+
+/// Forward. `t` has `n + 1` interval edges (distances), `sigma` n densities, `rgb` n x 3 colours (or `None` for
+/// proposal levels); writes the weights into `w` (n).
+pub fn composite_forward<R: Real>(t: &[R], sigma: &[R], rgb: Option<&[R]>, bg: [R; 3], w: &mut [R]) -> Composited<R> {
+    let n = sigma.len();
+    assert!(t.len() == n + 1 && w.len() >= n);
+    let mut acc_od = R::ZERO; // optical depth before interval i
+    let mut out = Composited { rgb: [R::ZERO; 3], acc: R::ZERO, expected: R::ZERO, median: R::from_f64(f64::NAN) };
+    let half = R::from_f64(0.5);
+    let mut tsum = R::ZERO;
+    for i in 0..n {
+        let delta = t[i + 1] - t[i];
+        let od = sigma[i] * delta;
+        let trans = (-acc_od).exp();
+        let wi = trans * (R::ONE - (-od).exp());
+        acc_od += od;
+        w[i] = wi;
+        if let Some(c) = rgb {
+            for k in 0..3 {
+                out.rgb[k] += wi * c[i * 3 + k];
+            }
+        }
+        let prev = out.acc;
+        out.acc += wi;
+        tsum += wi * (t[i] + t[i + 1]) * half;
+        if !out.median.is_finite() && out.acc >= half && wi > R::ZERO {
+            let f = (half - prev) / wi;
+            out.median = t[i] + f * delta;
+        }
+    }
+    for k in 0..3 {
+        out.rgb[k] += (R::ONE - out.acc) * bg[k];
+    }
+    out.expected = if out.acc > R::ZERO { tsum / out.acc } else { R::from_f64(f64::NAN) };
+    out
+}
+
+/// Backward. `g_rgb` = d loss / d composited colour, `g_w` = extra d loss / d w_i (distortion, interlevel), or
+/// `None`. Writes d loss / d sigma into `g_sigma` and, with colours, d loss / d c into `g_c` (n x 3).
+#[allow(clippy::too_many_arguments)]
+pub fn composite_backward<R: Real>(
+    t: &[R],
+    sigma: &[R],
+    rgb: Option<&[R]>,
+    bg: [R; 3],
+    w: &[R],
+    g_rgb: [R; 3],
+    g_w: Option<&[R]>,
+    g_sigma: &mut [R],
+    g_c: Option<&mut [R]>,
+) {
+    let n = sigma.len();
+    // total d loss / d w_i
+    let gw = |i: usize| -> R {
+        let mut g = g_w.map(|v| v[i]).unwrap_or(R::ZERO);
+        if let Some(c) = rgb {
+            for k in 0..3 {
+                g += g_rgb[k] * (c[i * 3 + k] - bg[k]);
+            }
+        } else {
+            for k in 0..3 {
+                g -= g_rgb[k] * bg[k];
+            }
+        }
+        g
+    };
+    if let Some(gc) = g_c {
+        for i in 0..n {
+            for k in 0..3 {
+                gc[i * 3 + k] = g_rgb[k] * w[i];
+            }
+        }
+    }
+    // d w_i / d sigma_k = delta_k T_{k+1} (i == k), -delta_k w_i (i > k)
+    let mut od = R::ZERO;
+    for (i, s) in sigma.iter().enumerate() {
+        od += *s * (t[i + 1] - t[i]);
+    }
+    let mut suffix = R::ZERO; // sum_{i>k} g_i w_i
+    let mut od_after = od; // optical depth through interval k inclusive = od - sum_{i>k}
+    for k in (0..n).rev() {
+        let delta = t[k + 1] - t[k];
+        let tnext = (-od_after).exp();
+        let gk = gw(k);
+        g_sigma[k] = delta * (gk * tnext - suffix);
+        suffix += gk * w[k];
+        od_after -= sigma[k] * delta;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    #[test]
+    fn fd_gradients_and_opaque_depth() {
+        let mut rng = ChaCha8Rng::seed_from_u64(4);
+        let n = 7;
+        let mut t = vec![0.5f64];
+        for _ in 0..n {
+            let last = *t.last().unwrap();
+            t.push(last + rng.random_range(0.05..0.3));
+        }
+        let sigma: Vec<f64> = (0..n).map(|_| rng.random_range(0.0..3.0)).collect();
+        let c: Vec<f64> = (0..n * 3).map(|_| rng.random_range(0.0..1.0)).collect();
+        let bg = [0.2, 0.5, 0.9];
+        let grgb = [0.3, -0.7, 0.4];
+        let gwv: Vec<f64> = (0..n).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let f = |s: &[f64], c: &[f64]| {
+            let mut w = vec![0.0; n];
+            let o = composite_forward(&t, s, Some(c), bg, &mut w);
+            (0..3).map(|k| o.rgb[k] * grgb[k]).sum::<f64>() + w.iter().zip(&gwv).map(|(a, b)| a * b).sum::<f64>()
+        };
+        let mut w = vec![0.0; n];
+        composite_forward(&t, &sigma, Some(&c), bg, &mut w);
+        let mut gs = vec![0.0; n];
+        let mut gc = vec![0.0; n * 3];
+        composite_backward(&t, &sigma, Some(&c), bg, &w, grgb, Some(&gwv), &mut gs, Some(&mut gc));
+        let h = 1e-6;
+        for i in 0..n {
+            let mut sp = sigma.clone();
+            sp[i] += h;
+            let mut sm = sigma.clone();
+            sm[i] -= h;
+            let fd = (f(&sp, &c) - f(&sm, &c)) / (2.0 * h);
+            assert!((fd - gs[i]).abs() < 1e-7, "sigma {i}: {fd} vs {}", gs[i]);
+        }
+        for i in 0..n * 3 {
+            let mut cp = c.clone();
+            cp[i] += h;
+            let mut cm = c.clone();
+            cm[i] -= h;
+            let fd = (f(&sigma, &cp) - f(&sigma, &cm)) / (2.0 * h);
+            assert!((fd - gc[i]).abs() < 1e-7);
+        }
+        // a wall: all density in interval 3 -> median and expected distance inside it, acc ~ 1
+        let mut s = vec![0.0; n];
+        s[3] = 1e4;
+        let o = composite_forward(&t, &s, Some(&c), bg, &mut w);
+        assert!((o.acc - 1.0).abs() < 1e-9);
+        assert!(o.median >= t[3] && o.median <= t[4]);
+        assert!((o.rgb[1] - c[3 * 3 + 1]).abs() < 1e-9);
+    }
+}

@@ -1,0 +1,471 @@
+//! Multi-resolution hash encoding (instant-ngp / ZipNeRF): forward, backward to the table (level-parallel,
+//! deterministic, no atomics) and backward to the sample positions and per-level weights (for pose gradients).
+//!
+//! Positions are in the unit cube `[0, 1]^3` (the caller maps contracted space `[-2, 2]^3` there). Level `l`
+//! has resolution `N_l`; its vertices sit at the integer points of `u * N_l`. Levels whose `(N_l + 1)^3`
+//! vertices fit into the table are dense (one entry per vertex, when enabled), the others are hashed with
+//! `(x p0) xor (y p1) xor (z p2) mod T` in wrapping u32 arithmetic. Lookup is trilinear.
+//!
+//! Samples come in groups of `group` points (ZipNeRF's 6 hexagonal multisamples; 1 otherwise): the output row
+//! of a group is the mean over its points of the level features multiplied by the per-point, per-level weight
+//! `aw` (ZipNeRF's erf down-weighting; all ones when `aw` is `None`).
+
+use crate::real::Real;
+use rayon::prelude::*;
+
+/// ZipNeRF's hash primes.
+pub const ZIPNERF_PRIMES: [u32; 3] = [1, 19_349_663, 83_492_791];
+/// instant-ngp's hash primes (the canonical peer benchmark).
+pub const INSTANT_NGP_PRIMES: [u32; 3] = [1, 2_654_435_761, 805_459_861];
+
+/// One level of a grid.
+#[derive(Clone, Debug, PartialEq)]
+pub struct GridLevel {
+    /// Resolution N_l (cells per axis).
+    pub res: u32,
+    /// Number of table entries of this level.
+    pub entries: usize,
+    /// Offset of the level's first value in the grid's parameter slice.
+    pub offset: usize,
+    /// Hashed (true) or dense (false).
+    pub hashed: bool,
+}
+
+/// The shape of one multi-resolution grid.
+#[derive(Clone, Debug, PartialEq)]
+pub struct GridLayout {
+    /// The levels, coarse to fine.
+    pub levels: Vec<GridLevel>,
+    /// Features per entry (1, 2, 4 or 8).
+    pub features: usize,
+    /// Hash primes.
+    pub primes: [u32; 3],
+    /// Total number of parameters (entries x features over all levels).
+    pub params: usize,
+}
+
+impl GridLayout {
+    /// Builds the layout: `levels` resolutions geometric from `min_res` to `max_res` (floor, as instant-ngp,
+    /// exact powers kept exact), table `2^log2_table`, dense coarse levels when `dense_coarse`.
+    pub fn new(
+        levels: usize,
+        features: usize,
+        log2_table: u32,
+        min_res: f64,
+        max_res: f64,
+        dense_coarse: bool,
+        primes: [u32; 3],
+    ) -> Self {
+        assert!(matches!(features, 1 | 2 | 4 | 8), "grid features must be 1, 2, 4 or 8");
+        assert!(levels >= 1 && log2_table <= 30);
+        let t = 1usize << log2_table;
+        let b = if levels > 1 { ((max_res.ln() - min_res.ln()) / (levels - 1) as f64).exp() } else { 1.0 };
+        let mut offset = 0;
+        let mut out = Vec::with_capacity(levels);
+        for l in 0..levels {
+            let r = min_res * b.powi(l as i32);
+            let res = if (r - r.round()).abs() < 1e-6 * r.max(1.0) { r.round() } else { r.floor() };
+            let res = res.max(1.0) as u32;
+            let dense_n = (res as usize + 1).pow(3);
+            let hashed = !dense_coarse || dense_n > t;
+            let entries = if hashed { t } else { dense_n };
+            out.push(GridLevel { res, entries, offset, hashed });
+            offset += entries * features;
+        }
+        Self { levels: out, features, primes, params: offset }
+    }
+
+    /// Number of levels.
+    pub fn num_levels(&self) -> usize {
+        self.levels.len()
+    }
+
+    /// Output width: levels x features.
+    pub fn out_dim(&self) -> usize {
+        self.levels.len() * self.features
+    }
+}
+
+/// The 8 corner entries and trilinear weights of one point at one level, plus the fractional position.
+#[derive(Clone, Copy)]
+struct Cell<R> {
+    idx: [u32; 8],
+    frac: [R; 3],
+}
+
+#[inline(always)]
+fn cell<R: Real>(lvl: &GridLevel, primes: &[u32; 3], u: &[R; 3]) -> Cell<R> {
+    let resf = R::from_f64(lvl.res as f64);
+    let mut p0 = [0u32; 3];
+    let mut frac = [R::ZERO; 3];
+    for a in 0..3 {
+        let x = u[a].max(R::ZERO).min(R::ONE) * resf;
+        let f = x.floor();
+        let mut i = f.to_f64() as u32;
+        let mut w = x - f;
+        if i >= lvl.res {
+            i = lvl.res - 1;
+            w = R::ONE;
+        }
+        p0[a] = i;
+        frac[a] = w;
+    }
+    let mut idx = [0u32; 8];
+    if lvl.hashed {
+        let mask = (lvl.entries - 1) as u32;
+        let hx = [p0[0].wrapping_mul(primes[0]), (p0[0] + 1).wrapping_mul(primes[0])];
+        let hy = [p0[1].wrapping_mul(primes[1]), (p0[1] + 1).wrapping_mul(primes[1])];
+        let hz = [p0[2].wrapping_mul(primes[2]), (p0[2] + 1).wrapping_mul(primes[2])];
+        for (c, slot) in idx.iter_mut().enumerate() {
+            *slot = (hx[c & 1] ^ hy[(c >> 1) & 1] ^ hz[(c >> 2) & 1]) & mask;
+        }
+    } else {
+        let s = lvl.res + 1;
+        let base = p0[0] + p0[1] * s + p0[2] * s * s;
+        for (c, slot) in idx.iter_mut().enumerate() {
+            *slot = base + (c as u32 & 1) + ((c as u32 >> 1) & 1) * s + ((c as u32 >> 2) & 1) * s * s;
+        }
+    }
+    Cell { idx, frac }
+}
+
+#[inline(always)]
+fn corner_weights<R: Real>(f: &[R; 3]) -> [R; 8] {
+    let wx = [R::ONE - f[0], f[0]];
+    let wy = [R::ONE - f[1], f[1]];
+    let wz = [R::ONE - f[2], f[2]];
+    let mut w = [R::ZERO; 8];
+    for (c, slot) in w.iter_mut().enumerate() {
+        *slot = wx[c & 1] * wy[(c >> 1) & 1] * wz[(c >> 2) & 1];
+    }
+    w
+}
+
+fn fwd_level<R: Real, const F: usize>(
+    lvl: &GridLevel,
+    li: usize,
+    nl: usize,
+    primes: &[u32; 3],
+    table: &[R],
+    pts: &[[R; 3]],
+    group: usize,
+    aw: Option<&[R]>,
+    out: &mut [R],
+    stride: usize,
+    col: usize,
+) {
+    let tab = &table[lvl.offset..lvl.offset + lvl.entries * F];
+    let inv_g = R::ONE / R::from_f64(group as f64);
+    let rows = pts.len() / group;
+    for r in 0..rows {
+        let mut acc = [R::ZERO; F];
+        for g in 0..group {
+            let pi = r * group + g;
+            let c = cell(lvl, primes, &pts[pi]);
+            let w = corner_weights(&c.frac);
+            let mut f = [R::ZERO; F];
+            for k in 0..8 {
+                let e = &tab[c.idx[k] as usize * F..c.idx[k] as usize * F + F];
+                for j in 0..F {
+                    f[j] += w[k] * e[j];
+                }
+            }
+            let s = match aw {
+                Some(a) => a[pi * nl + li] * inv_g,
+                None => inv_g,
+            };
+            for j in 0..F {
+                acc[j] += s * f[j];
+            }
+        }
+        out[r * stride + col..r * stride + col + F].copy_from_slice(&acc);
+    }
+}
+
+/// Forward: writes the encoding of `pts.len() / group` rows into `out[row * stride + out_col + l * F + f]`.
+/// `aw` holds one weight per point and level (`aw[point * L + l]`). Single-threaded: callers parallelise
+/// over chunks of rows; the loop is level-major so one level's table stays hot in cache.
+#[allow(clippy::too_many_arguments)]
+pub fn encode_forward<R: Real>(
+    layout: &GridLayout,
+    table: &[R],
+    pts: &[[R; 3]],
+    group: usize,
+    aw: Option<&[R]>,
+    out: &mut [R],
+    stride: usize,
+    out_col: usize,
+) {
+    assert_eq!(table.len(), layout.params, "grid table size");
+    assert!(group >= 1 && pts.len() % group == 0);
+    let nl = layout.num_levels();
+    if let Some(a) = aw {
+        assert_eq!(a.len(), pts.len() * nl, "per-level weights");
+    }
+    let rows = pts.len() / group;
+    if rows == 0 {
+        return;
+    }
+    assert!(out.len() >= (rows - 1) * stride + out_col + nl * layout.features);
+    for (li, lvl) in layout.levels.iter().enumerate() {
+        let col = out_col + li * layout.features;
+        match layout.features {
+            1 => fwd_level::<R, 1>(lvl, li, nl, &layout.primes, table, pts, group, aw, out, stride, col),
+            2 => fwd_level::<R, 2>(lvl, li, nl, &layout.primes, table, pts, group, aw, out, stride, col),
+            4 => fwd_level::<R, 4>(lvl, li, nl, &layout.primes, table, pts, group, aw, out, stride, col),
+            _ => fwd_level::<R, 8>(lvl, li, nl, &layout.primes, table, pts, group, aw, out, stride, col),
+        }
+    }
+}
+
+fn bwd_level<R: Real, const F: usize>(
+    lvl: &GridLevel,
+    li: usize,
+    nl: usize,
+    primes: &[u32; 3],
+    parts: &[EncodeBatch<'_, R>],
+    grad: &mut [R],
+) {
+    for part in parts {
+        let inv_g = R::ONE / R::from_f64(part.group as f64);
+        let rows = part.pts.len() / part.group;
+        for r in 0..rows {
+            let go = &part.gout[r * part.stride + part.col + li * F..r * part.stride + part.col + li * F + F];
+            if go.iter().all(|v| *v == R::ZERO) {
+                continue;
+            }
+            for g in 0..part.group {
+                let pi = r * part.group + g;
+                let s = match part.aw {
+                    Some(a) => a[pi * nl + li] * inv_g,
+                    None => inv_g,
+                };
+                let c = cell(lvl, primes, &part.pts[pi]);
+                let w = corner_weights(&c.frac);
+                for k in 0..8 {
+                    let wk = w[k] * s;
+                    let e = &mut grad[c.idx[k] as usize * F..c.idx[k] as usize * F + F];
+                    for j in 0..F {
+                        e[j] += wk * go[j];
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// One slice of a batch for the table backward: points, weights and output gradients laid out as in
+/// [`encode_forward`].
+#[derive(Clone, Copy)]
+pub struct EncodeBatch<'a, R> {
+    /// Points (rows x group).
+    pub pts: &'a [[R; 3]],
+    /// Points per row.
+    pub group: usize,
+    /// Per-point per-level weights or `None` (ones).
+    pub aw: Option<&'a [R]>,
+    /// Gradient of the loss with respect to the output rows.
+    pub gout: &'a [R],
+    /// Row stride of `gout`.
+    pub stride: usize,
+    /// First column of this grid's features in `gout`.
+    pub col: usize,
+}
+
+/// Backward to the table: `grad += d loss / d table` over all parts, in part order. Parallel over levels
+/// (each thread owns whole levels), so it needs no atomics and is deterministic for any thread count.
+pub fn encode_backward<R: Real>(layout: &GridLayout, parts: &[EncodeBatch<'_, R>], grad: &mut [R]) {
+    assert_eq!(grad.len(), layout.params, "grid gradient size");
+    let nl = layout.num_levels();
+    let f = layout.features;
+    let mut slices: Vec<(usize, &GridLevel, &mut [R])> = Vec::with_capacity(nl);
+    let mut rest = grad;
+    for (li, lvl) in layout.levels.iter().enumerate() {
+        let (a, b) = rest.split_at_mut(lvl.entries * f);
+        slices.push((li, lvl, a));
+        rest = b;
+    }
+    slices.par_iter_mut().with_max_len(1).for_each(|(li, lvl, g)| {
+        // The level's slice starts at offset 0 here; shift the level so indices land in it.
+        let local = GridLevel { offset: 0, ..(*lvl).clone() };
+        match f {
+            1 => bwd_level::<R, 1>(&local, *li, nl, &layout.primes, parts, g),
+            2 => bwd_level::<R, 2>(&local, *li, nl, &layout.primes, parts, g),
+            4 => bwd_level::<R, 4>(&local, *li, nl, &layout.primes, parts, g),
+            _ => bwd_level::<R, 8>(&local, *li, nl, &layout.primes, parts, g),
+        }
+    });
+}
+
+/// Backward to the points and weights: `gpts[p] += d loss / d pts[p]`, `gaw[p * L + l] += d loss / d aw`.
+/// Single-threaded (used for pose gradients on small batches).
+#[allow(clippy::too_many_arguments)]
+pub fn encode_backward_points<R: Real>(
+    layout: &GridLayout,
+    table: &[R],
+    pts: &[[R; 3]],
+    group: usize,
+    aw: Option<&[R]>,
+    gout: &[R],
+    stride: usize,
+    col: usize,
+    gpts: &mut [[R; 3]],
+    mut gaw: Option<&mut [R]>,
+) {
+    let nl = layout.num_levels();
+    let f = layout.features;
+    let inv_g = R::ONE / R::from_f64(group as f64);
+    let rows = pts.len() / group;
+    for (li, lvl) in layout.levels.iter().enumerate() {
+        let tab = &table[lvl.offset..lvl.offset + lvl.entries * f];
+        let resf = R::from_f64(lvl.res as f64);
+        for r in 0..rows {
+            let go = &gout[r * stride + col + li * f..r * stride + col + li * f + f];
+            for g in 0..group {
+                let pi = r * group + g;
+                let s = match aw {
+                    Some(a) => a[pi * nl + li] * inv_g,
+                    None => inv_g,
+                };
+                let u = &pts[pi];
+                let c = cell(lvl, &layout.primes, u);
+                let w = corner_weights(&c.frac);
+                // feature value (for the weight gradient) and its derivative wrt the fractional position
+                let mut dot = R::ZERO;
+                let mut dfrac = [R::ZERO; 3];
+                for k in 0..8 {
+                    let e = &tab[c.idx[k] as usize * f..c.idx[k] as usize * f + f];
+                    let mut eg = R::ZERO;
+                    for j in 0..f {
+                        eg += e[j] * go[j];
+                    }
+                    dot += w[k] * eg;
+                    for (a, df) in dfrac.iter_mut().enumerate() {
+                        // d w_k / d frac_a = product of the other two factors times +-1
+                        let mut prod = R::ONE;
+                        for b in 0..3 {
+                            if b != a {
+                                let bit = (k >> b) & 1;
+                                prod *= if bit == 1 { c.frac[b] } else { R::ONE - c.frac[b] };
+                            }
+                        }
+                        let sign = if (k >> a) & 1 == 1 { R::ONE } else { -R::ONE };
+                        *df += sign * prod * eg;
+                    }
+                }
+                for a in 0..3 {
+                    // frac = clamp(u) * res - floor: derivative res inside (0, 1), zero where clamped
+                    let inside = u[a] > R::ZERO && u[a] < R::ONE;
+                    if inside {
+                        gpts[pi][a] += s * dfrac[a] * resf;
+                    }
+                }
+                if let Some(ga) = gaw.as_deref_mut() {
+                    ga[pi * nl + li] += dot * inv_g;
+                }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    fn setup(dense: bool) -> (GridLayout, Vec<f64>, Vec<[f64; 3]>, Vec<f64>) {
+        let layout = GridLayout::new(3, 2, 6, 2.0, 8.0, dense, ZIPNERF_PRIMES);
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        let table: Vec<f64> = (0..layout.params).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let pts: Vec<[f64; 3]> =
+            (0..12).map(|_| [rng.random_range(0.02..0.98), rng.random_range(0.02..0.98), rng.random_range(0.02..0.98)]).collect();
+        let aw: Vec<f64> = (0..12 * 3).map(|_| rng.random_range(0.2..1.0)).collect();
+        (layout, table, pts, aw)
+    }
+
+    fn loss(layout: &GridLayout, table: &[f64], pts: &[[f64; 3]], aw: &[f64], gvec: &[f64]) -> f64 {
+        let mut out = vec![0.0; 4 * 6];
+        encode_forward(layout, table, pts, 3, Some(aw), &mut out, 6, 0);
+        out.iter().zip(gvec).map(|(a, b)| a * b).sum()
+    }
+
+    #[test]
+    fn layout_dense_and_hashed() {
+        let l = GridLayout::new(10, 4, 19, 16.0, 8192.0, true, ZIPNERF_PRIMES);
+        let res: Vec<u32> = l.levels.iter().map(|v| v.res).collect();
+        assert_eq!(res, vec![16, 32, 64, 128, 256, 512, 1024, 2048, 4096, 8192]);
+        assert!(!l.levels[2].hashed && l.levels[3].hashed);
+        let p = GridLayout::new(16, 2, 19, 16.0, 2048.0, false, INSTANT_NGP_PRIMES);
+        assert_eq!(p.params, 16 * (1 << 19) * 2);
+        assert_eq!(p.levels[15].res, 2048);
+    }
+
+    #[test]
+    fn trilinear_reproduces_linear_function_on_dense_level() {
+        // A dense level whose vertex values are a linear function must interpolate it exactly.
+        let layout = GridLayout::new(1, 1, 12, 4.0, 4.0, true, ZIPNERF_PRIMES);
+        assert!(!layout.levels[0].hashed);
+        let s = 5usize;
+        let mut table = vec![0.0f64; layout.params];
+        for z in 0..s {
+            for y in 0..s {
+                for x in 0..s {
+                    table[x + y * s + z * s * s] = 0.3 * x as f64 - 0.2 * y as f64 + 0.7 * z as f64;
+                }
+            }
+        }
+        let p = [[0.31, 0.77, 0.12]];
+        let mut out = [0.0];
+        encode_forward(&layout, &table, &p, 1, None, &mut out, 1, 0);
+        let want = 4.0 * (0.3 * 0.31 - 0.2 * 0.77 + 0.7 * 0.12);
+        assert!((out[0] - want).abs() < 1e-12, "{} vs {}", out[0], want);
+    }
+
+    #[test]
+    fn fd_gradients_table_points_weights() {
+        for dense in [false, true] {
+            let (layout, table, pts, aw) = setup(dense);
+            let mut rng = ChaCha8Rng::seed_from_u64(2);
+            let gvec: Vec<f64> = (0..24).map(|_| rng.random_range(-1.0..1.0)).collect();
+            // table gradient
+            let mut grad = vec![0.0; layout.params];
+            let parts = [EncodeBatch { pts: &pts, group: 3, aw: Some(&aw), gout: &gvec, stride: 6, col: 0 }];
+            encode_backward(&layout, &parts, &mut grad);
+            let h = 1e-6;
+            let mut checked = 0;
+            for i in (0..layout.params).step_by(7) {
+                let mut tp = table.clone();
+                tp[i] += h;
+                let mut tm = table.clone();
+                tm[i] -= h;
+                let fd = (loss(&layout, &tp, &pts, &aw, &gvec) - loss(&layout, &tm, &pts, &aw, &gvec)) / (2.0 * h);
+                assert!((fd - grad[i]).abs() < 1e-7, "table {i}: fd {fd} an {}", grad[i]);
+                checked += (grad[i] != 0.0) as usize;
+            }
+            assert!(checked > 5);
+            // points and weights
+            let mut gp = vec![[0.0; 3]; pts.len()];
+            let mut ga = vec![0.0; aw.len()];
+            encode_backward_points(&layout, &table, &pts, 3, Some(&aw), &gvec, 6, 0, &mut gp, Some(&mut ga));
+            for p in 0..pts.len() {
+                for a in 0..3 {
+                    let mut pp = pts.clone();
+                    pp[p][a] += h;
+                    let mut pm = pts.clone();
+                    pm[p][a] -= h;
+                    let fd = (loss(&layout, &table, &pp, &aw, &gvec) - loss(&layout, &table, &pm, &aw, &gvec)) / (2.0 * h);
+                    assert!((fd - gp[p][a]).abs() < 1e-5 * (1.0 + fd.abs()), "pt {p},{a}: fd {fd} an {}", gp[p][a]);
+                }
+            }
+            for i in 0..aw.len() {
+                let mut ap = aw.clone();
+                ap[i] += h;
+                let mut am = aw.clone();
+                am[i] -= h;
+                let fd = (loss(&layout, &table, &pts, &ap, &gvec) - loss(&layout, &table, &pts, &am, &gvec)) / (2.0 * h);
+                assert!((fd - ga[i]).abs() < 1e-7, "aw {i}: fd {fd} an {}", ga[i]);
+            }
+        }
+    }
+}

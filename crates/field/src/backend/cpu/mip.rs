@@ -1,0 +1,290 @@
+//! ZipNeRF's anti-aliasing geometry: scene contraction, hexagonal multisampling of a conical frustum, the
+//! Gaussian scale of each multisample and the erf down-weighting of the grid levels; with the backward
+//! pass from grid coordinates and level weights to ray origin and direction (for pose gradients).
+
+use crate::real::Real;
+
+/// Number of multisamples per interval.
+pub const HEX: usize = 6;
+
+/// `contract(x) = x` for |x| <= 1, else `(2 - 1/|x|) x / |x|`; also returns the isotropic scale
+/// `cbrt(det J) = (2|x| - 1)^(2/3) / |x|^2` (1 inside the unit ball).
+#[inline]
+pub fn contract<R: Real>(x: [R; 3]) -> ([R; 3], R) {
+    let r2 = x[0] * x[0] + x[1] * x[1] + x[2] * x[2];
+    if r2 <= R::ONE {
+        return (x, R::ONE);
+    }
+    let r = r2.sqrt();
+    let k = (R::from_f64(2.0) * r - R::ONE) / r2;
+    let iso = (R::from_f64(2.0) * r - R::ONE).powf(R::from_f64(2.0 / 3.0)) / r2;
+    ([x[0] * k, x[1] * k, x[2] * k], iso)
+}
+
+/// Backward of [`contract`]: d loss / d x from d loss / d y and d loss / d iso.
+#[inline]
+pub fn contract_backward<R: Real>(x: [R; 3], gy: [R; 3], giso: R) -> [R; 3] {
+    let r2 = x[0] * x[0] + x[1] * x[1] + x[2] * x[2];
+    if r2 <= R::ONE {
+        return gy;
+    }
+    let two = R::from_f64(2.0);
+    let r = r2.sqrt();
+    let k = (two * r - R::ONE) / r2; // 2/r - 1/r^2
+    let dk = -two / r2 + two / (r2 * r); // dk/dr
+    let xg = x[0] * gy[0] + x[1] * gy[1] + x[2] * gy[2];
+    let a = two * r - R::ONE;
+    let diso = R::from_f64(4.0 / 3.0) * a.powf(R::from_f64(-1.0 / 3.0)) / r2 - two * a.powf(R::from_f64(2.0 / 3.0)) / (r2 * r);
+    let radial = (dk * xg + diso * giso) / r;
+    [k * gy[0] + radial * x[0], k * gy[1] + radial * x[1], k * gy[2] + radial * x[2]]
+}
+
+/// The 6 multisample distances of ZipNeRF's `hexify` for an interval [t0, t1].
+#[inline]
+pub fn hex_distances(t0: f64, t1: f64) -> [f64; HEX] {
+    let mu = 0.5 * (t0 + t1);
+    let d = 0.5 * (t1 - t0);
+    let mut out = [0.0; HEX];
+    let den = d * d + 3.0 * mu * mu;
+    if den <= 0.0 {
+        return [t0; HEX];
+    }
+    let root = ((d * d - mu * mu).powi(2) + 4.0 * mu.powi(4)).sqrt();
+    for (j, o) in out.iter_mut().enumerate() {
+        let f = 3.0 / 7f64.sqrt() * (2.0 * j as f64 / 5.0 - 1.0);
+        *o = (t0 + d / den * (t1 * t1 + 2.0 * mu * mu + f * root)).clamp(t0, t1);
+    }
+    out
+}
+
+/// The base angles `pi/3 [0, 2, 4, 3, 5, 1]` of the hexagonal pattern.
+pub const HEX_ANGLES: [f64; HEX] = [
+    0.0,
+    2.0 * std::f64::consts::FRAC_PI_3,
+    4.0 * std::f64::consts::FRAC_PI_3,
+    3.0 * std::f64::consts::FRAC_PI_3,
+    5.0 * std::f64::consts::FRAC_PI_3,
+    std::f64::consts::FRAC_PI_3,
+];
+
+/// Two unit vectors perpendicular to `d` (ZipNeRF `construct_perp_basis`): `u = normalize(d x z)` (z = (0,0,1),
+/// or (1,1,1) when d is nearly parallel to z), `v = normalize(d x u)`.
+pub fn perp_basis<R: Real>(d: [R; 3]) -> ([R; 3], [R; 3]) {
+    let (u, v, _) = perp_basis_full(d);
+    (u, v)
+}
+
+#[inline]
+fn cross<R: Real>(a: [R; 3], b: [R; 3]) -> [R; 3] {
+    [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+}
+#[inline]
+fn dot<R: Real>(a: [R; 3], b: [R; 3]) -> R {
+    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+}
+#[inline]
+fn norm<R: Real>(a: [R; 3]) -> R {
+    dot(a, a).sqrt()
+}
+
+/// Internal values of the basis kept for the backward pass: the reference axis, |d x ref|, |d x u|.
+struct BasisAux<R> {
+    axis: [R; 3],
+    na: R,
+    nb: R,
+}
+
+fn perp_basis_full<R: Real>(d: [R; 3]) -> ([R; 3], [R; 3], BasisAux<R>) {
+    let z = [R::ZERO, R::ZERO, R::ONE];
+    let mut axis = z;
+    let mut a = cross(d, z);
+    if norm(a) < R::from_f64(1e-3) * norm(d) {
+        axis = [R::ONE, R::ONE, R::ONE];
+        a = cross(d, axis);
+    }
+    let na = norm(a);
+    let u = [a[0] / na, a[1] / na, a[2] / na];
+    let b = cross(d, u);
+    let nb = norm(b);
+    let v = [b[0] / nb, b[1] / nb, b[2] / nb];
+    (u, v, BasisAux { axis, na, nb })
+}
+
+/// Backward of [`perp_basis`]: d loss / d d from d loss / d u and d loss / d v.
+pub fn perp_basis_backward<R: Real>(d: [R; 3], gu: [R; 3], gv: [R; 3]) -> [R; 3] {
+    let (u, v, aux) = perp_basis_full(d);
+    // v = b / |b|, b = d x u
+    let gvd = dot(v, gv);
+    let gb = [(gv[0] - v[0] * gvd) / aux.nb, (gv[1] - v[1] * gvd) / aux.nb, (gv[2] - v[2] * gvd) / aux.nb];
+    // b = d x u: gd += u x gb, gu += gb x d
+    let mut gd = cross(u, gb);
+    let gu2 = cross(gb, d);
+    let gu_t = [gu[0] + gu2[0], gu[1] + gu2[1], gu[2] + gu2[2]];
+    // u = a / |a|, a = d x axis
+    let gud = dot(u, gu_t);
+    let ga = [(gu_t[0] - u[0] * gud) / aux.na, (gu_t[1] - u[1] * gud) / aux.na, (gu_t[2] - u[2] * gud) / aux.na];
+    let g3 = cross(aux.axis, ga);
+    gd = [gd[0] + g3[0], gd[1] + g3[1], gd[2] + g3[2]];
+    gd
+}
+
+/// ZipNeRF's erf level weight `erf(1 / sqrt(8 sigma^2 N^2))` and its derivative with respect to sigma.
+#[inline]
+pub fn erf_weight<R: Real>(sigma: R, res: R) -> (R, R) {
+    let z = R::ONE / (R::from_f64(8f64.sqrt()) * sigma * res);
+    let w = z.erf();
+    let dwdz = R::from_f64(2.0 / std::f64::consts::PI.sqrt()) * (-(z * z)).exp();
+    (w, -dwdz * z / sigma)
+}
+
+/// The multisample points of one interval in world (normalised-scene) space, with their world-space
+/// Gaussian scale `r t_j / sqrt(2)`.
+#[allow(clippy::too_many_arguments)]
+pub fn hex_points(
+    o: [f64; 3],
+    d: [f64; 3],
+    radius: f64,
+    t0: f64,
+    t1: f64,
+    rotation: f64,
+    reverse: bool,
+    pts: &mut [[f64; 3]; HEX],
+    scales: &mut [f64; HEX],
+) {
+    let (u, v) = perp_basis(d);
+    let tj = hex_distances(t0, t1);
+    for j in 0..HEX {
+        let th = if reverse { -HEX_ANGLES[j] } else { HEX_ANGLES[j] } + rotation;
+        let s = radius * tj[j] / std::f64::consts::SQRT_2;
+        let (c, sn) = (th.cos(), th.sin());
+        for a in 0..3 {
+            pts[j][a] = o[a] + d[a] * tj[j] + s * (c * u[a] + sn * v[a]);
+        }
+        scales[j] = s;
+    }
+}
+
+/// Backward of [`hex_points`] (interval and pattern fixed): accumulates d loss / d o and d loss / d d from
+/// d loss / d points.
+#[allow(clippy::too_many_arguments)]
+pub fn hex_points_backward(
+    d: [f64; 3],
+    radius: f64,
+    t0: f64,
+    t1: f64,
+    rotation: f64,
+    reverse: bool,
+    gpts: &[[f64; 3]; HEX],
+    go: &mut [f64; 3],
+    gd: &mut [f64; 3],
+) {
+    let tj = hex_distances(t0, t1);
+    let mut gu = [0.0; 3];
+    let mut gv = [0.0; 3];
+    for j in 0..HEX {
+        let th = if reverse { -HEX_ANGLES[j] } else { HEX_ANGLES[j] } + rotation;
+        let s = radius * tj[j] / std::f64::consts::SQRT_2;
+        let (c, sn) = (th.cos(), th.sin());
+        for a in 0..3 {
+            go[a] += gpts[j][a];
+            gd[a] += gpts[j][a] * tj[j];
+            gu[a] += gpts[j][a] * s * c;
+            gv[a] += gpts[j][a] * s * sn;
+        }
+    }
+    let g = perp_basis_backward(d, gu, gv);
+    for a in 0..3 {
+        gd[a] += g[a];
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn contraction_values_and_fd() {
+        let (y, iso) = contract([0.3f64, -0.2, 0.1]);
+        assert_eq!(y, [0.3, -0.2, 0.1]);
+        assert_eq!(iso, 1.0);
+        let (y, _) = contract([30.0f64, 0.0, 0.0]);
+        assert!((y[0] - (2.0 - 1.0 / 30.0)).abs() < 1e-12);
+        let x = [1.3f64, -0.8, 2.1];
+        let gy = [0.4, -0.3, 0.9];
+        let giso = 0.7;
+        let f = |x: [f64; 3]| {
+            let (y, i) = contract(x);
+            dot(y, gy) + i * giso
+        };
+        let g = contract_backward(x, gy, giso);
+        for a in 0..3 {
+            let mut p = x;
+            p[a] += 1e-6;
+            let mut m = x;
+            m[a] -= 1e-6;
+            let fd = (f(p) - f(m)) / 2e-6;
+            assert!((fd - g[a]).abs() < 1e-7, "{a}: {fd} vs {}", g[a]);
+        }
+        // numerical det J matches the isotropic scale cubed
+        let h = 1e-6;
+        let mut j = [[0.0; 3]; 3];
+        for a in 0..3 {
+            let mut p = x;
+            p[a] += h;
+            let mut m = x;
+            m[a] -= h;
+            let (yp, _) = contract(p);
+            let (ym, _) = contract(m);
+            for b in 0..3 {
+                j[b][a] = (yp[b] - ym[b]) / (2.0 * h);
+            }
+        }
+        let det = j[0][0] * (j[1][1] * j[2][2] - j[1][2] * j[2][1]) - j[0][1] * (j[1][0] * j[2][2] - j[1][2] * j[2][0])
+            + j[0][2] * (j[1][0] * j[2][1] - j[1][1] * j[2][0]);
+        assert!((det.cbrt() - contract(x).1).abs() < 1e-6);
+    }
+
+    #[test]
+    fn hex_points_fd_and_inside_frustum() {
+        let o = [0.1, -0.2, 0.3];
+        let d = {
+            let v = [0.3f64, 0.4, 0.85];
+            let n = norm(v);
+            [v[0] / n, v[1] / n, v[2] / n]
+        };
+        let tj = hex_distances(1.0, 1.4);
+        for t in tj {
+            assert!((1.0..=1.4).contains(&t));
+        }
+        let gp = [[0.3, -0.1, 0.2], [0.5, 0.2, -0.4], [0.0, 0.1, 0.3], [-0.2, 0.4, 0.1], [0.3, 0.3, 0.3], [0.1, -0.5, 0.2]];
+        let f = |o: [f64; 3], d: [f64; 3]| {
+            let mut p = [[0.0; 3]; HEX];
+            let mut s = [0.0; HEX];
+            hex_points(o, d, 0.01, 1.0, 1.4, 0.7, true, &mut p, &mut s);
+            (0..HEX).map(|j| dot(p[j], gp[j])).sum::<f64>()
+        };
+        let mut go = [0.0; 3];
+        let mut gd = [0.0; 3];
+        hex_points_backward(d, 0.01, 1.0, 1.4, 0.7, true, &gp, &mut go, &mut gd);
+        for a in 0..3 {
+            let mut p = d;
+            p[a] += 1e-6;
+            let mut m = d;
+            m[a] -= 1e-6;
+            let fd = (f(o, p) - f(o, m)) / 2e-6;
+            assert!((fd - gd[a]).abs() < 1e-7, "d{a}: {fd} vs {}", gd[a]);
+            let mut p = o;
+            p[a] += 1e-6;
+            let mut m = o;
+            m[a] -= 1e-6;
+            let fd = (f(p, d) - f(m, d)) / 2e-6;
+            assert!((fd - go[a]).abs() < 1e-7);
+        }
+        // erf weight derivative
+        let (w, dw) = erf_weight(0.01f64, 64.0);
+        let (wp, _) = erf_weight(0.01 + 1e-8, 64.0);
+        let (wm, _) = erf_weight(0.01 - 1e-8, 64.0);
+        assert!(w > 0.0 && w < 1.0);
+        assert!(((wp - wm) / 2e-8 - dw).abs() < 1e-4 * dw.abs());
+    }
+}
