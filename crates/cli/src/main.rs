@@ -2,6 +2,8 @@
 
 use clap::{Parser, Subcommand};
 
+mod bench_field;
+
 #[derive(Parser)]
 #[command(
     name = "nevstereo",
@@ -23,6 +25,16 @@ struct Cli {
 enum Command {
     /// Print the version.
     Version,
+    /// Benchmarks (one subcommand per stage), printing JSON with `--json`.
+    #[command(subcommand)]
+    Bench(Bench),
+}
+
+/// `nevstereo bench <stage>`.
+#[derive(Subcommand)]
+enum Bench {
+    /// Radiance-field training throughput (the canonical peer step, presets), with the JAX peer.
+    Field(bench_field::BenchFieldArgs),
 }
 
 fn main() {
@@ -42,6 +54,9 @@ fn main() {
             println!("nevstereo {}", env!("CARGO_PKG_VERSION"));
             Ok(())
         }
+        Command::Bench(b) => match b {
+            Bench::Field(a) => bench_field::run(a),
+        },
     };
     if let Err(e) = res {
         eprintln!("error: {e:#}");

@@ -5,6 +5,8 @@
 //! [`bench`]. The kernels live behind the seam in [`backend`].
 
 pub mod backend;
+pub mod bench;
+pub mod peer;
 pub mod real;
 
 pub use real::Real;

@@ -151,8 +151,6 @@ fn fwd_level<R: Real, const F: usize>(
     group: usize,
     aw: Option<&[R]>,
     out: &mut [R],
-    stride: usize,
-    col: usize,
 ) {
     let tab = &table[lvl.offset..lvl.offset + lvl.entries * F];
     let inv_g = R::ONE / R::from_f64(group as f64);
@@ -178,14 +176,41 @@ fn fwd_level<R: Real, const F: usize>(
                 acc[j] += s * f[j];
             }
         }
-        out[r * stride + col..r * stride + col + F].copy_from_slice(&acc);
+        out[r * F..r * F + F].copy_from_slice(&acc);
     }
 }
 
-/// Forward: writes the encoding of `pts.len() / group` rows into `out[row * stride + out_col + l * F + f]`.
-/// `aw` holds one weight per point and level (`aw[point * L + l]`). Single-threaded: callers parallelise
-/// over chunks of rows; the loop is level-major so one level's table stays hot in cache.
-#[allow(clippy::too_many_arguments)]
+fn fwd_level_dispatch<R: Real>(
+    layout: &GridLayout,
+    li: usize,
+    table: &[R],
+    pts: &[[R; 3]],
+    group: usize,
+    aw: Option<&[R]>,
+    out: &mut [R],
+) {
+    let nl = layout.num_levels();
+    let lvl = &layout.levels[li];
+    let p = &layout.primes;
+    match layout.features {
+        1 => fwd_level::<R, 1>(lvl, li, nl, p, table, pts, group, aw, out),
+        2 => fwd_level::<R, 2>(lvl, li, nl, p, table, pts, group, aw, out),
+        4 => fwd_level::<R, 4>(lvl, li, nl, p, table, pts, group, aw, out),
+        _ => fwd_level::<R, 8>(lvl, li, nl, p, table, pts, group, aw, out),
+    }
+}
+
+fn check_args<R: Real>(layout: &GridLayout, table: &[R], pts: &[[R; 3]], group: usize, aw: Option<&[R]>) -> usize {
+    assert_eq!(table.len(), layout.params, "grid table size");
+    assert!(group >= 1 && pts.len() % group == 0);
+    if let Some(a) = aw {
+        assert_eq!(a.len(), pts.len() * layout.num_levels(), "per-level weights");
+    }
+    pts.len() / group
+}
+
+/// Forward, single-threaded: writes the encoding of `pts.len() / group` rows **level-major** into
+/// `out[(l * rows + row) * F + f]`. `aw` holds one weight per point and level (`aw[point * L + l]`).
 pub fn encode_forward<R: Real>(
     layout: &GridLayout,
     table: &[R],
@@ -193,28 +218,40 @@ pub fn encode_forward<R: Real>(
     group: usize,
     aw: Option<&[R]>,
     out: &mut [R],
-    stride: usize,
-    out_col: usize,
 ) {
-    assert_eq!(table.len(), layout.params, "grid table size");
-    assert!(group >= 1 && pts.len() % group == 0);
+    let rows = check_args(layout, table, pts, group, aw);
+    let f = layout.features;
+    assert!(out.len() >= rows * layout.out_dim());
+    for li in 0..layout.num_levels() {
+        fwd_level_dispatch(layout, li, table, pts, group, aw, &mut out[li * rows * f..(li + 1) * rows * f]);
+    }
+}
+
+/// Forward over a whole batch, multi-threaded and level-major (one level's table stays hot in cache and
+/// TLB while all points are looked up in it). The batch is cut into chunks of `chunk_rows` rows; the output
+/// of chunk c is the level-major block `out[c * chunk_rows * L * F..]` (as [`encode_forward`] on the chunk).
+pub fn encode_forward_par<R: Real>(
+    layout: &GridLayout,
+    table: &[R],
+    pts: &[[R; 3]],
+    group: usize,
+    aw: Option<&[R]>,
+    out: &mut [R],
+    chunk_rows: usize,
+) {
+    let rows = check_args(layout, table, pts, group, aw);
+    let f = layout.features;
     let nl = layout.num_levels();
-    if let Some(a) = aw {
-        assert_eq!(a.len(), pts.len() * nl, "per-level weights");
-    }
-    let rows = pts.len() / group;
-    if rows == 0 {
-        return;
-    }
-    assert!(out.len() >= (rows - 1) * stride + out_col + nl * layout.features);
-    for (li, lvl) in layout.levels.iter().enumerate() {
-        let col = out_col + li * layout.features;
-        match layout.features {
-            1 => fwd_level::<R, 1>(lvl, li, nl, &layout.primes, table, pts, group, aw, out, stride, col),
-            2 => fwd_level::<R, 2>(lvl, li, nl, &layout.primes, table, pts, group, aw, out, stride, col),
-            4 => fwd_level::<R, 4>(lvl, li, nl, &layout.primes, table, pts, group, aw, out, stride, col),
-            _ => fwd_level::<R, 8>(lvl, li, nl, &layout.primes, table, pts, group, aw, out, stride, col),
-        }
+    let od = layout.out_dim();
+    assert!(out.len() >= rows * od && chunk_rows > 0);
+    for li in 0..nl {
+        out[..rows * od].par_chunks_mut(chunk_rows * od).enumerate().for_each(|(ci, o)| {
+            let r0 = ci * chunk_rows;
+            let n = o.len() / od;
+            let p = &pts[r0 * group..(r0 + n) * group];
+            let a = aw.map(|a| &a[r0 * group * nl..(r0 + n) * group * nl]);
+            fwd_level_dispatch(layout, li, table, p, group, a, &mut o[li * n * f..(li + 1) * n * f]);
+        });
     }
 }
 
@@ -229,8 +266,9 @@ fn bwd_level<R: Real, const F: usize>(
     for part in parts {
         let inv_g = R::ONE / R::from_f64(part.group as f64);
         let rows = part.pts.len() / part.group;
+        let gl = &part.gout[li * rows * F..(li + 1) * rows * F];
         for r in 0..rows {
-            let go = &part.gout[r * part.stride + part.col + li * F..r * part.stride + part.col + li * F + F];
+            let go = &gl[r * F..r * F + F];
             if go.iter().all(|v| *v == R::ZERO) {
                 continue;
             }
@@ -254,8 +292,8 @@ fn bwd_level<R: Real, const F: usize>(
     }
 }
 
-/// One slice of a batch for the table backward: points, weights and output gradients laid out as in
-/// [`encode_forward`].
+/// One slice of a batch for the table backward: points, weights and level-major output gradients laid out
+/// as the output of [`encode_forward`].
 #[derive(Clone, Copy)]
 pub struct EncodeBatch<'a, R> {
     /// Points (rows x group).
@@ -264,12 +302,8 @@ pub struct EncodeBatch<'a, R> {
     pub group: usize,
     /// Per-point per-level weights or `None` (ones).
     pub aw: Option<&'a [R]>,
-    /// Gradient of the loss with respect to the output rows.
+    /// Gradient of the loss with respect to the outputs, level-major `[(l * rows + row) * F + f]`.
     pub gout: &'a [R],
-    /// Row stride of `gout`.
-    pub stride: usize,
-    /// First column of this grid's features in `gout`.
-    pub col: usize,
 }
 
 /// Backward to the table: `grad += d loss / d table` over all parts, in part order. Parallel over levels
@@ -285,6 +319,8 @@ pub fn encode_backward<R: Real>(layout: &GridLayout, parts: &[EncodeBatch<'_, R>
         slices.push((li, lvl, a));
         rest = b;
     }
+    // finest (hashed, most expensive) levels first for a better balance
+    slices.reverse();
     slices.par_iter_mut().with_max_len(1).for_each(|(li, lvl, g)| {
         // The level's slice starts at offset 0 here; shift the level so indices land in it.
         let local = GridLevel { offset: 0, ..(*lvl).clone() };
@@ -297,8 +333,8 @@ pub fn encode_backward<R: Real>(layout: &GridLayout, parts: &[EncodeBatch<'_, R>
     });
 }
 
-/// Backward to the points and weights: `gpts[p] += d loss / d pts[p]`, `gaw[p * L + l] += d loss / d aw`.
-/// Single-threaded (used for pose gradients on small batches).
+/// Backward to the points and weights: `gpts[p] += d loss / d pts[p]`, `gaw[p * L + l] += d loss / d aw`,
+/// from level-major output gradients `gout`. Single-threaded (used for pose gradients on small batches).
 #[allow(clippy::too_many_arguments)]
 pub fn encode_backward_points<R: Real>(
     layout: &GridLayout,
@@ -307,8 +343,6 @@ pub fn encode_backward_points<R: Real>(
     group: usize,
     aw: Option<&[R]>,
     gout: &[R],
-    stride: usize,
-    col: usize,
     gpts: &mut [[R; 3]],
     mut gaw: Option<&mut [R]>,
 ) {
@@ -320,7 +354,7 @@ pub fn encode_backward_points<R: Real>(
         let tab = &table[lvl.offset..lvl.offset + lvl.entries * f];
         let resf = R::from_f64(lvl.res as f64);
         for r in 0..rows {
-            let go = &gout[r * stride + col + li * f..r * stride + col + li * f + f];
+            let go = &gout[(li * rows + r) * f..(li * rows + r) * f + f];
             for g in 0..group {
                 let pi = r * group + g;
                 let s = match aw {
@@ -386,7 +420,10 @@ mod tests {
 
     fn loss(layout: &GridLayout, table: &[f64], pts: &[[f64; 3]], aw: &[f64], gvec: &[f64]) -> f64 {
         let mut out = vec![0.0; 4 * 6];
-        encode_forward(layout, table, pts, 3, Some(aw), &mut out, 6, 0);
+        encode_forward(layout, table, pts, 3, Some(aw), &mut out);
+        let mut par = vec![0.0; 4 * 6];
+        encode_forward_par(layout, table, pts, 3, Some(aw), &mut par, 4);
+        assert_eq!(out, par);
         out.iter().zip(gvec).map(|(a, b)| a * b).sum()
     }
 
@@ -417,7 +454,7 @@ mod tests {
         }
         let p = [[0.31, 0.77, 0.12]];
         let mut out = [0.0];
-        encode_forward(&layout, &table, &p, 1, None, &mut out, 1, 0);
+        encode_forward(&layout, &table, &p, 1, None, &mut out);
         let want = 4.0 * (0.3 * 0.31 - 0.2 * 0.77 + 0.7 * 0.12);
         assert!((out[0] - want).abs() < 1e-12, "{} vs {}", out[0], want);
     }
@@ -430,7 +467,7 @@ mod tests {
             let gvec: Vec<f64> = (0..24).map(|_| rng.random_range(-1.0..1.0)).collect();
             // table gradient
             let mut grad = vec![0.0; layout.params];
-            let parts = [EncodeBatch { pts: &pts, group: 3, aw: Some(&aw), gout: &gvec, stride: 6, col: 0 }];
+            let parts = [EncodeBatch { pts: &pts, group: 3, aw: Some(&aw), gout: &gvec }];
             encode_backward(&layout, &parts, &mut grad);
             let h = 1e-6;
             let mut checked = 0;
@@ -447,7 +484,7 @@ mod tests {
             // points and weights
             let mut gp = vec![[0.0; 3]; pts.len()];
             let mut ga = vec![0.0; aw.len()];
-            encode_backward_points(&layout, &table, &pts, 3, Some(&aw), &gvec, 6, 0, &mut gp, Some(&mut ga));
+            encode_backward_points(&layout, &table, &pts, 3, Some(&aw), &gvec, &mut gp, Some(&mut ga));
             for p in 0..pts.len() {
                 for a in 0..3 {
                     let mut pp = pts.clone();

@@ -1,0 +1,89 @@
+//! `nevstereo bench field`: training throughput of the radiance field, with the JAX peer in the same run.
+
+use anyhow::{Context, Result};
+use clap::Args;
+use nevstereo_field::bench::{StepBench, bench_peer};
+use nevstereo_field::peer::PeerConfig;
+use std::path::PathBuf;
+use std::process::Command;
+
+/// Arguments of `bench field`.
+#[derive(Args, Debug)]
+pub struct BenchFieldArgs {
+    /// Preset to benchmark: `peer` (the canonical step of PEERS.md, with the JAX peer), `cpu`, `paper`,
+    /// `nerfacto`, `test`, or `all` (peer + cpu + paper).
+    #[arg(long, default_value = "peer")]
+    pub preset: String,
+    /// Timed steps per workload.
+    #[arg(long, default_value_t = 5)]
+    pub steps: usize,
+    /// Python interpreter with JAX for the peer.
+    #[arg(long, default_value = "/tmp/peers-venv/bin/python")]
+    pub python: PathBuf,
+    /// The peer script (default: <shared>/peers/nerf_jax.py).
+    #[arg(long)]
+    pub peer_script: Option<PathBuf>,
+    /// Skip the JAX peer.
+    #[arg(long)]
+    pub no_peer: bool,
+    /// Print one JSON object on the last line.
+    #[arg(long)]
+    pub json: bool,
+}
+
+fn run_jax_peer(args: &BenchFieldArgs, steps: usize) -> Result<Option<serde_json::Value>> {
+    if args.no_peer {
+        return Ok(None);
+    }
+    let has_jax = Command::new(&args.python).args(["-c", "import jax"]).output().map(|o| o.status.success()).unwrap_or(false);
+    if !has_jax {
+        tracing::warn!("JAX peer not run: `{} -c 'import jax'` failed (install with /tmp/peers-venv/bin/pip install \"jax[cpu]\")", args.python.display());
+        return Ok(None);
+    }
+    let script = args.peer_script.clone().unwrap_or_else(|| nevstereo_io::shared::shared_dir().join("peers/nerf_jax.py"));
+    anyhow::ensure!(script.exists(), "peer script {} not found (set NEVSTEREO_SHARED or --peer-script)", script.display());
+    let out = Command::new(&args.python)
+        .arg(&script)
+        .args(["--steps", &steps.to_string()])
+        .output()
+        .with_context(|| format!("running {}", script.display()))?;
+    anyhow::ensure!(out.status.success(), "JAX peer failed: {}", String::from_utf8_lossy(&out.stderr));
+    let text = String::from_utf8_lossy(&out.stdout);
+    let line = text.lines().rev().find(|l| l.trim_start().starts_with('{')).context("JAX peer printed no JSON")?;
+    Ok(Some(serde_json::from_str(line).context("parsing the JAX peer's JSON")?))
+}
+
+fn print_bench(b: &StepBench) {
+    eprintln!(
+        "{:>8}: {:.3} s/step, {:.0} rays/s, {:.0} samples/s ({} params, {} threads)",
+        b.workload, b.median_step_s, b.rays_per_s, b.samples_per_s, b.params, b.threads
+    );
+}
+
+/// Runs the benchmark.
+pub fn run(args: BenchFieldArgs) -> Result<()> {
+    let mut out = serde_json::Map::new();
+    let presets: Vec<&str> = if args.preset == "all" { vec!["peer", "cpu", "paper"] } else { vec![args.preset.as_str()] };
+    for p in presets {
+        if p == "peer" {
+            let b = bench_peer(&PeerConfig::default(), args.steps);
+            print_bench(&b);
+            let mut entry = serde_json::to_value(&b)?;
+            if let Some(jax) = run_jax_peer(&args, args.steps.max(3))? {
+                let js = jax.get("samples_per_s").and_then(|v| v.as_f64()).unwrap_or(f64::NAN);
+                eprintln!("     jax: {:.3} s/step, {:.0} samples/s; ratio {:.2}x", jax["median_step_s"].as_f64().unwrap_or(f64::NAN), js, b.samples_per_s / js);
+                entry["jax_peer"] = jax;
+                entry["ratio_vs_jax"] = serde_json::json!(b.samples_per_s / js);
+            } else {
+                entry["jax_peer"] = serde_json::Value::Null;
+            }
+            out.insert("peer".into(), entry);
+        } else {
+            anyhow::bail!("unknown bench preset '{p}'");
+        }
+    }
+    if args.json {
+        println!("{}", serde_json::Value::Object(out));
+    }
+    Ok(())
+}
