@@ -5,8 +5,15 @@
 //! [`bench`]. The kernels live behind the seam in [`backend`].
 
 pub mod backend;
+pub mod config;
+pub mod field;
+pub mod model;
 pub mod bench;
 pub mod peer;
 pub mod real;
+pub mod train;
 
+pub use config::{FieldConfig, GridConfig};
+pub use field::{FieldError, Normalization, TrainedField};
 pub use real::Real;
+pub use train::{Callbacks, NoCallbacks, StepInfo, TrainOptions, TrainView, train};

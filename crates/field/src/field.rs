@@ -1,0 +1,381 @@
+//! The trained field: parameters, scene normalisation, checkpoints (safetensors + JSON), rendering of rays
+//! and full images, and the [`ViewRenderer`] implementation with the photometric pose gradient.
+
+use crate::config::FieldConfig;
+use crate::model::{Mode, Model, Rays, Workspace};
+use nalgebra::{Matrix3, Vector3, Vector6};
+use nevstereo_geom::{DepthMap, Image, Pinhole, Pose, PoseGradient, RenderedView, ViewRenderer};
+use serde::{Deserialize, Serialize};
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+
+/// Checkpoint format version; loading another version is an error.
+pub const CHECKPOINT_VERSION: u32 = 1;
+
+/// Errors of the field.
+#[derive(Debug, thiserror::Error)]
+pub enum FieldError {
+    /// Bad configuration.
+    #[error(transparent)]
+    Config(#[from] crate::config::ConfigError),
+    /// Bad training or rendering input.
+    #[error("{0}")]
+    Input(String),
+    /// A checkpoint problem, naming the file.
+    #[error("checkpoint {path}: {msg}")]
+    Checkpoint {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong.
+        msg: String,
+    },
+}
+
+/// The similarity from the input world frame to the field's normalised frame: `x_n = scale * R (x - center)`
+/// (ZipNeRF's `transform_poses_pca`: recentre, PCA-rotate, scale camera centres into [-1, 1]^3).
+#[derive(Clone, Copy, Debug, Serialize, Deserialize, PartialEq)]
+pub struct Normalization {
+    /// Mean camera centre (world).
+    pub center: [f64; 3],
+    /// Rotation, row-major.
+    pub rotation: [[f64; 3]; 3],
+    /// Scale.
+    pub scale: f64,
+}
+
+impl Normalization {
+    /// Identity.
+    pub fn identity() -> Self {
+        Self { center: [0.0; 3], rotation: [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]], scale: 1.0 }
+    }
+    /// PCA normalisation of camera centres.
+    pub fn from_centers(centers: &[Vector3<f64>]) -> Self {
+        if centers.is_empty() {
+            return Self::identity();
+        }
+        let n = centers.len() as f64;
+        let c = centers.iter().fold(Vector3::zeros(), |a, b| a + b) / n;
+        let mut cov = Matrix3::zeros();
+        for p in centers {
+            let d = p - c;
+            cov += d * d.transpose();
+        }
+        let eig = nalgebra::SymmetricEigen::new(cov);
+        let mut idx = [0usize, 1, 2];
+        idx.sort_by(|&a, &b| eig.eigenvalues[b].total_cmp(&eig.eigenvalues[a]));
+        let mut r = Matrix3::zeros();
+        for (row, &i) in idx.iter().enumerate() {
+            let v = eig.eigenvectors.column(i);
+            for k in 0..3 {
+                r[(row, k)] = v[k];
+            }
+        }
+        if r.determinant() < 0.0 {
+            for k in 0..3 {
+                r[(2, k)] = -r[(2, k)];
+            }
+        }
+        let mut m: f64 = 0.0;
+        for p in centers {
+            let q = r * (p - c);
+            m = m.max(q.abs().max());
+        }
+        let scale = if m > 1e-9 { 1.0 / m } else { 1.0 };
+        let mut rot = [[0.0; 3]; 3];
+        for i in 0..3 {
+            for k in 0..3 {
+                rot[i][k] = r[(i, k)];
+            }
+        }
+        Self { center: [c.x, c.y, c.z], rotation: rot, scale }
+    }
+    /// Rotation matrix.
+    pub fn r(&self) -> Matrix3<f64> {
+        Matrix3::from_fn(|i, k| self.rotation[i][k])
+    }
+    /// World point -> normalised.
+    pub fn point(&self, x: &Vector3<f64>) -> Vector3<f64> {
+        self.r() * (x - Vector3::from(self.center)) * self.scale
+    }
+}
+
+/// A trained (or training) field.
+#[derive(Clone, Debug)]
+pub struct TrainedField {
+    /// Configuration.
+    pub config: FieldConfig,
+    /// Network shapes.
+    pub model: Model,
+    /// Flat parameters (layout of [`Model`]).
+    pub params: Vec<f32>,
+    /// Scene normalisation.
+    pub norm: Normalization,
+    /// Iterations done.
+    pub step: u64,
+    /// Adam moments (for resuming), when kept.
+    pub adam: Option<(Vec<f32>, Vec<f32>)>,
+}
+
+#[derive(Serialize, Deserialize)]
+struct Meta {
+    format: String,
+    version: u32,
+    step: u64,
+    normalization: Normalization,
+    config: FieldConfig,
+    n_params: usize,
+}
+
+/// Rendered rays (in world units).
+#[derive(Clone, Debug, Default)]
+pub struct RayRender {
+    /// Colours.
+    pub rgb: Vec<[f32; 3]>,
+    /// Median distance along the ray (world units).
+    pub median: Vec<f32>,
+    /// Expected distance (world units).
+    pub expected: Vec<f32>,
+    /// Accumulation.
+    pub acc: Vec<f32>,
+}
+
+/// Rays per rendering batch.
+const RENDER_BATCH: usize = 4096;
+
+impl TrainedField {
+    /// A fresh, initialised field.
+    pub fn new(config: &FieldConfig, norm: Normalization) -> Result<Self, FieldError> {
+        config.validate()?;
+        let model = Model::new(config);
+        let params = model.init_params(config.seed);
+        Ok(Self { config: config.clone(), model, params, norm, step: 0, adam: None })
+    }
+
+    /// World rays of pixels (continuous positions) -> normalised rays.
+    pub fn rays(&self, cam: &Pinhole, pose: &Pose, pixels: &[[f64; 2]]) -> Rays {
+        let r = self.norm.r();
+        let o = self.norm.point(&pose.t);
+        let radius = (0.5 * (1.0 / cam.fx + 1.0 / cam.fy) * 2.0 / 12f64.sqrt()) as f32;
+        let mut rays = Rays::default();
+        for p in pixels {
+            let (_, d) = cam.ray(pose, p[0], p[1]);
+            let dn = r * d;
+            rays.o.push([o.x as f32, o.y as f32, o.z as f32]);
+            rays.d.push([dn.x as f32, dn.y as f32, dn.z as f32]);
+            rays.radius.push(radius);
+            rays.prior.push([f32::NAN; 2]);
+        }
+        rays
+    }
+
+    /// Renders normalised rays in batches (evaluation mode).
+    pub fn render_rays(&self, rays: &Rays) -> RayRender {
+        let mut ws = Workspace::new(&self.model, RENDER_BATCH.min(rays.len().max(1)));
+        let mut out = RayRender::default();
+        let inv = 1.0 / self.norm.scale as f32;
+        for start in (0..rays.len()).step_by(RENDER_BATCH) {
+            let end = (start + RENDER_BATCH).min(rays.len());
+            let sub = Rays {
+                o: rays.o[start..end].to_vec(),
+                d: rays.d[start..end].to_vec(),
+                radius: rays.radius[start..end].to_vec(),
+                prior: rays.prior[start..end].to_vec(),
+            };
+            ws.forward(&self.model, &self.params, &sub, None, Mode::Eval);
+            out.rgb.extend_from_slice(&ws.out.rgb);
+            out.acc.extend_from_slice(&ws.out.acc);
+            out.median.extend(ws.out.median.iter().map(|v| v * inv));
+            out.expected.extend(ws.out.expected.iter().map(|v| v * inv));
+        }
+        out
+    }
+
+    /// Renders a full image (RGB, median and expected depth along the optical axis, accumulation), in tiles
+    /// of rows; each tile's rays are processed in parallel.
+    pub fn render_view(&self, cam: &Pinhole, pose: &Pose) -> RenderedView {
+        let (w, h) = (cam.width, cam.height);
+        let mut pixels = Vec::with_capacity((w * h) as usize);
+        for y in 0..h {
+            for x in 0..w {
+                pixels.push([x as f64 + 0.5, y as f64 + 0.5]);
+            }
+        }
+        let rays = self.rays(cam, pose, &pixels);
+        let out = self.render_rays(&rays);
+        let mut rgb = Image::new(w, h, 3);
+        let mut depth: DepthMap = Image::new(w, h, 1);
+        let mut exp: DepthMap = Image::new(w, h, 1);
+        let mut acc = Image::new(w, h, 1);
+        let fwd = pose.forward();
+        for (i, p) in pixels.iter().enumerate() {
+            let (_, d) = cam.ray(pose, p[0], p[1]);
+            let cz = d.dot(&fwd) as f32; // distance along the unit ray -> depth along the optical axis
+            rgb.data[i * 3..i * 3 + 3].copy_from_slice(&out.rgb[i]);
+            depth.data[i] = if out.median[i].is_finite() { out.median[i] * cz } else { f32::NAN };
+            exp.data[i] = if out.expected[i].is_finite() && out.acc[i] > 1e-3 { out.expected[i] * cz } else { f32::NAN };
+            acc.data[i] = out.acc[i];
+        }
+        RenderedView { rgb, depth, expected_depth: Some(exp), accumulation: Some(acc) }
+    }
+
+    /// Photometric loss `mean_p |render(p) - target(p)|^2` (sum over channels) of pixels at `pose` and its
+    /// gradient with respect to the left increment `exp(xi) * pose`, through ray origins and directions (the
+    /// sample intervals held fixed, as they are stop-gradient in training).
+    pub fn pose_gradient(&self, cam: &Pinhole, pose: &Pose, pixels: &[[f64; 2]], target: &[[f32; 3]]) -> Result<PoseGradient, FieldError> {
+        if pixels.len() != target.len() || pixels.is_empty() {
+            return Err(FieldError::Input(format!("{} pixels but {} targets", pixels.len(), target.len())));
+        }
+        let rays = self.rays(cam, pose, pixels);
+        let r = self.norm.r();
+        let s = self.norm.scale;
+        let mut grad = Vector6::zeros();
+        let mut loss = 0.0f64;
+        let n = pixels.len() as f64;
+        let mut ws = Workspace::new(&self.model, RENDER_BATCH.min(pixels.len()));
+        for start in (0..pixels.len()).step_by(RENDER_BATCH) {
+            let end = (start + RENDER_BATCH).min(pixels.len());
+            let sub = Rays {
+                o: rays.o[start..end].to_vec(),
+                d: rays.d[start..end].to_vec(),
+                radius: rays.radius[start..end].to_vec(),
+                prior: rays.prior[start..end].to_vec(),
+            };
+            ws.forward(&self.model, &self.params, &sub, None, Mode::Eval);
+            let mut g = vec![[0.0f32; 3]; end - start];
+            for i in 0..end - start {
+                for c in 0..3 {
+                    let e = (ws.out.rgb[i][c] - target[start + i][c]) as f64;
+                    loss += e * e / n;
+                    g[i][c] = (2.0 * e / n) as f32;
+                }
+            }
+            let gr = ws.backward_rays(&self.model, &self.params, &sub, &g);
+            for (i, (go, gd)) in gr.iter().enumerate() {
+                let (_, dw) = cam.ray(pose, pixels[start + i][0], pixels[start + i][1]);
+                // o_n = s R (o - c), d_n = R d  ->  world gradients
+                let gow = r.transpose() * Vector3::from(*go) * s;
+                let gdw = r.transpose() * Vector3::from(*gd);
+                let o = pose.t;
+                // left increment: do = rho + phi x o, dd = phi x d
+                let gphi = o.cross(&gow) + dw.cross(&gdw);
+                for k in 0..3 {
+                    grad[k] += gow[k];
+                    grad[3 + k] += gphi[k];
+                }
+            }
+        }
+        Ok(PoseGradient { loss, grad })
+    }
+
+    /// Writes `field.safetensors` and `field.json` into `dir` (atomically).
+    pub fn save(&self, dir: &Path) -> Result<(), FieldError> {
+        let err = |p: &Path, m: String| FieldError::Checkpoint { path: p.to_path_buf(), msg: m };
+        std::fs::create_dir_all(dir).map_err(|e| err(dir, e.to_string()))?;
+        let mut tensors: Vec<(String, Vec<u8>, usize)> = vec![];
+        for (name, a, b) in self.model.tensors() {
+            tensors.push((name.clone(), bytemuck::cast_slice(&self.params[a..b]).to_vec(), b - a));
+            if let Some((m, v)) = &self.adam {
+                tensors.push((format!("adam_m.{name}"), bytemuck::cast_slice(&m[a..b]).to_vec(), b - a));
+                tensors.push((format!("adam_v.{name}"), bytemuck::cast_slice(&v[a..b]).to_vec(), b - a));
+            }
+        }
+        let views: Vec<(String, safetensors::tensor::TensorView<'_>)> = tensors
+            .iter()
+            .map(|(n, bytes, len)| {
+                let v = safetensors::tensor::TensorView::new(safetensors::Dtype::F32, vec![*len], bytes)
+                    .map_err(|e| err(dir, e.to_string()))?;
+                Ok((n.clone(), v))
+            })
+            .collect::<Result<_, FieldError>>()?;
+        let st = dir.join("field.safetensors");
+        let bytes = safetensors::serialize(views, None).map_err(|e| err(&st, e.to_string()))?;
+        nevstereo_io::write_atomic(&st, &bytes).map_err(|e| err(&st, e.to_string()))?;
+        let meta = Meta {
+            format: "nevstereo-field".into(),
+            version: CHECKPOINT_VERSION,
+            step: self.step,
+            normalization: self.norm,
+            config: self.config.clone(),
+            n_params: self.model.n_params,
+        };
+        let js = dir.join("field.json");
+        let text = serde_json::to_string_pretty(&meta).map_err(|e| err(&js, e.to_string()))?;
+        nevstereo_io::write_atomic(&js, text.as_bytes()).map_err(|e| err(&js, e.to_string()))?;
+        Ok(())
+    }
+
+    /// Loads a checkpoint folder written by [`TrainedField::save`] (or its `field.json`); checks the format,
+    /// the version and that every tensor matches the configuration.
+    pub fn load(path: &Path) -> Result<Self, FieldError> {
+        let dir = if path.is_file() { path.parent().unwrap_or(Path::new(".")).to_path_buf() } else { path.to_path_buf() };
+        let js = dir.join("field.json");
+        let err = |p: &Path, m: String| FieldError::Checkpoint { path: p.to_path_buf(), msg: m };
+        let text = std::fs::read_to_string(&js).map_err(|e| err(&js, e.to_string()))?;
+        let meta: Meta = serde_json::from_str(&text).map_err(|e| err(&js, format!("not a field checkpoint: {e}")))?;
+        if meta.format != "nevstereo-field" {
+            return Err(err(&js, format!("format '{}' is not 'nevstereo-field'", meta.format)));
+        }
+        if meta.version != CHECKPOINT_VERSION {
+            return Err(err(&js, format!("checkpoint version {} but this build reads version {CHECKPOINT_VERSION}", meta.version)));
+        }
+        meta.config.validate().map_err(|e| err(&js, e.to_string()))?;
+        let model = Model::new(&meta.config);
+        if model.n_params != meta.n_params {
+            return Err(err(&js, format!("config gives {} parameters, checkpoint says {}", model.n_params, meta.n_params)));
+        }
+        let st = dir.join("field.safetensors");
+        let bytes = std::fs::read(&st).map_err(|e| err(&st, e.to_string()))?;
+        let tens = safetensors::SafeTensors::deserialize(&bytes).map_err(|e| err(&st, e.to_string()))?;
+        let names: HashMap<String, ()> = tens.names().into_iter().map(|n| (n.to_string(), ())).collect();
+        let mut params = vec![0.0f32; model.n_params];
+        let has_adam = names.keys().any(|n| n.starts_with("adam_m."));
+        let mut m = vec![0.0f32; if has_adam { model.n_params } else { 0 }];
+        let mut v = vec![0.0f32; if has_adam { model.n_params } else { 0 }];
+        for (name, a, b) in model.tensors() {
+            let read = |key: &str, dst: &mut [f32]| -> Result<(), FieldError> {
+                let t = tens.tensor(key).map_err(|_| err(&st, format!("tensor '{key}' missing")))?;
+                if t.dtype() != safetensors::Dtype::F32 || t.shape() != [b - a] {
+                    return Err(err(&st, format!("tensor '{key}' has shape {:?}, the config needs [{}]", t.shape(), b - a)));
+                }
+                for (d, c) in dst.iter_mut().zip(t.data().chunks_exact(4)) {
+                    *d = f32::from_le_bytes([c[0], c[1], c[2], c[3]]);
+                }
+                Ok(())
+            };
+            read(&name, &mut params[a..b])?;
+            if has_adam {
+                read(&format!("adam_m.{name}"), &mut m[a..b])?;
+                read(&format!("adam_v.{name}"), &mut v[a..b])?;
+            }
+        }
+        Ok(Self {
+            config: meta.config,
+            model,
+            params,
+            norm: meta.normalization,
+            step: meta.step,
+            adam: if has_adam { Some((m, v)) } else { None },
+        })
+    }
+
+    /// Depth (along the optical axis) to field-distance conversion helper: normalised distance of a
+    /// world-space distance.
+    pub fn to_normalized_distance(&self, world: f64) -> f64 {
+        world * self.norm.scale
+    }
+}
+
+impl ViewRenderer for TrainedField {
+    fn render(&self, cam: &Pinhole, pose: &Pose) -> Result<RenderedView, String> {
+        Ok(self.render_view(cam, pose))
+    }
+    fn photometric_pose_gradient(
+        &self,
+        cam: &Pinhole,
+        pose: &Pose,
+        pixels: &[[f64; 2]],
+        target: &[[f32; 3]],
+    ) -> Option<Result<PoseGradient, String>> {
+        Some(self.pose_gradient(cam, pose, pixels, target).map_err(|e| e.to_string()))
+    }
+}
