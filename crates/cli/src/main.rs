@@ -3,6 +3,10 @@
 use clap::{Parser, Subcommand};
 
 mod bench_field;
+mod convert;
+mod info;
+mod render;
+mod train;
 
 #[derive(Parser)]
 #[command(
@@ -25,6 +29,14 @@ struct Cli {
 enum Command {
     /// Print the version.
     Version,
+    /// Show what a data set holds: format, frames, cameras, image sizes, poses, GT depth and mesh, missing files.
+    Info(info::InfoArgs),
+    /// Write a data set as a COLMAP model (text or binary) or a nerfstudio transforms.json.
+    Convert(convert::ConvertArgs),
+    /// Train the radiance field on a posed data set.
+    Train(train::TrainArgs),
+    /// Render a trained field at the data set's (or given) cameras.
+    Render(render::RenderArgs),
     /// Benchmarks (one subcommand per stage), printing JSON with `--json`.
     #[command(subcommand)]
     Bench(Bench),
@@ -54,6 +66,10 @@ fn main() {
             println!("nevstereo {}", env!("CARGO_PKG_VERSION"));
             Ok(())
         }
+        Command::Info(a) => info::run(&a),
+        Command::Convert(a) => convert::run(&a),
+        Command::Train(a) => train::run(a, cli.quiet),
+        Command::Render(a) => render::run(a),
         Command::Bench(b) => match b {
             Bench::Field(a) => bench_field::run(a),
         },

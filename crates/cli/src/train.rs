@@ -1,0 +1,352 @@
+//! `nevstereo train DATA --out DIR`: trains the radiance field on a posed data set and writes the checkpoint,
+//! `metrics.json` (loss curve, train / held-out PSNR and SSIM, depth AbsRel vs GT) and preview images.
+
+use anyhow::{Context, Result, bail};
+use clap::Args;
+use nevstereo_field::train::psnr;
+use nevstereo_field::{Callbacks, FieldConfig, StepInfo, TrainOptions, TrainView, TrainedField};
+use nevstereo_geom::{DepthMap, Image};
+use nevstereo_io::Scene;
+use std::path::{Path, PathBuf};
+
+/// Arguments of `nevstereo train`.
+#[derive(Args, Debug)]
+pub struct TrainArgs {
+    /// The data set (any format `nevstereo info` reads), with poses.
+    pub data: PathBuf,
+    /// Output folder.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Preset: paper, nerfacto, cpu, test.
+    #[arg(long, default_value = "cpu")]
+    pub preset: String,
+    /// A TOML file overriding the preset (a `[field]` table or top-level keys).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// `key=value` overrides (dotted keys for nested tables), applied last.
+    #[arg(long = "set")]
+    pub sets: Vec<String>,
+    /// Training iterations (overrides the preset).
+    #[arg(long)]
+    pub iters: Option<usize>,
+    /// Hold out every K-th view for validation (default: the data set's split, else 8; 0 = none).
+    #[arg(long)]
+    pub holdout: Option<usize>,
+    /// Downscale images (and cameras) to at most this width.
+    #[arg(long)]
+    pub max_width: Option<u32>,
+    /// Continue from the checkpoint in `--out` if there is one.
+    #[arg(long)]
+    pub resume: bool,
+    /// Print the metrics as one JSON object on the last line.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Resolves preset + config file + overrides.
+pub fn resolve_config(preset: &str, config: Option<&Path>, sets: &[String], iters: Option<usize>) -> Result<FieldConfig> {
+    let mut cfg = FieldConfig::preset(preset)?;
+    if let Some(p) = config {
+        let text = std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
+        let t: toml::Table = toml::from_str(&text).with_context(|| format!("{}: not TOML", p.display()))?;
+        let field = t.get("field").and_then(|v| v.as_table()).cloned().unwrap_or(t);
+        let mut sets2 = vec![];
+        for (k, v) in field {
+            sets2.push(format!("{k}={v}"));
+        }
+        cfg = cfg.with_overrides(&sets2).with_context(|| format!("{}", p.display()))?;
+    }
+    cfg = cfg.with_overrides(sets)?;
+    if let Some(n) = iters {
+        cfg.iters = n;
+    }
+    cfg.validate()?;
+    Ok(cfg)
+}
+
+/// Area-average downscale of an image by an integer-free factor (bilinear footprint average).
+pub fn downscale(img: &Image<f32>, w: u32, h: u32) -> Image<f32> {
+    let mut out = Image::new(w, h, img.channels);
+    let sx = img.width as f64 / w as f64;
+    let sy = img.height as f64 / h as f64;
+    for y in 0..h {
+        for x in 0..w {
+            let (x0, x1) = ((x as f64 * sx) as u32, (((x + 1) as f64 * sx).ceil() as u32).min(img.width));
+            let (y0, y1) = ((y as f64 * sy) as u32, (((y + 1) as f64 * sy).ceil() as u32).min(img.height));
+            for c in 0..img.channels {
+                let mut s = 0.0;
+                let mut n = 0.0;
+                for yy in y0..y1.max(y0 + 1) {
+                    for xx in x0..x1.max(x0 + 1) {
+                        let v = img.get(xx.min(img.width - 1), yy.min(img.height - 1), c);
+                        if v.is_finite() {
+                            s += v;
+                            n += 1.0;
+                        }
+                    }
+                }
+                out.set(x, y, c, if n > 0.0 { s / n } else { f32::NAN });
+            }
+        }
+    }
+    out
+}
+
+/// A loaded view: the training view plus its name and optional GT depth.
+pub struct LoadedView {
+    /// Frame name.
+    pub name: String,
+    /// Stem for output names.
+    pub stem: String,
+    /// The view.
+    pub view: TrainView,
+    /// GT depth (metres), resized like the image.
+    pub depth_gt: Option<DepthMap>,
+}
+
+/// Loads the frames `idx` of a posed scene (images checked against their cameras), downscaled to `max_width`.
+pub fn load_views(scene: &Scene, idx: &[usize], max_width: Option<u32>) -> Result<Vec<LoadedView>> {
+    let mut out = vec![];
+    for &i in idx {
+        let f = &scene.frames[i];
+        let pose = f.pose.with_context(|| format!("frame {} has no pose (run SfM first)", f.name))?;
+        let cam_full = scene.cameras[f.camera].clone();
+        if !cam_full.is_pinhole() {
+            tracing::warn!("frame {}: camera model {} distortion ignored (not undistorted)", f.name, cam_full.model.name());
+        }
+        let mut cam = cam_full.pinhole();
+        let mut rgb = nevstereo_io::image_io::read_rgb(&f.image).with_context(|| format!("reading {}", f.image.display()))?;
+        if rgb.width != cam.width || rgb.height != cam.height {
+            bail!(
+                "{}: image is {}x{} but its camera is {}x{}",
+                f.image.display(),
+                rgb.width,
+                rgb.height,
+                cam.width,
+                cam.height
+            );
+        }
+        let mut depth_gt = match &f.depth_gt {
+            Some(d) => Some(
+                nevstereo_io::image_io::read_depth(&d.path, Some(d.scale))
+                    .with_context(|| format!("reading depth {}", d.path.display()))?,
+            ),
+            None => None,
+        };
+        if let Some(mw) = max_width
+            && cam.width > mw
+        {
+            let h = ((cam.height as f64 * mw as f64 / cam.width as f64).round() as u32).max(1);
+            rgb = downscale(&rgb, mw, h);
+            cam = cam.scaled(mw, h);
+            depth_gt = depth_gt.map(|d| downscale(&d, mw, h));
+        }
+        if let Some(d) = &depth_gt
+            && !d.same_size(&rgb)
+        {
+            tracing::warn!("frame {}: GT depth size differs from the image; depth metrics skipped", f.name);
+            depth_gt = None;
+        }
+        out.push(LoadedView { name: f.name.clone(), stem: f.stem(), view: TrainView { cam, pose, rgb, depth_prior: None }, depth_gt });
+    }
+    Ok(out)
+}
+
+/// SSIM (11x11 Gaussian window, sigma 1.5, on each channel of [0, 1] images, averaged).
+pub fn ssim(a: &Image<f32>, b: &Image<f32>) -> f64 {
+    let (w, h, ch) = (a.width as i64, a.height as i64, a.channels);
+    let g: Vec<f64> = (-5..=5).map(|i: i64| (-(i * i) as f64 / (2.0 * 1.5 * 1.5)).exp()).collect();
+    let gs: f64 = g.iter().sum();
+    let g: Vec<f64> = g.iter().map(|v| v / gs).collect();
+    let (c1, c2) = (0.01f64.powi(2), 0.03f64.powi(2));
+    let mut total = 0.0f64;
+    let mut n = 0.0f64;
+    for c in 0..ch {
+        let get = |img: &Image<f32>, x: i64, y: i64| img.get(x.clamp(0, w - 1) as u32, y.clamp(0, h - 1) as u32, c) as f64;
+        // separable blur of a, b, a^2, b^2, ab
+        let blur = |f: &dyn Fn(i64, i64) -> f64| -> Vec<f64> {
+            let mut tmp = vec![0.0; (w * h) as usize];
+            for y in 0..h {
+                for x in 0..w {
+                    tmp[(y * w + x) as usize] = (0..11).map(|k| g[k] * f(x + k as i64 - 5, y)).sum();
+                }
+            }
+            let mut out = vec![0.0; (w * h) as usize];
+            for y in 0..h {
+                for x in 0..w {
+                    out[(y * w + x) as usize] = (0..11).map(|k| g[k] * tmp[((y + k as i64 - 5).clamp(0, h - 1) * w + x) as usize]).sum();
+                }
+            }
+            out
+        };
+        let ma = blur(&|x, y| get(a, x, y));
+        let mb = blur(&|x, y| get(b, x, y));
+        let saa = blur(&|x, y| get(a, x, y).powi(2));
+        let sbb = blur(&|x, y| get(b, x, y).powi(2));
+        let sab = blur(&|x, y| get(a, x, y) * get(b, x, y));
+        for i in 0..(w * h) as usize {
+            let (va, vb, cov) = (saa[i] - ma[i] * ma[i], sbb[i] - mb[i] * mb[i], sab[i] - ma[i] * mb[i]);
+            total += ((2.0 * ma[i] * mb[i] + c1) * (2.0 * cov + c2)) / ((ma[i].powi(2) + mb[i].powi(2) + c1) * (va + vb + c2));
+            n += 1.0;
+        }
+    }
+    total / n.max(1.0)
+}
+
+/// Per-view evaluation of a field.
+#[derive(serde::Serialize)]
+pub struct ViewMetrics {
+    /// Frame name.
+    pub name: String,
+    /// PSNR in dB.
+    pub psnr: f64,
+    /// SSIM.
+    pub ssim: f64,
+    /// Median-depth AbsRel vs GT over valid GT pixels (invalid predictions excluded, their share reported).
+    pub depth_absrel: Option<f64>,
+    /// Share of valid-GT pixels where the field's depth is invalid.
+    pub depth_invalid: Option<f64>,
+}
+
+/// Renders and scores views; writes previews into `preview_dir` when given.
+pub fn evaluate(field: &TrainedField, views: &[LoadedView], preview_dir: Option<&Path>) -> Result<Vec<ViewMetrics>> {
+    let mut out = vec![];
+    for v in views {
+        let r = field.render_view(&v.view.cam, &v.view.pose);
+        let mse = r.rgb.data.iter().zip(&v.view.rgb.data).map(|(a, b)| ((a - b) as f64).powi(2)).sum::<f64>()
+            / r.rgb.data.len().max(1) as f64;
+        let (mut absrel, mut invalid) = (None, None);
+        if let Some(gt) = &v.depth_gt {
+            let (mut s, mut n, mut bad) = (0.0f64, 0.0f64, 0.0f64);
+            for (d, g) in r.depth.data.iter().zip(&gt.data) {
+                if g.is_finite() && *g > 0.0 {
+                    if d.is_finite() && *d > 0.0 {
+                        s += ((d - g) / g).abs() as f64;
+                        n += 1.0;
+                    } else {
+                        bad += 1.0;
+                    }
+                }
+            }
+            if n + bad > 0.0 {
+                absrel = Some(s / n.max(1.0));
+                invalid = Some(bad / (n + bad));
+            }
+        }
+        if let Some(dir) = preview_dir {
+            std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+            nevstereo_io::image_io::write_rgb_png(&dir.join(format!("{}_rgb.png", v.stem)), &r.rgb)?;
+            nevstereo_io::image_io::write_preview(&dir.join(format!("{}_depth.png", v.stem)), &r.depth, None, None)?;
+        }
+        out.push(ViewMetrics { name: v.name.clone(), psnr: psnr(mse), ssim: ssim(&r.rgb, &v.view.rgb), depth_absrel: absrel, depth_invalid: invalid });
+    }
+    Ok(out)
+}
+
+/// Splits frame indices into (train, val): the scene's split, or every `holdout`-th view held out.
+pub fn split(scene: &Scene, holdout: Option<usize>) -> (Vec<usize>, Vec<usize>) {
+    let n = scene.frames.len();
+    match holdout {
+        None if scene.split.is_some() => (scene.train_indices(), scene.val_indices()),
+        Some(0) => ((0..n).collect(), vec![]),
+        h => {
+            let k = h.unwrap_or(8);
+            ((0..n).filter(|i| i % k != 0).collect(), (0..n).filter(|i| i % k == 0).collect())
+        }
+    }
+}
+
+struct Recorder {
+    curve: Vec<StepInfo>,
+    val: Vec<(u64, f64)>,
+    ckpt: PathBuf,
+}
+
+impl Callbacks for Recorder {
+    fn on_step(&mut self, info: &StepInfo) {
+        if info.iter % 10 == 0 || info.iter == 1 {
+            self.curve.push(info.clone());
+        }
+    }
+    fn on_validation(&mut self, iter: u64, psnr: f64) {
+        self.val.push((iter, psnr));
+    }
+    fn on_checkpoint(&mut self, field: &TrainedField) -> Result<(), String> {
+        field.save(&self.ckpt).map_err(|e| e.to_string())
+    }
+}
+
+fn mean(v: impl Iterator<Item = f64>) -> Option<f64> {
+    let (mut s, mut n) = (0.0, 0.0);
+    for x in v {
+        s += x;
+        n += 1.0;
+    }
+    (n > 0.0).then_some(s / n)
+}
+
+/// Runs `nevstereo train`.
+pub fn run(args: TrainArgs, quiet: bool) -> Result<()> {
+    let cfg = resolve_config(&args.preset, args.config.as_deref(), &args.sets, args.iters)?;
+    let scene = nevstereo_io::read_scene(&args.data).with_context(|| format!("reading the data set {}", args.data.display()))?;
+    if !scene.has_poses() {
+        bail!("{}: the data set has no camera poses for every frame (run SfM first)", args.data.display());
+    }
+    let (ti, vi) = split(&scene, args.holdout);
+    let train_v = load_views(&scene, &ti, args.max_width)?;
+    let val_v = load_views(&scene, &vi, args.max_width)?;
+    std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
+    let ckpt = args.out.join("checkpoint");
+    let resume = if args.resume && ckpt.join("field.json").exists() {
+        Some(TrainedField::load(&ckpt).with_context(|| format!("resuming from {}", ckpt.display()))?)
+    } else {
+        None
+    };
+    let tv: Vec<TrainView> = train_v.iter().map(|v| v.view.clone()).collect();
+    let vv: Vec<TrainView> = val_v.iter().map(|v| v.view.clone()).collect();
+    let mut rec = Recorder { curve: vec![], val: vec![], ckpt: ckpt.clone() };
+    let t0 = std::time::Instant::now();
+    let field = nevstereo_field::train(&tv, &vv, &cfg, TrainOptions { progress: !quiet, resume }, &mut rec)?;
+    let train_s = t0.elapsed().as_secs_f64();
+    let prev = args.out.join("previews");
+    let tm = evaluate(&field, &train_v[..train_v.len().min(3)], Some(&prev))?;
+    let vm = evaluate(&field, &val_v, Some(&prev))?;
+    let metrics = serde_json::json!({
+        "data": args.data,
+        "preset": args.preset,
+        "iters": cfg.iters,
+        "train_views": train_v.len(),
+        "val_views": val_v.len(),
+        "train_seconds": train_s,
+        "train_psnr": mean(tm.iter().map(|m| m.psnr)),
+        "train_ssim": mean(tm.iter().map(|m| m.ssim)),
+        "val_psnr": mean(vm.iter().map(|m| m.psnr)),
+        "val_ssim": mean(vm.iter().map(|m| m.ssim)),
+        "val_depth_absrel": mean(vm.iter().filter_map(|m| m.depth_absrel)),
+        "train_depth_absrel": mean(tm.iter().filter_map(|m| m.depth_absrel)),
+        "per_view_val": vm,
+        "per_view_train": tm,
+        "validation_curve": rec.val,
+        "loss_curve": rec.curve,
+        "config": cfg,
+    });
+    let text = serde_json::to_string_pretty(&metrics)?;
+    nevstereo_io::write_atomic(&args.out.join("metrics.json"), text.as_bytes())?;
+    eprintln!(
+        "trained {} iterations in {:.1} s; held-out PSNR {:?}, depth AbsRel {:?}; checkpoint {}",
+        cfg.iters,
+        train_s,
+        metrics["val_psnr"],
+        metrics["val_depth_absrel"],
+        ckpt.display()
+    );
+    if args.json {
+        let mut m = metrics.clone();
+        if let Some(o) = m.as_object_mut() {
+            o.remove("loss_curve");
+            o.remove("config");
+        }
+        println!("{}", serde_json::to_string(&m)?);
+    }
+    Ok(())
+}
