@@ -2,8 +2,11 @@
 
 use clap::{Parser, Subcommand};
 
+mod bench_field;
 mod convert;
 mod info;
+mod render;
+mod train;
 
 #[derive(Parser)]
 #[command(
@@ -30,6 +33,20 @@ enum Command {
     Info(info::InfoArgs),
     /// Write a data set as a COLMAP model (text or binary) or a nerfstudio transforms.json.
     Convert(convert::ConvertArgs),
+    /// Train the radiance field on a posed data set.
+    Train(train::TrainArgs),
+    /// Render a trained field at the data set's (or given) cameras.
+    Render(render::RenderArgs),
+    /// Benchmarks (one subcommand per stage), printing JSON with `--json`.
+    #[command(subcommand)]
+    Bench(Bench),
+}
+
+/// `nevstereo bench <stage>`.
+#[derive(Subcommand)]
+enum Bench {
+    /// Radiance-field training throughput (the canonical peer step, presets), with the JAX peer.
+    Field(bench_field::BenchFieldArgs),
 }
 
 fn main() {
@@ -51,6 +68,11 @@ fn main() {
         }
         Command::Info(a) => info::run(&a),
         Command::Convert(a) => convert::run(&a),
+        Command::Train(a) => train::run(a, cli.quiet),
+        Command::Render(a) => render::run(a),
+        Command::Bench(b) => match b {
+            Bench::Field(a) => bench_field::run(a),
+        },
     };
     if let Err(e) = res {
         eprintln!("error: {e:#}");

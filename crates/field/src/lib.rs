@@ -1,1 +1,19 @@
-//! placeholder
+//! nevstereo-field: a ZipNeRF-style radiance field trained on the CPU with hand-derived gradients.
+//!
+//! Public surface: [`FieldConfig`] (every size and weight, serde), [`train()`] (views in, [`TrainedField`] out),
+//! [`TrainedField`] (`save` / `load` / `render` / [`nevstereo_geom::ViewRenderer`]), and the benchmarks in
+//! [`bench`]. The kernels live behind the seam in [`backend`].
+
+pub mod backend;
+pub mod config;
+pub mod field;
+pub mod model;
+pub mod bench;
+pub mod peer;
+pub mod real;
+pub mod train;
+
+pub use config::{FieldConfig, GridConfig};
+pub use field::{FieldError, Normalization, TrainedField};
+pub use real::Real;
+pub use train::{Callbacks, NoCallbacks, StepInfo, TrainOptions, TrainView, train};
