@@ -1,0 +1,523 @@
+//! Semi-Global Matching (Hirschmueller, TPAMI 2008), built in.
+//!
+//! - Matching cost: Hamming distance of census transforms (default window 9x7, 62 bits) of the grey images.
+//! - Aggregation along 8 paths, `L_r(p,d) = C(p,d) + min(L_r(p-r,d), L_r(p-r,d+-1) + P1, min_k L_r(p-r,k) + P2)
+//!   - min_k L_r(p-r,k)`, with P2 adapted to the grey-value step along the path
+//!   (`P2 = max(P1, P2' * gamma / (gamma + |I_p - I_{p-r}|))`).
+//! - Winner-take-all with the uniqueness ratio, sub-pixel parabola fit, left-right check against the right-view
+//!   disparities taken from the same aggregated volume, speckle filter, then an optional fill of the invalid
+//!   pixels from the background side (marked [`PixelState::Filled`]).
+//!
+//! Implementation: costs and path values are `i16` (bounded by `C_max + P2`, the 8-path sum stays far below
+//! `i16::MAX`); the inner loops run over contiguous disparity slices and are auto-vectorised (AVX2 when the CPU
+//! has it, chosen at run time). Two sweeps run in parallel: one top-down (left-to-right, top, top-left,
+//! top-right paths), one bottom-up (the four opposite paths). Each image row's partial sum is handed over
+//! through a per-row slot: whichever sweep reaches a row second adds the two halves and does the
+//! winner-take-all for that row at once, so the aggregated volume is written once and read once, and the
+//! two sweeps balance themselves wherever they meet.
+
+use crate::post::{fill_background, speckle_filter};
+use crate::{Disparity, Matcher, PixelState, StereoError, check_pair, to_gray255};
+use nevstereo_geom::Image;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+use std::sync::Mutex;
+
+/// Parameters of [`Sgm`]. Defaults are tuned on the Middlebury pairs in `shared/data/stereo`
+/// (Hirschmueller's method; the paper does not fix values for census costs).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SgmConfig {
+    /// Census window width (odd; `width * height - 1 <= 64`).
+    pub census_width: u32,
+    /// Census window height (odd).
+    pub census_height: u32,
+    /// Penalty for a disparity change of one pixel along a path (census cost units = bits).
+    pub p1: u16,
+    /// Penalty for a larger disparity change, before the gradient adaptation.
+    pub p2: u16,
+    /// Grey-value scale (0..255) of the P2 adaptation: `P2 = max(P1, P2' * gamma / (gamma + |dI|))`;
+    /// 0 disables the adaptation.
+    pub p2_gamma: f32,
+    /// Uniqueness ratio in percent: a pixel is rejected when a disparity more than one pixel away from the best
+    /// has an aggregated cost within this margin of the best (`S_d (100 - u) < S_best 100`).
+    pub uniqueness: u32,
+    /// Maximum difference (pixels) between the left disparity and the right-view disparity at the matched pixel;
+    /// negative disables the left-right check.
+    pub lr_max_diff: i32,
+    /// Sub-pixel refinement by a parabola through the costs at `d - 1, d, d + 1`.
+    pub subpixel: bool,
+    /// Connected regions (4-neighbours within `speckle_range`) of at most this many pixels are removed; 0 disables.
+    pub speckle_window: u32,
+    /// Maximum disparity step inside one speckle region (pixels).
+    pub speckle_range: f32,
+    /// Fill invalid pixels along each row from the background side (the smaller of the nearest valid disparities
+    /// to the left and right; only one side at the image borders). Filled pixels are marked
+    /// [`PixelState::Filled`], never [`PixelState::Valid`].
+    pub fill: bool,
+    /// Cost used for disparities that look outside the right image (`d > x`); `None` = half the census bits.
+    pub border_cost: Option<u16>,
+}
+
+impl Default for SgmConfig {
+    fn default() -> Self {
+        Self {
+            census_width: 9,
+            census_height: 7,
+            p1: 10,
+            p2: 120,
+            p2_gamma: 0.0,
+            uniqueness: 10,
+            lr_max_diff: 1,
+            subpixel: true,
+            speckle_window: 100,
+            speckle_range: 2.0,
+            fill: true,
+            border_cost: None,
+        }
+    }
+}
+
+impl SgmConfig {
+    /// Checks the ranges of the parameters.
+    pub fn validate(&self) -> Result<(), StereoError> {
+        let (cw, ch) = (self.census_width, self.census_height);
+        if cw % 2 == 0 || ch % 2 == 0 || cw == 0 || ch == 0 {
+            return Err(StereoError::Config(format!("census window {cw}x{ch} must have odd sides")));
+        }
+        if cw * ch > 65 {
+            return Err(StereoError::Config(format!("census window {cw}x{ch} has more than 64 neighbours")));
+        }
+        if self.p1 == 0 || self.p2 < self.p1 {
+            return Err(StereoError::Config(format!("need 0 < p1 <= p2, got p1 {} p2 {}", self.p1, self.p2)));
+        }
+        let cmax = (cw * ch - 1) as u32;
+        if 8 * (cmax + self.p2 as u32 + self.p1 as u32) >= i16::MAX as u32 {
+            return Err(StereoError::Config(format!("p2 {} too large for 16-bit costs", self.p2)));
+        }
+        if self.uniqueness >= 100 {
+            return Err(StereoError::Config(format!("uniqueness {} must be < 100 (percent)", self.uniqueness)));
+        }
+        if !(self.p2_gamma >= 0.0 && self.p2_gamma.is_finite()) {
+            return Err(StereoError::Config(format!("p2_gamma {} must be >= 0", self.p2_gamma)));
+        }
+        if let Some(b) = self.border_cost
+            && b as u32 > cmax
+        {
+            return Err(StereoError::Config(format!("border_cost {b} exceeds the census maximum {cmax}")));
+        }
+        Ok(())
+    }
+}
+
+/// The Semi-Global Matcher.
+#[derive(Clone, Debug, Default)]
+pub struct Sgm {
+    /// Its parameters.
+    pub config: SgmConfig,
+}
+
+impl Sgm {
+    /// A matcher with the given parameters.
+    pub fn new(config: SgmConfig) -> Self {
+        Self { config }
+    }
+}
+
+impl Matcher for Sgm {
+    fn name(&self) -> String {
+        "sgm".into()
+    }
+
+    fn compute(&self, left: &Image<f32>, right: &Image<f32>, max_disp: u32) -> Result<Disparity, StereoError> {
+        check_pair(left, right, max_disp)?;
+        self.config.validate()?;
+        let c = &self.config;
+        let (w, h, nd) = (left.width as usize, left.height as usize, max_disp as usize);
+        let gl = to_gray255(left);
+        let gr = to_gray255(right);
+        let cl = census(&gl, w, h, c.census_width as usize, c.census_height as usize);
+        let mut crr = census(&gr, w, h, c.census_width as usize, c.census_height as usize);
+        crr.par_chunks_mut(w).for_each(|row| row.reverse());
+        let bits = c.census_width * c.census_height - 1;
+        let ctx = Ctx {
+            w,
+            h,
+            nd,
+            cl: &cl,
+            crr: &crr,
+            gray: &gl,
+            p1: c.p1 as i16,
+            p2: c.p2 as i16,
+            gamma: c.p2_gamma,
+            border: c.border_cost.map(|b| b as i16).unwrap_or((bits / 2) as i16),
+            uniqueness: c.uniqueness as i32,
+            lr: c.lr_max_diff,
+            subpixel: c.subpixel,
+        };
+        let slots: Vec<Mutex<Option<Vec<i16>>>> = (0..h).map(|_| Mutex::new(None)).collect();
+        let (ra, rb) = rayon::join(|| sweep_dispatch(&ctx, true, &slots), || sweep_dispatch(&ctx, false, &slots));
+        let mut out = Disparity::invalid(w as u32, h as u32);
+        for (y, row) in ra.into_iter().chain(rb) {
+            out.disp.data[y * w..(y + 1) * w].copy_from_slice(&row);
+        }
+        if c.speckle_window > 0 {
+            speckle_filter(&mut out.disp.data, w, h, c.speckle_window as usize, c.speckle_range);
+        }
+        for (s, d) in out.state.data.iter_mut().zip(&out.disp.data) {
+            *s = if d.is_finite() { PixelState::Valid as u8 } else { PixelState::Invalid as u8 };
+        }
+        if c.fill {
+            fill_background(&mut out);
+        }
+        Ok(out)
+    }
+}
+
+/// Census transform: bit k of pixel p is set when neighbour k of the window is darker than p (borders clamped).
+pub fn census(gray: &[f32], w: usize, h: usize, cw: usize, ch: usize) -> Vec<u64> {
+    let (rx, ry) = ((cw / 2) as isize, (ch / 2) as isize);
+    let mut out = vec![0u64; w * h];
+    out.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
+        let rows: Vec<&[f32]> = (-ry..=ry)
+            .map(|dy| {
+                let yy = (y as isize + dy).clamp(0, h as isize - 1) as usize;
+                &gray[yy * w..(yy + 1) * w]
+            })
+            .collect();
+        let centre = rows[ry as usize];
+        for (x, o) in row.iter_mut().enumerate() {
+            let c = centre[x];
+            let mut bits = 0u64;
+            for (j, r) in rows.iter().enumerate() {
+                for dx in -rx..=rx {
+                    if j as isize == ry && dx == 0 {
+                        continue;
+                    }
+                    let xx = (x as isize + dx).clamp(0, w as isize - 1) as usize;
+                    bits = (bits << 1) | (r[xx] < c) as u64;
+                }
+            }
+            *o = bits;
+        }
+    });
+    out
+}
+
+/// Everything a sweep reads.
+struct Ctx<'a> {
+    w: usize,
+    h: usize,
+    nd: usize,
+    /// Left census, row-major.
+    cl: &'a [u64],
+    /// Right census with every row reversed: `crr[y * w + (w - 1 - x)] = census_right(x, y)`.
+    crr: &'a [u64],
+    /// Left grey values 0..255.
+    gray: &'a [f32],
+    p1: i16,
+    p2: i16,
+    gamma: f32,
+    border: i16,
+    uniqueness: i32,
+    lr: i32,
+    subpixel: bool,
+}
+
+impl Ctx<'_> {
+    #[inline(always)]
+    fn p2_at(&self, a: f32, b: f32) -> i16 {
+        if self.gamma > 0.0 {
+            let p = self.p2 as f32 * self.gamma / (self.gamma + (a - b).abs());
+            (p as i16).max(self.p1)
+        } else {
+            self.p2
+        }
+    }
+}
+
+#[inline(always)]
+fn slice_min(s: &[i16]) -> i16 {
+    s.iter().copied().fold(i16::MAX, i16::min)
+}
+
+/// One path step: `out[d] = cost[d] + min(prev[d], prev[d-1] + p1, prev[d+1] + p1, prev_min + p2) - prev_min`;
+/// `acc` gets `out` added (or set when `set_acc`). Returns `min_d out[d]`.
+#[inline(always)]
+fn path_step(
+    cost: &[i16],
+    prev: &[i16],
+    prev_min: i16,
+    p1: i16,
+    p2: i16,
+    out: &mut [i16],
+    acc: &mut [i16],
+    set_acc: bool,
+) -> i16 {
+    let nd = cost.len();
+    let (prev, out, acc) = (&prev[..nd], &mut out[..nd], &mut acc[..nd]);
+    let mp2 = prev_min + p2;
+    if nd == 1 {
+        out[0] = cost[0] + prev[0].min(mp2) - prev_min;
+        acc[0] = if set_acc { out[0] } else { acc[0] + out[0] };
+        return out[0];
+    }
+    let mut m = i16::MAX;
+    out[0] = cost[0] + prev[0].min(prev[1] + p1).min(mp2) - prev_min;
+    out[nd - 1] = cost[nd - 1] + prev[nd - 1].min(prev[nd - 2] + p1).min(mp2) - prev_min;
+    let n = nd - 2;
+    {
+        let (o, c) = (&mut out[1..1 + n], &cost[1..1 + n]);
+        let (a, b, e) = (&prev[..n], &prev[1..1 + n], &prev[2..2 + n]);
+        for i in 0..n {
+            let v = b[i].min(a[i] + p1).min(e[i] + p1).min(mp2);
+            let r = c[i] + v - prev_min;
+            o[i] = r;
+            m = m.min(r);
+        }
+    }
+    m = m.min(out[0]).min(out[nd - 1]);
+    if set_acc {
+        acc.copy_from_slice(out);
+    } else {
+        for (a, &o) in acc.iter_mut().zip(out.iter()) {
+            *a += o;
+        }
+    }
+    m
+}
+
+/// A path's first pixel: `out = cost`.
+#[inline(always)]
+fn path_start(cost: &[i16], out: &mut [i16], acc: &mut [i16], set_acc: bool) -> i16 {
+    out[..cost.len()].copy_from_slice(cost);
+    if set_acc {
+        acc[..cost.len()].copy_from_slice(cost);
+    } else {
+        for (a, &o) in acc.iter_mut().zip(cost) {
+            *a += o;
+        }
+    }
+    slice_min(cost)
+}
+
+type RowResult = (usize, Vec<f32>);
+
+fn sweep_dispatch(ctx: &Ctx, down: bool, slots: &[Mutex<Option<Vec<i16>>>]) -> Vec<RowResult> {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("popcnt") {
+            // SAFETY: `sweep_avx2` only requires the AVX2 and POPCNT instruction sets, which the running CPU
+            // has (checked just above); its body is the safe generic `sweep`.
+            return unsafe { sweep_avx2(ctx, down, slots) };
+        }
+    }
+    sweep(ctx, down, slots)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,popcnt")]
+fn sweep_avx2(ctx: &Ctx, down: bool, slots: &[Mutex<Option<Vec<i16>>>]) -> Vec<RowResult> {
+    sweep(ctx, down, slots)
+}
+
+/// One sweep over all rows: top-down (`down`: left-to-right, top, top-left, top-right paths) or bottom-up
+/// (right-to-left, bottom, bottom-right, bottom-left). Returns the rows whose winner-take-all it did.
+///
+/// The previous row's path values of the vertical and the two diagonal paths are kept in one row buffer each
+/// and updated in place while the row is scanned in the sweep's x order: the vertical path and the diagonal
+/// that reads the pixel not yet scanned ("ahead") can overwrite directly; the diagonal that reads the pixel
+/// scanned just before ("behind") keeps that pixel's old values in `saved`.
+#[inline(always)]
+fn sweep(ctx: &Ctx, down: bool, slots: &[Mutex<Option<Vec<i16>>>]) -> Vec<RowResult> {
+    let (w, h, nd) = (ctx.w, ctx.h, ctx.nd);
+    let wd = w * nd;
+    let (p1, gray) = (ctx.p1, ctx.gray);
+    let cl_all = ctx.cl;
+    let crr_all = ctx.crr;
+    // 0: vertical, 1: behind diagonal, 2: ahead diagonal
+    let mut rowbuf: [Vec<i16>; 3] = [vec![0; wd], vec![0; wd], vec![0; wd]];
+    let mut rowmin: [Vec<i16>; 3] = [vec![0; w], vec![0; w], vec![0; w]];
+    let mut cost = vec![0i16; nd];
+    let mut hprev = vec![0i16; nd];
+    let mut hcur = vec![0i16; nd];
+    let mut tmp = vec![0i16; nd];
+    let mut saved = vec![0i16; nd];
+    let mut saved_next = vec![0i16; nd];
+    let mut sum = vec![0i16; wd];
+    let mut spare: Vec<Vec<i16>> = Vec::new();
+    let mut results = Vec::new();
+    let mut wta = WtaScratch::new(w);
+    for k in 0..h {
+        let y = if down { k } else { h - 1 - k };
+        let g = &gray[y * w..(y + 1) * w];
+        let gp = if k == 0 {
+            g
+        } else {
+            let yp = if down { y - 1 } else { y + 1 };
+            &gray[yp * w..(yp + 1) * w]
+        };
+        let cl = &cl_all[y * w..(y + 1) * w];
+        let crr = &crr_all[y * w..(y + 1) * w];
+        let mut hmin = 0i16;
+        let mut saved_min = 0i16;
+        for j in 0..w {
+            let x = if down { j } else { w - 1 - j };
+            // census costs of pixel x
+            {
+                let c = cl[x];
+                let n = (x + 1).min(nd);
+                let base = w - 1 - x;
+                let (head, tail) = cost.split_at_mut(n);
+                for (o, &r) in head.iter_mut().zip(&crr[base..base + n]) {
+                    *o = (c ^ r).count_ones() as i16;
+                }
+                tail.fill(ctx.border);
+            }
+            let r = x * nd..(x + 1) * nd;
+            let s = &mut sum[r.clone()];
+            // horizontal path, previous pixel x - 1 (down) or x + 1 (up)
+            hmin = if j == 0 {
+                path_start(&cost, &mut hcur, s, true)
+            } else {
+                let xp = if down { x - 1 } else { x + 1 };
+                path_step(&cost, &hprev, hmin, p1, ctx.p2_at(g[x], g[xp]), &mut hcur, s, true)
+            };
+            std::mem::swap(&mut hprev, &mut hcur);
+            let behind = if down { x.checked_sub(1) } else { (x + 1 < w).then_some(x + 1) };
+            let ahead = if down { (x + 1 < w).then_some(x + 1) } else { x.checked_sub(1) };
+            // vertical
+            {
+                let m = if k == 0 {
+                    path_start(&cost, &mut tmp, s, false)
+                } else {
+                    let pv = &rowbuf[0][r.clone()];
+                    path_step(&cost, pv, rowmin[0][x], p1, ctx.p2_at(g[x], gp[x]), &mut tmp, s, false)
+                };
+                rowbuf[0][r.clone()].copy_from_slice(&tmp);
+                rowmin[0][x] = m;
+            }
+            // behind diagonal: reads the old values of the previously scanned pixel (kept in `saved`)
+            {
+                saved_next.copy_from_slice(&rowbuf[1][r.clone()]);
+                let next_min = rowmin[1][x];
+                let m = match behind {
+                    Some(xp) if k > 0 => {
+                        path_step(&cost, &saved, saved_min, p1, ctx.p2_at(g[x], gp[xp]), &mut tmp, s, false)
+                    }
+                    _ => path_start(&cost, &mut tmp, s, false),
+                };
+                rowbuf[1][r.clone()].copy_from_slice(&tmp);
+                rowmin[1][x] = m;
+                std::mem::swap(&mut saved, &mut saved_next);
+                saved_min = next_min;
+            }
+            // ahead diagonal: reads the not yet overwritten next pixel
+            {
+                let m = match ahead {
+                    Some(xp) if k > 0 => {
+                        let pv = &rowbuf[2][xp * nd..(xp + 1) * nd];
+                        path_step(&cost, pv, rowmin[2][xp], p1, ctx.p2_at(g[x], gp[xp]), &mut tmp, s, false)
+                    }
+                    _ => path_start(&cost, &mut tmp, s, false),
+                };
+                rowbuf[2][r.clone()].copy_from_slice(&tmp);
+                rowmin[2][x] = m;
+            }
+        }
+        // hand the row over, or combine it with the other sweep's half
+        let other = {
+            let mut slot = slots[y].lock().unwrap_or_else(|e| e.into_inner());
+            match slot.take() {
+                None => {
+                    let fresh = spare.pop().unwrap_or_else(|| vec![0i16; wd]);
+                    *slot = Some(std::mem::replace(&mut sum, fresh));
+                    None
+                }
+                Some(o) => Some(o),
+            }
+        };
+        if let Some(o) = other {
+            for (a, &b) in sum.iter_mut().zip(&o) {
+                *a += b;
+            }
+            spare.push(o);
+            results.push((y, wta.row(ctx, &sum)));
+        }
+    }
+    results
+}
+
+/// Scratch buffers of the winner-take-all.
+struct WtaScratch {
+    /// Right-view minimum aggregated cost, indexed by `w - 1 - x_right`.
+    rmin: Vec<i16>,
+    /// Best integer disparity per pixel of the row.
+    best: Vec<u16>,
+}
+
+impl WtaScratch {
+    fn new(w: usize) -> Self {
+        Self { rmin: vec![0; w], best: vec![0; w] }
+    }
+
+    /// Winner-take-all of one row of the aggregated costs `s[x * nd + d]`; NaN = invalid.
+    #[inline(always)]
+    fn row(&mut self, ctx: &Ctx, s: &[i16]) -> Vec<f32> {
+        let (w, nd) = (ctx.w, ctx.nd);
+        self.rmin.fill(i16::MAX);
+        let mut out = vec![f32::NAN; w];
+        for (x, sx) in s.chunks_exact(nd).enumerate() {
+            // right-view minima: x_right = x - d, stored at w - 1 - x + d
+            let n = (x + 1).min(nd);
+            let base = w - 1 - x;
+            for (r, &v) in self.rmin[base..base + n].iter_mut().zip(&sx[..n]) {
+                *r = (*r).min(v);
+            }
+            // argmin (first minimum) through a packed (cost, index) key; costs are >= 0
+            let mut key = u32::MAX;
+            for (d, &v) in sx.iter().enumerate() {
+                key = key.min(((v as u16 as u32) << 16) | d as u32);
+            }
+            let (m, bd) = ((key >> 16) as i16, (key & 0xffff) as usize);
+            self.best[x] = bd as u16;
+            if bd > x {
+                continue; // the match would lie outside the right image
+            }
+            if ctx.uniqueness > 0 {
+                let lo = if bd >= 2 { slice_min(&sx[..bd - 1]) } else { i16::MAX };
+                let hi = if bd + 2 < nd { slice_min(&sx[bd + 2..]) } else { i16::MAX };
+                let second = lo.min(hi) as i32;
+                if second * (100 - ctx.uniqueness) < m as i32 * 100 {
+                    continue;
+                }
+            }
+            let mut d = bd as f32;
+            if ctx.subpixel && bd > 0 && bd + 1 < nd {
+                let (a, b, c) = (sx[bd - 1] as i32, m as i32, sx[bd + 1] as i32);
+                let den = (a + c - 2 * b).max(1);
+                d += (a - c) as f32 / (2 * den) as f32;
+            }
+            out[x] = d;
+        }
+        if ctx.lr >= 0 {
+            // the right pixel x - d passes when its own minimum along its diagonal lies within lr of d
+            let lr = ctx.lr as usize;
+            for x in 0..w {
+                if out[x].is_nan() {
+                    continue;
+                }
+                let bd = self.best[x] as usize;
+                let xr = x - bd;
+                let target = self.rmin[w - 1 - xr];
+                let lo = bd.saturating_sub(lr);
+                let hi = (bd + lr).min(nd - 1).min(w - 1 - xr);
+                let ok = (lo..=hi).any(|d| s[(xr + d) * nd + d] == target);
+                if !ok {
+                    out[x] = f32::NAN;
+                }
+            }
+        }
+        out
+    }
+}
