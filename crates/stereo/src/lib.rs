@@ -92,7 +92,13 @@ impl Disparity {
             .data
             .iter()
             .zip(&self.state.data)
-            .map(|(&d, &s)| if s == PixelState::Valid as u8 || (with_filled && s == PixelState::Filled as u8) { d } else { f32::INFINITY })
+            .map(|(&d, &s)| {
+                if s == PixelState::Valid as u8 || (with_filled && s == PixelState::Filled as u8) {
+                    d
+                } else {
+                    f32::INFINITY
+                }
+            })
             .collect();
         Image { width: self.disp.width, height: self.disp.height, channels: 1, data }
     }

@@ -66,7 +66,7 @@ impl Default for SgmConfig {
             census_height: 7,
             p1: 10,
             p2: 120,
-            p2_gamma: 0.0,
+            p2_gamma: 20.0,
             uniqueness: 10,
             lr_max_diff: 1,
             subpixel: true,
@@ -92,7 +92,7 @@ impl SgmConfig {
             return Err(StereoError::Config(format!("need 0 < p1 <= p2, got p1 {} p2 {}", self.p1, self.p2)));
         }
         let cmax = (cw * ch - 1) as u32;
-        if 8 * (cmax + self.p2 as u32 + self.p1 as u32) >= i16::MAX as u32 {
+        if 8 * (cmax + 2 * self.p2 as u32 + self.p1 as u32 + 1) >= 16384 {
             return Err(StereoError::Config(format!("p2 {} too large for 16-bit costs", self.p2)));
         }
         if self.uniqueness >= 100 {
@@ -134,6 +134,7 @@ impl Matcher for Sgm {
         self.config.validate()?;
         let c = &self.config;
         let (w, h, nd) = (left.width as usize, left.height as usize, max_disp as usize);
+        let t0 = std::time::Instant::now();
         let gl = to_gray255(left);
         let gr = to_gray255(right);
         let cl = census(&gl, w, h, c.census_width as usize, c.census_height as usize);
@@ -144,6 +145,8 @@ impl Matcher for Sgm {
             w,
             h,
             nd,
+            ndp: nd.div_ceil(LANES) * LANES,
+            pad_cost: (bits + c.p2 as u32 + c.p1 as u32 + 1) as i16,
             cl: &cl,
             crr: &crr,
             gray: &gl,
@@ -155,9 +158,12 @@ impl Matcher for Sgm {
             lr: c.lr_max_diff,
             subpixel: c.subpixel,
         };
+        let t1 = t0.elapsed();
         let slots: Vec<Mutex<Option<Vec<i16>>>> = (0..h).map(|_| Mutex::new(None)).collect();
         let (ra, rb) = rayon::join(|| sweep_dispatch(&ctx, true, &slots), || sweep_dispatch(&ctx, false, &slots));
+        let t2 = t0.elapsed();
         let mut out = Disparity::invalid(w as u32, h as u32);
+        let nra = ra.len();
         for (y, row) in ra.into_iter().chain(rb) {
             out.disp.data[y * w..(y + 1) * w].copy_from_slice(&row);
         }
@@ -170,45 +176,81 @@ impl Matcher for Sgm {
         if c.fill {
             fill_background(&mut out);
         }
+        tracing::debug!(census = ?t1, sweeps = ?(t2 - t1), post = ?(t0.elapsed() - t2), rows_down = nra, rows_up = h - nra, "sgm timing");
         Ok(out)
     }
 }
 
-/// Census transform: bit k of pixel p is set when neighbour k of the window is darker than p (borders clamped).
+/// Census transform: bit k of pixel p is set when neighbour k of the window is darker than p (borders
+/// replicated). Bits are ordered row by row of the window, the centre skipped.
 pub fn census(gray: &[f32], w: usize, h: usize, cw: usize, ch: usize) -> Vec<u64> {
-    let (rx, ry) = ((cw / 2) as isize, (ch / 2) as isize);
     let mut out = vec![0u64; w * h];
-    out.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
-        let rows: Vec<&[f32]> = (-ry..=ry)
-            .map(|dy| {
-                let yy = (y as isize + dy).clamp(0, h as isize - 1) as usize;
-                &gray[yy * w..(yy + 1) * w]
-            })
-            .collect();
-        let centre = rows[ry as usize];
-        for (x, o) in row.iter_mut().enumerate() {
-            let c = centre[x];
-            let mut bits = 0u64;
-            for (j, r) in rows.iter().enumerate() {
-                for dx in -rx..=rx {
-                    if j as isize == ry && dx == 0 {
-                        continue;
-                    }
-                    let xx = (x as isize + dx).clamp(0, w as isize - 1) as usize;
-                    bits = (bits << 1) | (r[xx] < c) as u64;
-                }
-            }
-            *o = bits;
-        }
-    });
+    out.par_chunks_mut(w).enumerate().for_each(|(y, row)| census_row_dispatch(gray, w, h, cw, ch, y, row));
     out
+}
+
+fn census_row_dispatch(gray: &[f32], w: usize, h: usize, cw: usize, ch: usize, y: usize, row: &mut [u64]) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: `census_row_avx2` only requires AVX2, which the running CPU has (checked just above);
+            // its body is the safe generic `census_row`.
+            return unsafe { census_row_avx2(gray, w, h, cw, ch, y, row) };
+        }
+    }
+    census_row(gray, w, h, cw, ch, y, row)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn census_row_avx2(gray: &[f32], w: usize, h: usize, cw: usize, ch: usize, y: usize, row: &mut [u64]) {
+    census_row(gray, w, h, cw, ch, y, row)
+}
+
+/// One row of the census transform; loops over the window offsets outside and over x inside. The bits are
+/// gathered in two `u32` halves (same lane width as the `f32` comparisons, so the loop vectorises fully).
+#[inline(always)]
+fn census_row(gray: &[f32], w: usize, h: usize, cw: usize, ch: usize, y: usize, row: &mut [u64]) {
+    let (rx, ry) = (cw / 2, ch / 2);
+    let pw = w + 2 * rx;
+    let mut pad = vec![0f32; pw];
+    let mut lo = vec![0u32; w];
+    let mut hi = vec![0u32; w];
+    let centre = &gray[y * w..(y + 1) * w];
+    let mut bit = 0usize;
+    for j in 0..ch {
+        let yy = (y as isize + j as isize - ry as isize).clamp(0, h as isize - 1) as usize;
+        let src = &gray[yy * w..(yy + 1) * w];
+        pad[..rx].fill(src[0]);
+        pad[rx..rx + w].copy_from_slice(src);
+        pad[rx + w..].fill(src[w - 1]);
+        for dx in 0..cw {
+            if j == ry && dx == rx {
+                continue;
+            }
+            let nb = &pad[dx..dx + w];
+            let acc = if bit < 32 { &mut lo } else { &mut hi };
+            for ((o, &n), &c) in acc.iter_mut().zip(nb).zip(centre) {
+                *o = (*o << 1) | (n < c) as u32;
+            }
+            bit += 1;
+        }
+    }
+    for ((o, &l), &hv) in row.iter_mut().zip(&lo).zip(&hi) {
+        *o = ((hv as u64) << 32) | l as u64;
+    }
 }
 
 /// Everything a sweep reads.
 struct Ctx<'a> {
     w: usize,
     h: usize,
+    /// Disparities searched.
     nd: usize,
+    /// `nd` rounded up to a multiple of [`LANES`].
+    ndp: usize,
+    /// Cost of the padding disparities `nd..ndp`: above every real path value (`C_max + P2`).
+    pad_cost: i16,
     /// Left census, row-major.
     cl: &'a [u64],
     /// Right census with every row reversed: `crr[y * w + (w - 1 - x)] = census_right(x, y)`.
@@ -241,10 +283,30 @@ fn slice_min(s: &[i16]) -> i16 {
     s.iter().copied().fold(i16::MAX, i16::min)
 }
 
-/// One path step: `out[d] = cost[d] + min(prev[d], prev[d-1] + p1, prev[d+1] + p1, prev_min + p2) - prev_min`;
-/// `acc` gets `out` added (or set when `set_acc`). Returns `min_d out[d]`.
+/// Index of the first element equal to `m` (which must occur); chunked so that the search vectorises.
 #[inline(always)]
-fn path_step(
+fn first_index_of(s: &[i16], m: i16) -> usize {
+    for (k, c) in s.chunks(16).enumerate() {
+        if c.iter().fold(false, |f, &v| f | (v == m)) {
+            return k * 16 + c.iter().position(|&v| v == m).unwrap_or(0);
+        }
+    }
+    0
+}
+
+/// Value beside the two ends of every stored path vector, so that `prev[d - 1]` and `prev[d + 1]` exist for
+/// every `d`; large enough never to be a minimum, small enough that `+ P1` cannot overflow.
+const SENTINEL: i16 = 16384;
+
+/// Disparity count rounded up to whole SIMD vectors; the extra disparities get a cost above every real path
+/// value (see [`Ctx::pad_cost`]) so they never win and never lower a neighbour.
+const LANES: usize = 16;
+
+/// One path step over a padded disparity vector: `out[1 + d] = cost[d] + min(prev[1 + d], prev[d] + p1,
+/// prev[2 + d] + p1, prev_min + p2) - prev_min` for `d in 0..cost.len()` (`prev` and `out` hold sentinels at
+/// both ends); `acc[d]` gets the value added (or set, when `SET`). Returns the minimum of the new values.
+#[inline(always)]
+fn path_step<const SET: bool>(
     cost: &[i16],
     prev: &[i16],
     prev_min: i16,
@@ -252,53 +314,35 @@ fn path_step(
     p2: i16,
     out: &mut [i16],
     acc: &mut [i16],
-    set_acc: bool,
 ) -> i16 {
-    let nd = cost.len();
-    let (prev, out, acc) = (&prev[..nd], &mut out[..nd], &mut acc[..nd]);
+    let n = cost.len();
     let mp2 = prev_min + p2;
-    if nd == 1 {
-        out[0] = cost[0] + prev[0].min(mp2) - prev_min;
-        acc[0] = if set_acc { out[0] } else { acc[0] + out[0] };
-        return out[0];
-    }
+    let (a, b, e) = (&prev[..n], &prev[1..n + 1], &prev[2..n + 2]);
+    let (o, ac) = (&mut out[1..n + 1], &mut acc[..n]);
     let mut m = i16::MAX;
-    out[0] = cost[0] + prev[0].min(prev[1] + p1).min(mp2) - prev_min;
-    out[nd - 1] = cost[nd - 1] + prev[nd - 1].min(prev[nd - 2] + p1).min(mp2) - prev_min;
-    let n = nd - 2;
-    {
-        let (o, c) = (&mut out[1..1 + n], &cost[1..1 + n]);
-        let (a, b, e) = (&prev[..n], &prev[1..1 + n], &prev[2..2 + n]);
-        for i in 0..n {
-            let v = b[i].min(a[i] + p1).min(e[i] + p1).min(mp2);
-            let r = c[i] + v - prev_min;
-            o[i] = r;
-            m = m.min(r);
-        }
-    }
-    m = m.min(out[0]).min(out[nd - 1]);
-    if set_acc {
-        acc.copy_from_slice(out);
-    } else {
-        for (a, &o) in acc.iter_mut().zip(out.iter()) {
-            *a += o;
-        }
+    for i in 0..n {
+        let v = b[i].min(a[i] + p1).min(e[i] + p1).min(mp2);
+        let r = cost[i] + v - prev_min;
+        o[i] = r;
+        ac[i] = if SET { r } else { ac[i] + r };
+        m = m.min(r);
     }
     m
 }
 
-/// A path's first pixel: `out = cost`.
+/// A path's first pixel: `out[1 + d] = cost[d]` (added to `acc`, or set when `SET`).
 #[inline(always)]
-fn path_start(cost: &[i16], out: &mut [i16], acc: &mut [i16], set_acc: bool) -> i16 {
-    out[..cost.len()].copy_from_slice(cost);
-    if set_acc {
-        acc[..cost.len()].copy_from_slice(cost);
-    } else {
-        for (a, &o) in acc.iter_mut().zip(cost) {
-            *a += o;
-        }
+fn path_start<const SET: bool>(cost: &[i16], out: &mut [i16], acc: &mut [i16]) -> i16 {
+    let n = cost.len();
+    let (o, ac) = (&mut out[1..n + 1], &mut acc[..n]);
+    let mut m = i16::MAX;
+    for i in 0..n {
+        let r = cost[i];
+        o[i] = r;
+        ac[i] = if SET { r } else { ac[i] + r };
+        m = m.min(r);
     }
-    slice_min(cost)
+    m
 }
 
 type RowResult = (usize, Vec<f32>);
@@ -306,12 +350,23 @@ type RowResult = (usize, Vec<f32>);
 fn sweep_dispatch(ctx: &Ctx, down: bool, slots: &[Mutex<Option<Vec<i16>>>]) -> Vec<RowResult> {
     #[cfg(target_arch = "x86_64")]
     {
-        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("popcnt") {
-            // SAFETY: `sweep_avx2` only requires the AVX2 and POPCNT instruction sets, which the running CPU
-            // has (checked just above); its body is the safe generic `sweep`.
+        use std::arch::is_x86_feature_detected as has;
+        if has!("avx512f") && has!("avx512bw") && has!("avx512vl") && has!("avx512vpopcntdq") && has!("popcnt") {
+            // SAFETY: `sweep_avx512` only requires the instruction sets listed in its `target_feature`, which
+            // the running CPU has (checked just above); its body is the safe generic `sweep`.
+            return unsafe { sweep_avx512(ctx, down, slots) };
+        }
+        if has!("avx2") && has!("popcnt") {
+            // SAFETY: as above, for AVX2 and POPCNT.
             return unsafe { sweep_avx2(ctx, down, slots) };
         }
     }
+    sweep(ctx, down, slots)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512vpopcntdq,popcnt")]
+fn sweep_avx512(ctx: &Ctx, down: bool, slots: &[Mutex<Option<Vec<i16>>>]) -> Vec<RowResult> {
     sweep(ctx, down, slots)
 }
 
@@ -323,28 +378,23 @@ fn sweep_avx2(ctx: &Ctx, down: bool, slots: &[Mutex<Option<Vec<i16>>>]) -> Vec<R
 
 /// One sweep over all rows: top-down (`down`: left-to-right, top, top-left, top-right paths) or bottom-up
 /// (right-to-left, bottom, bottom-right, bottom-left). Returns the rows whose winner-take-all it did.
-///
-/// The previous row's path values of the vertical and the two diagonal paths are kept in one row buffer each
-/// and updated in place while the row is scanned in the sweep's x order: the vertical path and the diagonal
-/// that reads the pixel not yet scanned ("ahead") can overwrite directly; the diagonal that reads the pixel
-/// scanned just before ("behind") keeps that pixel's old values in `saved`.
+/// The vertical and diagonal paths keep the previous row's values in `prev` and write the current row into
+/// `cur`; the two are swapped after each row.
 #[inline(always)]
 fn sweep(ctx: &Ctx, down: bool, slots: &[Mutex<Option<Vec<i16>>>]) -> Vec<RowResult> {
-    let (w, h, nd) = (ctx.w, ctx.h, ctx.nd);
-    let wd = w * nd;
+    let (w, h, nd, ndp) = (ctx.w, ctx.h, ctx.nd, ctx.ndp);
+    let st = ndp + 2; // stride of stored path vectors (sentinels at both ends)
     let (p1, gray) = (ctx.p1, ctx.gray);
-    let cl_all = ctx.cl;
-    let crr_all = ctx.crr;
-    // 0: vertical, 1: behind diagonal, 2: ahead diagonal
-    let mut rowbuf: [Vec<i16>; 3] = [vec![0; wd], vec![0; wd], vec![0; wd]];
-    let mut rowmin: [Vec<i16>; 3] = [vec![0; w], vec![0; w], vec![0; w]];
-    let mut cost = vec![0i16; nd];
-    let mut hprev = vec![0i16; nd];
-    let mut hcur = vec![0i16; nd];
-    let mut tmp = vec![0i16; nd];
-    let mut saved = vec![0i16; nd];
-    let mut saved_next = vec![0i16; nd];
-    let mut sum = vec![0i16; wd];
+    let (cl_all, crr_all) = (ctx.cl, ctx.crr);
+    // 0: vertical (dx 0), 1: diagonal from x - 1, 2: diagonal from x + 1
+    let mut prev: [Vec<i16>; 3] = std::array::from_fn(|_| vec![SENTINEL; w * st]);
+    let mut cur: [Vec<i16>; 3] = std::array::from_fn(|_| vec![SENTINEL; w * st]);
+    let mut prev_min: [Vec<i16>; 3] = [vec![0; w], vec![0; w], vec![0; w]];
+    let mut cur_min: [Vec<i16>; 3] = [vec![0; w], vec![0; w], vec![0; w]];
+    let mut cost = vec![ctx.pad_cost; ndp];
+    let mut hprev = vec![SENTINEL; st];
+    let mut hcur = vec![SENTINEL; st];
+    let mut sum = vec![0i16; w * ndp];
     let mut spare: Vec<Vec<i16>> = Vec::new();
     let mut results = Vec::new();
     let mut wta = WtaScratch::new(w);
@@ -360,77 +410,49 @@ fn sweep(ctx: &Ctx, down: bool, slots: &[Mutex<Option<Vec<i16>>>]) -> Vec<RowRes
         let cl = &cl_all[y * w..(y + 1) * w];
         let crr = &crr_all[y * w..(y + 1) * w];
         let mut hmin = 0i16;
-        let mut saved_min = 0i16;
         for j in 0..w {
             let x = if down { j } else { w - 1 - j };
-            // census costs of pixel x
+            // census costs of pixel x; `cost[nd..]` keeps the padding cost
             {
                 let c = cl[x];
                 let n = (x + 1).min(nd);
                 let base = w - 1 - x;
-                let (head, tail) = cost.split_at_mut(n);
+                let (head, tail) = cost[..nd].split_at_mut(n);
                 for (o, &r) in head.iter_mut().zip(&crr[base..base + n]) {
                     *o = (c ^ r).count_ones() as i16;
                 }
                 tail.fill(ctx.border);
             }
-            let r = x * nd..(x + 1) * nd;
-            let s = &mut sum[r.clone()];
+            let s = &mut sum[x * ndp..(x + 1) * ndp];
             // horizontal path, previous pixel x - 1 (down) or x + 1 (up)
             hmin = if j == 0 {
-                path_start(&cost, &mut hcur, s, true)
+                path_start::<true>(&cost, &mut hcur, s)
             } else {
                 let xp = if down { x - 1 } else { x + 1 };
-                path_step(&cost, &hprev, hmin, p1, ctx.p2_at(g[x], g[xp]), &mut hcur, s, true)
+                path_step::<true>(&cost, &hprev, hmin, p1, ctx.p2_at(g[x], g[xp]), &mut hcur, s)
             };
             std::mem::swap(&mut hprev, &mut hcur);
-            let behind = if down { x.checked_sub(1) } else { (x + 1 < w).then_some(x + 1) };
-            let ahead = if down { (x + 1 < w).then_some(x + 1) } else { x.checked_sub(1) };
-            // vertical
-            {
-                let m = if k == 0 {
-                    path_start(&cost, &mut tmp, s, false)
+            for (q, dx) in [(0usize, 0isize), (1, -1), (2, 1)] {
+                let xp = x as isize + dx;
+                let o = &mut cur[q][x * st..(x + 1) * st];
+                let m = if k == 0 || xp < 0 || xp >= w as isize {
+                    path_start::<false>(&cost, o, s)
                 } else {
-                    let pv = &rowbuf[0][r.clone()];
-                    path_step(&cost, pv, rowmin[0][x], p1, ctx.p2_at(g[x], gp[x]), &mut tmp, s, false)
+                    let xp = xp as usize;
+                    let pv = &prev[q][xp * st..(xp + 1) * st];
+                    path_step::<false>(&cost, pv, prev_min[q][xp], p1, ctx.p2_at(g[x], gp[xp]), o, s)
                 };
-                rowbuf[0][r.clone()].copy_from_slice(&tmp);
-                rowmin[0][x] = m;
-            }
-            // behind diagonal: reads the old values of the previously scanned pixel (kept in `saved`)
-            {
-                saved_next.copy_from_slice(&rowbuf[1][r.clone()]);
-                let next_min = rowmin[1][x];
-                let m = match behind {
-                    Some(xp) if k > 0 => {
-                        path_step(&cost, &saved, saved_min, p1, ctx.p2_at(g[x], gp[xp]), &mut tmp, s, false)
-                    }
-                    _ => path_start(&cost, &mut tmp, s, false),
-                };
-                rowbuf[1][r.clone()].copy_from_slice(&tmp);
-                rowmin[1][x] = m;
-                std::mem::swap(&mut saved, &mut saved_next);
-                saved_min = next_min;
-            }
-            // ahead diagonal: reads the not yet overwritten next pixel
-            {
-                let m = match ahead {
-                    Some(xp) if k > 0 => {
-                        let pv = &rowbuf[2][xp * nd..(xp + 1) * nd];
-                        path_step(&cost, pv, rowmin[2][xp], p1, ctx.p2_at(g[x], gp[xp]), &mut tmp, s, false)
-                    }
-                    _ => path_start(&cost, &mut tmp, s, false),
-                };
-                rowbuf[2][r.clone()].copy_from_slice(&tmp);
-                rowmin[2][x] = m;
+                cur_min[q][x] = m;
             }
         }
+        std::mem::swap(&mut prev, &mut cur);
+        std::mem::swap(&mut prev_min, &mut cur_min);
         // hand the row over, or combine it with the other sweep's half
         let other = {
             let mut slot = slots[y].lock().unwrap_or_else(|e| e.into_inner());
             match slot.take() {
                 None => {
-                    let fresh = spare.pop().unwrap_or_else(|| vec![0i16; wd]);
+                    let fresh = spare.pop().unwrap_or_else(|| vec![0i16; w * ndp]);
                     *slot = Some(std::mem::replace(&mut sum, fresh));
                     None
                 }
@@ -467,7 +489,9 @@ impl WtaScratch {
         let (w, nd) = (ctx.w, ctx.nd);
         self.rmin.fill(i16::MAX);
         let mut out = vec![f32::NAN; w];
-        for (x, sx) in s.chunks_exact(nd).enumerate() {
+        let ndp = ctx.ndp;
+        for (x, sx) in s.chunks_exact(ndp).enumerate() {
+            let sx = &sx[..nd];
             // right-view minima: x_right = x - d, stored at w - 1 - x + d
             let n = (x + 1).min(nd);
             let base = w - 1 - x;
@@ -475,11 +499,8 @@ impl WtaScratch {
                 *r = (*r).min(v);
             }
             // argmin (first minimum) through a packed (cost, index) key; costs are >= 0
-            let mut key = u32::MAX;
-            for (d, &v) in sx.iter().enumerate() {
-                key = key.min(((v as u16 as u32) << 16) | d as u32);
-            }
-            let (m, bd) = ((key >> 16) as i16, (key & 0xffff) as usize);
+            let m = slice_min(sx);
+            let bd = first_index_of(sx, m);
             self.best[x] = bd as u16;
             if bd > x {
                 continue; // the match would lie outside the right image
@@ -512,7 +533,7 @@ impl WtaScratch {
                 let target = self.rmin[w - 1 - xr];
                 let lo = bd.saturating_sub(lr);
                 let hi = (bd + lr).min(nd - 1).min(w - 1 - xr);
-                let ok = (lo..=hi).any(|d| s[(xr + d) * nd + d] == target);
+                let ok = (lo..=hi).any(|d| s[(xr + d) * ndp + d] == target);
                 if !ok {
                     out[x] = f32::NAN;
                 }
