@@ -12,11 +12,13 @@
 
 pub mod post;
 pub mod sgm;
+pub mod synthetic;
 
 use nevstereo_geom::{DepthMap, Image};
 use serde::{Deserialize, Serialize};
 
 pub use sgm::{Sgm, SgmConfig};
+pub use synthetic::{SyntheticPair, synthetic_pair};
 
 /// Errors of the stereo crate.
 #[derive(Debug, thiserror::Error)]
