@@ -10,6 +10,7 @@
 //! - [`rig`]: rectified stereo pairs rendered through [`nevstereo_geom::ViewRenderer`].
 //! - [`disparity_to_depth`]: `Z = f_x b / d`; invalid stays invalid.
 
+pub mod onnx;
 pub mod post;
 pub mod sgm;
 pub mod synthetic;
@@ -17,6 +18,7 @@ pub mod synthetic;
 use nevstereo_geom::{DepthMap, Image};
 use serde::{Deserialize, Serialize};
 
+pub use onnx::{Adapter, FixedSize, OnnxConfig, OnnxMatcher};
 pub use sgm::{Sgm, SgmConfig};
 pub use synthetic::{SyntheticPair, synthetic_pair};
 

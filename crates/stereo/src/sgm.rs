@@ -91,7 +91,7 @@ impl SgmConfig {
         if self.p1 == 0 || self.p2 < self.p1 {
             return Err(StereoError::Config(format!("need 0 < p1 <= p2, got p1 {} p2 {}", self.p1, self.p2)));
         }
-        let cmax = (cw * ch - 1) as u32;
+        let cmax = cw * ch - 1;
         if 8 * (cmax + 2 * self.p2 as u32 + self.p1 as u32 + 1) >= 16384 {
             return Err(StereoError::Config(format!("p2 {} too large for 16-bit costs", self.p2)));
         }
@@ -524,8 +524,8 @@ impl WtaScratch {
         if ctx.lr >= 0 {
             // the right pixel x - d passes when its own minimum along its diagonal lies within lr of d
             let lr = ctx.lr as usize;
-            for x in 0..w {
-                if out[x].is_nan() {
+            for (x, o) in out.iter_mut().enumerate() {
+                if o.is_nan() {
                     continue;
                 }
                 let bd = self.best[x] as usize;
@@ -535,7 +535,7 @@ impl WtaScratch {
                 let hi = (bd + lr).min(nd - 1).min(w - 1 - xr);
                 let ok = (lo..=hi).any(|d| s[(xr + d) * ndp + d] == target);
                 if !ok {
-                    out[x] = f32::NAN;
+                    *o = f32::NAN;
                 }
             }
         }
