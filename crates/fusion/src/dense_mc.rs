@@ -1,0 +1,201 @@
+//! Marching cubes on a dense grid (the comparison with scikit-image's `marching_cubes`).
+//!
+//! The grid is split into slabs of slices along axis 0, meshed in parallel. A vertex lies on a grid edge and
+//! belongs to the slab of the edge's lower end; the cells of a slab's last slice use the in-slice edges of the
+//! next slab's first slice, which both slabs enumerate in the same order, so the slabs are stitched without
+//! duplicate vertices. Same case table as the sparse mesher ([`crate::mc_table`]).
+
+use crate::mc_table::{EDGE_AXIS, EDGE_LO, table};
+use crate::{FusionError, Result};
+use nalgebra::Vector3;
+use nevstereo_io::Mesh;
+use rayon::prelude::*;
+
+/// A dense scalar grid; value (i, j, k) is at `data[(i * dims[1] + j) * dims[2] + k]` (C order, like numpy).
+#[derive(Clone, Debug, PartialEq)]
+pub struct DenseGrid {
+    /// Sizes along axes 0, 1, 2.
+    pub dims: [usize; 3],
+    /// Values.
+    pub data: Vec<f32>,
+}
+
+impl DenseGrid {
+    /// Wraps values; fails when the length does not match.
+    pub fn new(dims: [usize; 3], data: Vec<f32>) -> Result<Self> {
+        if dims.iter().product::<usize>() != data.len() {
+            return Err(FusionError::Size(format!(
+                "grid {dims:?} needs {} values, got {}",
+                dims.iter().product::<usize>(),
+                data.len()
+            )));
+        }
+        Ok(Self { dims, data })
+    }
+    /// A grid filled by a function of the index.
+    pub fn from_fn(dims: [usize; 3], f: impl Fn(usize, usize, usize) -> f32 + Sync) -> Self {
+        let n12 = dims[1] * dims[2];
+        let mut data = vec![0.0f32; dims[0] * n12];
+        data.par_chunks_mut(n12.max(1)).enumerate().for_each(|(i, s)| {
+            for j in 0..dims[1] {
+                for k in 0..dims[2] {
+                    s[j * dims[2] + k] = f(i, j, k);
+                }
+            }
+        });
+        Self { dims, data }
+    }
+}
+
+const BORROWED: u32 = 1 << 31;
+
+struct Slab {
+    verts: Vec<Vector3<f32>>,
+    /// Local indices of the axis-1/axis-2 vertices of the first slice, in enumeration order.
+    first_in_slice: Vec<u32>,
+    faces: Vec<[u32; 3]>,
+}
+
+/// Marching cubes of the `level` set of `grid`; vertices in index coordinates (axis 0, 1, 2), triangles oriented
+/// with their normals towards increasing values. Deterministic for any number of threads.
+pub fn marching_cubes_dense(grid: &DenseGrid, level: f32) -> Mesh {
+    let [n0, n1, n2] = grid.dims;
+    if n0 < 2 || n1 < 2 || n2 < 2 {
+        return Mesh::default();
+    }
+    let slab_len = (n0 / (4 * rayon::current_num_threads().max(1))).clamp(2, 16);
+    let n_slabs = n0.div_ceil(slab_len);
+    let slabs: Vec<Slab> =
+        (0..n_slabs).into_par_iter().map(|s| slab(grid, level, s * slab_len, ((s + 1) * slab_len).min(n0))).collect();
+    let mut offsets = Vec::with_capacity(n_slabs + 1);
+    let mut acc = 0u32;
+    for s in &slabs {
+        offsets.push(acc);
+        acc += s.verts.len() as u32;
+    }
+    let mut vertices = Vec::with_capacity(acc as usize);
+    for s in &slabs {
+        vertices.extend_from_slice(&s.verts);
+    }
+    let faces: Vec<Vec<[u32; 3]>> = slabs
+        .par_iter()
+        .enumerate()
+        .map(|(si, s)| {
+            let off = offsets[si];
+            s.faces
+                .iter()
+                .map(|f| {
+                    f.map(|v| {
+                        if v & BORROWED != 0 {
+                            offsets[si + 1] + slabs[si + 1].first_in_slice[(v & !BORROWED) as usize]
+                        } else {
+                            off + v
+                        }
+                    })
+                })
+                .collect()
+        })
+        .collect();
+    Mesh { vertices, faces: faces.concat(), colors: Vec::new(), normals: Vec::new() }
+}
+
+fn slab(grid: &DenseGrid, level: f32, s0: usize, s1: usize) -> Slab {
+    let [n0, n1, n2] = grid.dims;
+    let n12 = n1 * n2;
+    let g = &grid.data;
+    let has_next = s1 < n0;
+    let n_slices = s1 - s0 + usize::from(has_next);
+    // Vertex index of each (slice, j, k, axis) edge with a crossing; other entries are never read.
+    let mut idx = vec![0u32; n_slices * n12 * 3];
+    let mut verts = Vec::new();
+    let mut first_in_slice = Vec::new();
+    let mut borrowed = 0u32;
+    let mut sign = vec![false; n_slices * n12];
+    for (si, i) in (s0..s0 + n_slices).enumerate() {
+        let sl = &g[i * n12..(i + 1) * n12];
+        for (d, &v) in sign[si * n12..(si + 1) * n12].iter_mut().zip(sl) {
+            *d = v < level;
+        }
+    }
+    for (si, i) in (s0..s0 + n_slices).enumerate() {
+        let own = i < s1;
+        let sl = &g[i * n12..(i + 1) * n12];
+        let next = (i + 1 < n0).then(|| &g[(i + 1) * n12..(i + 2) * n12]);
+        for j in 0..n1 {
+            for k in 0..n2 {
+                let p = j * n2 + k;
+                let a = sl[p];
+                let sa = a < level;
+                let base = (si * n12 + p) * 3;
+                if own && let Some(nx) = next {
+                    let b = nx[p];
+                    if (b < level) != sa {
+                        let t = (level - a) / (b - a);
+                        idx[base] = verts.len() as u32;
+                        verts.push(Vector3::new(i as f32 + t, j as f32, k as f32));
+                    }
+                }
+                if j + 1 < n1 {
+                    let b = sl[p + n2];
+                    if (b < level) != sa {
+                        let t = (level - a) / (b - a);
+                        if own {
+                            idx[base + 1] = verts.len() as u32;
+                            if i == s0 {
+                                first_in_slice.push(verts.len() as u32);
+                            }
+                            verts.push(Vector3::new(i as f32, j as f32 + t, k as f32));
+                        } else {
+                            idx[base + 1] = BORROWED | borrowed;
+                            borrowed += 1;
+                        }
+                    }
+                }
+                if k + 1 < n2 {
+                    let b = sl[p + 1];
+                    if (b < level) != sa {
+                        let t = (level - a) / (b - a);
+                        if own {
+                            idx[base + 2] = verts.len() as u32;
+                            if i == s0 {
+                                first_in_slice.push(verts.len() as u32);
+                            }
+                            verts.push(Vector3::new(i as f32, j as f32, k as f32 + t));
+                        } else {
+                            idx[base + 2] = BORROWED | borrowed;
+                            borrowed += 1;
+                        }
+                    }
+                }
+            }
+        }
+    }
+    let tab = table();
+    let mut faces = Vec::new();
+    let cell_end = s1.min(n0 - 1);
+    // Corner offsets in the flat sign / index arrays (relative to the cell's lowest corner).
+    let corner_off: [usize; 8] = std::array::from_fn(|c| (c & 1) * n12 + ((c >> 1) & 1) * n2 + ((c >> 2) & 1));
+    for i in s0..cell_end {
+        let si = i - s0;
+        for j in 0..n1 - 1 {
+            let row = si * n12 + j * n2;
+            for k in 0..n2 - 1 {
+                let p = row + k;
+                let mut case = 0usize;
+                for (c, &o) in corner_off.iter().enumerate() {
+                    case |= (sign[p + o] as usize) << c;
+                }
+                if case == 0 || case == 255 {
+                    continue;
+                }
+                for tri in tab.case(case) {
+                    faces.push(tri.map(|e| {
+                        let lo = EDGE_LO[e as usize] as usize;
+                        idx[(p + corner_off[lo]) * 3 + EDGE_AXIS[e as usize] as usize]
+                    }));
+                }
+            }
+        }
+    }
+    Slab { verts, first_in_slice, faces }
+}
