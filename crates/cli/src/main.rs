@@ -2,6 +2,10 @@
 
 use clap::{Parser, Subcommand};
 
+mod bench;
+mod bench_fusion;
+mod bench_scene;
+
 #[derive(Parser)]
 #[command(
     name = "nevstereo",
@@ -23,6 +27,9 @@ struct Cli {
 enum Command {
     /// Print the version.
     Version,
+    /// Benchmarks against peers (JSON).
+    #[command(subcommand)]
+    Bench(bench::BenchCmd),
 }
 
 fn main() {
@@ -42,6 +49,7 @@ fn main() {
             println!("nevstereo {}", env!("CARGO_PKG_VERSION"));
             Ok(())
         }
+        Command::Bench(b) => bench::run(b),
     };
     if let Err(e) = res {
         eprintln!("error: {e:#}");

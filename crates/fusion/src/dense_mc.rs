@@ -99,72 +99,98 @@ pub fn marching_cubes_dense(grid: &DenseGrid, level: f32) -> Mesh {
     Mesh { vertices, faces: faces.concat(), colors: Vec::new(), normals: Vec::new() }
 }
 
+/// Row state: every value outside, every value inside, or mixed.
+const ROW_OUT: u8 = 0;
+const ROW_IN: u8 = 1;
+const ROW_MIXED: u8 = 2;
+
 fn slab(grid: &DenseGrid, level: f32, s0: usize, s1: usize) -> Slab {
     let [n0, n1, n2] = grid.dims;
     let n12 = n1 * n2;
     let g = &grid.data;
     let has_next = s1 < n0;
+    // Slices s0..s1 own vertices; slice s1 (when it exists) is read for the cells of slice s1 - 1.
     let n_slices = s1 - s0 + usize::from(has_next);
+    // Signs of one more slice than the slab reads, for the axis-0 edges of the last owned slice.
+    let n_sign = (n_slices + usize::from(s0 + n_slices < n0)).min(n0 - s0);
+    let mut sign = vec![0u8; n_sign * n12];
+    let mut row_state = vec![ROW_OUT; n_sign * n1];
+    for si in 0..n_sign {
+        let i = s0 + si;
+        let sl = &g[i * n12..(i + 1) * n12];
+        for j in 0..n1 {
+            let src = &sl[j * n2..(j + 1) * n2];
+            let dst = &mut sign[si * n12 + j * n2..si * n12 + (j + 1) * n2];
+            let mut cnt = 0usize;
+            for (d, &v) in dst.iter_mut().zip(src) {
+                let b = u8::from(v < level);
+                *d = b;
+                cnt += b as usize;
+            }
+            row_state[si * n1 + j] = if cnt == 0 {
+                ROW_OUT
+            } else if cnt == n2 {
+                ROW_IN
+            } else {
+                ROW_MIXED
+            };
+        }
+    }
+    let uniform_as = |a: u8, b: u8| a != ROW_MIXED && a == b;
     // Vertex index of each (slice, j, k, axis) edge with a crossing; other entries are never read.
     let mut idx = vec![0u32; n_slices * n12 * 3];
     let mut verts = Vec::new();
     let mut first_in_slice = Vec::new();
     let mut borrowed = 0u32;
-    let mut sign = vec![false; n_slices * n12];
-    for (si, i) in (s0..s0 + n_slices).enumerate() {
-        let sl = &g[i * n12..(i + 1) * n12];
-        for (d, &v) in sign[si * n12..(si + 1) * n12].iter_mut().zip(sl) {
-            *d = v < level;
-        }
-    }
-    for (si, i) in (s0..s0 + n_slices).enumerate() {
+    for si in 0..n_slices {
+        let i = s0 + si;
         let own = i < s1;
         let sl = &g[i * n12..(i + 1) * n12];
-        let next = (i + 1 < n0).then(|| &g[(i + 1) * n12..(i + 2) * n12]);
+        let next = (own && i + 1 < n0).then(|| &g[(i + 1) * n12..(i + 2) * n12]);
         for j in 0..n1 {
+            let rs = row_state[si * n1 + j];
+            if rs != ROW_MIXED
+                && (next.is_none() || row_state[(si + 1) * n1 + j] == rs)
+                && (j + 1 == n1 || row_state[si * n1 + j + 1] == rs)
+            {
+                continue;
+            }
             for k in 0..n2 {
                 let p = j * n2 + k;
                 let a = sl[p];
-                let sa = a < level;
+                let sa = sign[si * n12 + p];
                 let base = (si * n12 + p) * 3;
-                if own && let Some(nx) = next {
-                    let b = nx[p];
-                    if (b < level) != sa {
-                        let t = (level - a) / (b - a);
-                        idx[base] = verts.len() as u32;
-                        verts.push(Vector3::new(i as f32 + t, j as f32, k as f32));
+                if let Some(nx) = next
+                    && sign[(si + 1) * n12 + p] != sa
+                {
+                    let t = (level - a) / (nx[p] - a);
+                    idx[base] = verts.len() as u32;
+                    verts.push(Vector3::new(i as f32 + t, j as f32, k as f32));
+                }
+                if j + 1 < n1 && sign[si * n12 + p + n2] != sa {
+                    if own {
+                        let t = (level - a) / (sl[p + n2] - a);
+                        idx[base + 1] = verts.len() as u32;
+                        if i == s0 {
+                            first_in_slice.push(verts.len() as u32);
+                        }
+                        verts.push(Vector3::new(i as f32, j as f32 + t, k as f32));
+                    } else {
+                        idx[base + 1] = BORROWED | borrowed;
+                        borrowed += 1;
                     }
                 }
-                if j + 1 < n1 {
-                    let b = sl[p + n2];
-                    if (b < level) != sa {
-                        let t = (level - a) / (b - a);
-                        if own {
-                            idx[base + 1] = verts.len() as u32;
-                            if i == s0 {
-                                first_in_slice.push(verts.len() as u32);
-                            }
-                            verts.push(Vector3::new(i as f32, j as f32 + t, k as f32));
-                        } else {
-                            idx[base + 1] = BORROWED | borrowed;
-                            borrowed += 1;
+                if k + 1 < n2 && sign[si * n12 + p + 1] != sa {
+                    if own {
+                        let t = (level - a) / (sl[p + 1] - a);
+                        idx[base + 2] = verts.len() as u32;
+                        if i == s0 {
+                            first_in_slice.push(verts.len() as u32);
                         }
-                    }
-                }
-                if k + 1 < n2 {
-                    let b = sl[p + 1];
-                    if (b < level) != sa {
-                        let t = (level - a) / (b - a);
-                        if own {
-                            idx[base + 2] = verts.len() as u32;
-                            if i == s0 {
-                                first_in_slice.push(verts.len() as u32);
-                            }
-                            verts.push(Vector3::new(i as f32, j as f32, k as f32 + t));
-                        } else {
-                            idx[base + 2] = BORROWED | borrowed;
-                            borrowed += 1;
-                        }
+                        verts.push(Vector3::new(i as f32, j as f32, k as f32 + t));
+                    } else {
+                        idx[base + 2] = BORROWED | borrowed;
+                        borrowed += 1;
                     }
                 }
             }
@@ -173,21 +199,31 @@ fn slab(grid: &DenseGrid, level: f32, s0: usize, s1: usize) -> Slab {
     let tab = table();
     let mut faces = Vec::new();
     let cell_end = s1.min(n0 - 1);
-    // Corner offsets in the flat sign / index arrays (relative to the cell's lowest corner).
     let corner_off: [usize; 8] = std::array::from_fn(|c| (c & 1) * n12 + ((c >> 1) & 1) * n2 + ((c >> 2) & 1));
+    // q[k] = sign(i, j', k) | sign(i + 1, j', k) << 1 for the two rows j' = j, j + 1 of the cell row.
+    let mut q0 = vec![0u8; n2];
+    let mut q1 = vec![0u8; n2];
     for i in s0..cell_end {
         let si = i - s0;
         for j in 0..n1 - 1 {
+            let r00 = row_state[si * n1 + j];
+            if uniform_as(r00, row_state[(si + 1) * n1 + j])
+                && uniform_as(r00, row_state[si * n1 + j + 1])
+                && uniform_as(r00, row_state[(si + 1) * n1 + j + 1])
+            {
+                continue;
+            }
             let row = si * n12 + j * n2;
+            for k in 0..n2 {
+                q0[k] = sign[row + k] | (sign[row + n12 + k] << 1);
+                q1[k] = sign[row + n2 + k] | (sign[row + n12 + n2 + k] << 1);
+            }
             for k in 0..n2 - 1 {
-                let p = row + k;
-                let mut case = 0usize;
-                for (c, &o) in corner_off.iter().enumerate() {
-                    case |= (sign[p + o] as usize) << c;
-                }
+                let case = (q0[k] | (q1[k] << 2) | (q0[k + 1] << 4) | (q1[k + 1] << 6)) as usize;
                 if case == 0 || case == 255 {
                     continue;
                 }
+                let p = row + k;
                 for tri in tab.case(case) {
                     faces.push(tri.map(|e| {
                         let lo = EDGE_LO[e as usize] as usize;

@@ -18,7 +18,8 @@ use serde::{Deserialize, Serialize};
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct MeshConfig {
-    /// Voxels with a weight <= this are treated as unobserved.
+    /// Voxels with a weight <= this are treated as unobserved (2.5 = at least 3 observations, as Open3D's
+    /// default `weight_threshold` of 3; poorly observed surface is the least accurate).
     pub min_weight: f32,
     /// Connected components with fewer faces than this are removed (0 = keep all).
     pub min_fragment_faces: usize,
@@ -30,7 +31,7 @@ pub struct MeshConfig {
 
 impl Default for MeshConfig {
     fn default() -> Self {
-        Self { min_weight: 0.0, min_fragment_faces: 0, normals: true, colors: true }
+        Self { min_weight: 2.5, min_fragment_faces: 0, normals: true, colors: true }
     }
 }
 

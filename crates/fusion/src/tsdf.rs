@@ -344,6 +344,13 @@ pub(crate) fn local_index(g: [i32; 3]) -> usize {
     ((g[0] & 7) + 8 * ((g[1] & 7) + 8 * (g[2] & 7))) as usize
 }
 
+/// `floor(x) as i32` without a libm call.
+#[inline]
+fn ffloor(x: f32) -> i32 {
+    let i = x as i32;
+    if (i as f32) > x { i - 1 } else { i }
+}
+
 fn frame_blocks(cfg: &TsdfConfig, frame: &DepthFrame) -> (Vec<BlockKey>, IntegrateStats) {
     let cam = frame.cam;
     let (w, h) = (cam.width as usize, cam.height as usize);
@@ -356,13 +363,22 @@ fn frame_blocks(cfg: &TsdfConfig, frame: &DepthFrame) -> (Vec<BlockKey>, Integra
     let half_block = 0.5 * cfg.voxel_size as f32 * BLOCK as f32;
     let depth = &frame.depth.data;
     const ROWS: usize = 8;
+    const MAX_STEPS: usize = 64;
+    let inv_n: Vec<f32> = (0..=MAX_STEPS).map(|n| 1.0 / n.max(1) as f32).collect();
+    let xn: Vec<f32> = (0..w).map(|x| (x as f32 + 0.5 - cx) / fx).collect();
+    let (col_x, col_y, col_z) = (r.column(0).into_owned(), r.column(1).into_owned(), r.column(2).into_owned());
+    let inv_half_block = 1.0 / half_block;
+    let ob = o * inv_block;
     let parts: Vec<(Vec<BlockKey>, IntegrateStats)> = (0..h.div_ceil(ROWS))
         .into_par_iter()
         .map(|chunk| {
             let mut keys = Vec::new();
             let mut st = IntegrateStats::default();
             let mut last = BlockKey([i32::MIN; 3]);
+            const CACHE: usize = 1024;
+            let mut cache = [BlockKey([i32::MIN; 3]); CACHE];
             for y in chunk * ROWS..((chunk + 1) * ROWS).min(h) {
+                let row_dir = col_z + col_y * ((y as f32 + 0.5 - cy) / fy);
                 for x in 0..w {
                     let d = depth[y * w + x];
                     if !(d.is_finite() && d > 0.0) {
@@ -374,24 +390,31 @@ fn frame_blocks(cfg: &TsdfConfig, frame: &DepthFrame) -> (Vec<BlockKey>, Integra
                         continue;
                     }
                     st.valid_pixels += 1;
-                    let dc = nalgebra::Vector3::new((x as f32 + 0.5 - cx) / fx, (y as f32 + 0.5 - cy) / fy, 1.0);
-                    let dw = r * dc;
+                    let dw = row_dir + col_x * xn[x];
                     let len = dw.norm();
                     let z0 = (d - trunc).max(dmin);
                     let z1 = d + trunc;
-                    let dz = half_block / len;
-                    let n = ((z1 - z0) / dz).ceil().max(1.0) as usize;
-                    let step = (z1 - z0) / n as f32;
+                    // Samples at most half a block apart along the ray.
+                    let n = (((z1 - z0) * len * inv_half_block) as usize + 1).min(MAX_STEPS);
+                    let step = (z1 - z0) * inv_n[n];
+                    let dwb = dw * inv_block;
+                    let start = ob + dwb * z0;
+                    let inc = dwb * step;
                     for s in 0..=n {
-                        let p = o + dw * (z0 + step * s as f32);
-                        let k = BlockKey([
-                            (p.x * inv_block).floor() as i32,
-                            (p.y * inv_block).floor() as i32,
-                            (p.z * inv_block).floor() as i32,
-                        ]);
-                        if k != last {
+                        let p = start + inc * s as f32;
+                        let k = BlockKey([ffloor(p.x), ffloor(p.y), ffloor(p.z)]);
+                        if k == last {
+                            continue;
+                        }
+                        last = k;
+                        // A small direct-mapped cache drops most repeats of neighbouring pixels before sorting.
+                        let h = (k.0[0].wrapping_mul(73_856_093)
+                            ^ k.0[1].wrapping_mul(19_349_663)
+                            ^ k.0[2].wrapping_mul(83_492_791)) as u32 as usize
+                            & (CACHE - 1);
+                        if cache[h] != k {
+                            cache[h] = k;
                             keys.push(k);
-                            last = k;
                         }
                     }
                 }
@@ -465,24 +488,34 @@ impl IntegrateCtx {
             for y in 0..BLOCK {
                 let row = p0 + az * z as f32 + ay * y as f32;
                 let base = BLOCK * (y + BLOCK * z);
+                // Projection of the 8 voxels of the row (branch-free, so it vectorises), then the updates.
+                let mut pix = [u32::MAX; BLOCK];
+                let mut zs = [0.0f32; BLOCK];
+                let mut any = false;
                 for x in 0..BLOCK {
                     let pc = row + ax * x as f32;
-                    if pc.z < self.dmin {
-                        continue;
-                    }
                     let inv = 1.0 / pc.z;
                     let u = self.fx * pc.x * inv + self.cx;
                     let v = self.fy * pc.y * inv + self.cy;
-                    // `!(a >= b)` also rejects NaN.
-                    if !(u >= 0.0 && v >= 0.0 && u < wf && v < hf) {
+                    // `a >= b` is false for NaN.
+                    let ok = pc.z >= self.dmin && u >= 0.0 && v >= 0.0 && u < wf && v < hf;
+                    pix[x] = if ok { v as u32 * self.w as u32 + u as u32 } else { u32::MAX };
+                    zs[x] = pc.z;
+                    any |= ok;
+                }
+                if !any {
+                    continue;
+                }
+                for x in 0..BLOCK {
+                    if pix[x] == u32::MAX {
                         continue;
                     }
-                    let pix = v as usize * self.w + u as usize;
+                    let pix = pix[x] as usize;
                     let d = depth[pix];
                     if !(d >= self.dmin && d <= self.dmax) {
                         continue;
                     }
-                    let sdf = d - pc.z;
+                    let sdf = d - zs[x];
                     if sdf < -self.trunc {
                         continue;
                     }

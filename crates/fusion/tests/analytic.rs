@@ -123,7 +123,7 @@ fn integration_is_deterministic_across_thread_counts() {
         let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
         pool.install(|| {
             let vol = fuse(&scene, &poses, TsdfConfig { voxel_size: 0.05, ..Default::default() });
-            extract_mesh(&vol, &MeshConfig::default())
+            extract_mesh(&vol, &MeshConfig { min_weight: 0.0, ..Default::default() })
         })
     };
     let a = run(1);
@@ -193,15 +193,15 @@ fn small_fragments_are_removed() {
         Scene { spheres: vec![(Vector3::new(0.0, 0.0, 0.0), 0.5), (Vector3::new(0.0, 0.9, 0.0), 0.08)], room: None };
     let poses = sphere_cameras(20, Vector3::zeros(), 1.8);
     let vol = fuse(&scene, &poses, TsdfConfig { voxel_size: 0.02, ..Default::default() });
-    let all = extract_mesh(&vol, &MeshConfig::default());
-    let big = extract_mesh(&vol, &MeshConfig { min_fragment_faces: 2000, ..Default::default() });
+    let all = extract_mesh(&vol, &MeshConfig { min_weight: 0.0, ..Default::default() });
+    let big = extract_mesh(&vol, &MeshConfig { min_weight: 0.0, min_fragment_faces: 2000, ..Default::default() });
     assert!(big.faces.len() < all.faces.len());
     let small_left = big.vertices.iter().filter(|v| v.y > 0.55).count();
     assert_eq!(small_left, 0, "the small sphere must be gone");
     let small_before = all.vertices.iter().filter(|v| v.y > 0.55).count();
     assert!(small_before > 20);
     assert_eq!(open_or_bad_edges(&big.faces), 0);
-    let pc = extract_points(&vol, &MeshConfig::default());
+    let pc = extract_points(&vol, &MeshConfig { min_weight: 0.0, ..Default::default() });
     assert_eq!(pc.points.len(), all.vertices.len());
     assert_eq!(pc.colors.len(), pc.points.len());
 }

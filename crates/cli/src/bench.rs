@@ -1,0 +1,17 @@
+//! `nevstereo bench ...`: benchmarks that print one JSON object with ratios against peers measured in the same run.
+
+use clap::Subcommand;
+
+/// The benchmarks.
+#[derive(Subcommand)]
+pub enum BenchCmd {
+    /// TSDF integration and mesh extraction vs Open3D, dense marching cubes vs scikit-image.
+    Fusion(crate::bench_fusion::BenchFusionArgs),
+}
+
+/// Runs a benchmark.
+pub fn run(cmd: BenchCmd) -> anyhow::Result<()> {
+    match cmd {
+        BenchCmd::Fusion(a) => crate::bench_fusion::run(a),
+    }
+}

@@ -1,0 +1,323 @@
+//! `nevstereo bench fusion`: TSDF integration and mesh extraction against Open3D's VoxelBlockGrid on synthetic
+//! room frames (same files, same run), dense marching cubes against scikit-image, and the memory of a
+//! 640x480 room at 1 cm voxels.
+
+use anyhow::{Context, Result, bail};
+use nevstereo_fusion::{DepthFrame, MeshConfig, TsdfConfig, TsdfVolume, extract_mesh, marching_cubes_dense};
+use nevstereo_geom::{DepthMap, Image, Pinhole, Pose};
+use nevstereo_io::image_io;
+use serde_json::json;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// Arguments of `bench fusion`.
+#[derive(clap::Args)]
+pub struct BenchFusionArgs {
+    /// Print one JSON object on the last line.
+    #[arg(long)]
+    json: bool,
+    /// Number of room frames.
+    #[arg(long, default_value_t = 100)]
+    frames: usize,
+    /// Frame width.
+    #[arg(long, default_value_t = 320)]
+    width: u32,
+    /// Frame height.
+    #[arg(long, default_value_t = 240)]
+    height: u32,
+    /// Room size the voxel is derived from (voxel = room / 256 m).
+    #[arg(long, default_value_t = 4.0)]
+    room: f64,
+    /// Timing repeats (best of).
+    #[arg(long, default_value_t = 3)]
+    repeats: usize,
+    /// Dense marching-cubes grid size.
+    #[arg(long, default_value_t = 256)]
+    grid: usize,
+    /// Skip the 640x480 / 1 cm memory measurement.
+    #[arg(long)]
+    skip_memory: bool,
+    /// Python with Open3D and scikit-image (default: $NEVSTEREO_PEERS_PYTHON, else /tmp/peers-venv/bin/python).
+    #[arg(long)]
+    python: Option<PathBuf>,
+    /// Folder for the frames and meshes (default: a temporary folder, removed afterwards).
+    #[arg(long)]
+    work: Option<PathBuf>,
+}
+
+/// The synthetic room: exact depth and colour from any camera, and the distance to its surface.
+struct Room {
+    scene: crate::bench_scene::BenchRoom,
+}
+
+impl Room {
+    fn render(&self, cam: &Pinhole, pose: &Pose) -> Result<(DepthMap, Image<f32>)> {
+        self.scene.render(cam, pose)
+    }
+    fn distance(&self, p: &nevstereo_geom::Vector3<f64>) -> f64 {
+        self.scene.distance(p)
+    }
+}
+
+/// Camera `i` of `n` on the room's trajectory.
+fn room_pose(i: usize, n: usize) -> Pose {
+    crate::bench_scene::trajectory(i, n)
+}
+
+fn peers_python(a: &BenchFusionArgs) -> PathBuf {
+    a.python
+        .clone()
+        .or_else(|| std::env::var_os("NEVSTEREO_PEERS_PYTHON").map(PathBuf::from))
+        .unwrap_or_else(|| PathBuf::from("/tmp/peers-venv/bin/python"))
+}
+
+fn run_peer(python: &Path, args: &[&str]) -> Result<serde_json::Value> {
+    let out = std::process::Command::new(python)
+        .args(args)
+        .output()
+        .with_context(|| format!("running the peer {} {}", python.display(), args.join(" ")))?;
+    if !out.status.success() {
+        bail!("peer {} failed: {}", args.first().copied().unwrap_or(""), String::from_utf8_lossy(&out.stderr));
+    }
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let line = stdout.lines().rev().find(|l| l.trim_start().starts_with('{')).context("peer printed no JSON")?;
+    serde_json::from_str(line).with_context(|| format!("peer JSON: {line}"))
+}
+
+struct Frame {
+    depth: DepthMap,
+    color: Image<f32>,
+    pose: Pose,
+}
+
+/// Writes the frames in the layout of `shared/peers/tsdf_open3d.py` (depth as float .npy in metres).
+fn write_frames(dir: &Path, cam: &Pinhole, frames: &[Frame]) -> Result<()> {
+    let mut list = Vec::new();
+    for (i, f) in frames.iter().enumerate() {
+        let dn = format!("depth_{i:03}.npy");
+        let cn = format!("color_{i:03}.png");
+        image_io::write_npy(&dir.join(&dn), &f.depth)?;
+        image_io::write_rgb_png(&dir.join(&cn), &f.color)?;
+        let m = f.pose.to_matrix();
+        let rows: Vec<Vec<f64>> = (0..4).map(|r| (0..4).map(|c| m[(r, c)]).collect()).collect();
+        list.push(json!({"depth": dn, "color": cn, "c2w": rows}));
+    }
+    let meta = json!({
+        "width": cam.width, "height": cam.height,
+        "K": [[cam.fx, 0.0, cam.cx], [0.0, cam.fy, cam.cy], [0.0, 0.0, 1.0]],
+        "frames": list, "depth_scale": 1000.0,
+    });
+    nevstereo_io::write_atomic(&dir.join("frames.json"), serde_json::to_string_pretty(&meta)?.as_bytes())?;
+    Ok(())
+}
+
+/// Reads the frames back (as the peer does; not timed).
+fn read_frames(dir: &Path, n: usize) -> Result<Vec<(DepthMap, Image<f32>)>> {
+    (0..n)
+        .map(|i| {
+            let d = image_io::read_npy(&dir.join(format!("depth_{i:03}.npy")))?;
+            let c = image_io::read_rgb(&dir.join(format!("color_{i:03}.png")))?;
+            Ok((d, c))
+        })
+        .collect()
+}
+
+fn mean_distance(room: &Room, v: &[nevstereo_geom::Vector3<f32>]) -> f64 {
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    v.iter().map(|p| room.distance(&p.cast::<f64>())).sum::<f64>() / v.len() as f64
+}
+
+fn best(ts: &[f64]) -> f64 {
+    ts.iter().cloned().fold(f64::INFINITY, f64::min)
+}
+
+/// Runs the benchmark.
+pub fn run(a: BenchFusionArgs) -> Result<()> {
+    let (work, remove) = match &a.work {
+        Some(w) => (w.clone(), false),
+        None => (std::env::temp_dir().join(format!("nevstereo-bench-fusion-{}", std::process::id())), true),
+    };
+    std::fs::create_dir_all(&work).with_context(|| format!("creating {}", work.display()))?;
+    let res = run_in(&a, &work);
+    if remove {
+        let _ = std::fs::remove_dir_all(&work);
+    }
+    res
+}
+
+fn run_in(a: &BenchFusionArgs, work: &Path) -> Result<()> {
+    let python = peers_python(a);
+    let peers = nevstereo_io::shared::shared_dir().join("peers");
+    let room = Room { scene: crate::bench_scene::BenchRoom::new()? };
+    let cam = crate::bench_scene::camera(a.width, a.height);
+    let voxel = a.room / 256.0;
+    let trunc = 4.0 * voxel;
+    let max_depth = 6.0;
+
+    // 1. Frames.
+    let t = Instant::now();
+    let frames: Vec<Frame> = (0..a.frames)
+        .map(|i| {
+            let pose = room_pose(i, a.frames);
+            let (depth, color) = room.render(&cam, &pose)?;
+            Ok(Frame { depth, color, pose })
+        })
+        .collect::<Result<_>>()?;
+    let fdir = work.join("frames");
+    write_frames(&fdir, &cam, &frames)?;
+    let loaded = read_frames(&fdir, a.frames)?;
+    tracing::info!("{} frames rendered and written in {:.1} s", a.frames, t.elapsed().as_secs_f64());
+
+    // 2. nevstereo integration and extraction.
+    let cfg = TsdfConfig { voxel_size: voxel, trunc_voxels: 4.0, max_depth, min_depth: 0.0, ..Default::default() };
+    let mut t_int = Vec::new();
+    let mut t_ext = Vec::new();
+    let mut vol = None;
+    for _ in 0..a.repeats.max(1) {
+        let mut v = TsdfVolume::new(cfg.clone())?;
+        let t = Instant::now();
+        for ((d, c), f) in loaded.iter().zip(&frames) {
+            v.integrate(&DepthFrame { cam: &cam, pose: &f.pose, depth: d, color: Some(c) })?;
+        }
+        t_int.push(t.elapsed().as_secs_f64());
+        vol = Some(v);
+    }
+    let vol = vol.context("no run")?;
+    let mut mesh = None;
+    for _ in 0..a.repeats.max(1) {
+        let t = Instant::now();
+        let m = extract_mesh(&vol, &MeshConfig::default());
+        t_ext.push(t.elapsed().as_secs_f64());
+        mesh = Some(m);
+    }
+    let mesh = mesh.context("no mesh")?;
+    let ours_ply = work.join("nevstereo_mesh.ply");
+    nevstereo_io::ply::write_mesh(&ours_ply, &mesh, true)?;
+    let acc = mean_distance(&room, &mesh.vertices);
+
+    // 3. Open3D in the same run.
+    let mut o3d = serde_json::Value::Null;
+    let mut o3d_err = None;
+    let mut o3d_int = Vec::new();
+    let mut o3d_ext = Vec::new();
+    let o3d_ply = work.join("open3d_mesh.ply");
+    for _ in 0..a.repeats.max(1) {
+        let script = peers.join("tsdf_open3d.py");
+        let args = [
+            script.to_string_lossy().into_owned(),
+            fdir.to_string_lossy().into_owned(),
+            format!("{voxel}"),
+            format!("{trunc}"),
+            format!("{max_depth}"),
+            o3d_ply.to_string_lossy().into_owned(),
+        ];
+        match run_peer(&python, &args.iter().map(|s| s.as_str()).collect::<Vec<_>>()) {
+            Ok(v) => {
+                o3d_int.push(v["integrate_s"].as_f64().unwrap_or(f64::NAN));
+                o3d_ext.push(v["extract_s"].as_f64().unwrap_or(f64::NAN));
+                o3d = v;
+            }
+            Err(e) => {
+                tracing::warn!("Open3D peer not measured: {e:#}");
+                o3d_err = Some(format!("{e:#}"));
+                break;
+            }
+        }
+    }
+    let o3d_acc = if o3d_err.is_none() {
+        let m = nevstereo_io::ply::read_mesh(&o3d_ply)?;
+        mean_distance(&room, &m.vertices)
+    } else {
+        f64::NAN
+    };
+
+    // 4. Dense marching cubes vs scikit-image.
+    let n = a.grid;
+    let grid = crate::bench_scene::dense_field(n);
+    let mut t_mc = Vec::new();
+    let mut mc_mesh = None;
+    for _ in 0..3 {
+        let t = Instant::now();
+        let m = marching_cubes_dense(&grid, 0.0);
+        t_mc.push(t.elapsed().as_secs_f64());
+        mc_mesh = Some(m);
+    }
+    let mc_mesh = mc_mesh.context("no mesh")?;
+    let npy = work.join("grid.npy");
+    image_io::write_npy(
+        &npy,
+        &Image { width: n as u32, height: n as u32, channels: n as u32, data: grid.data.clone() },
+    )?;
+    let sk = run_peer(&python, &[&peers.join("mc_skimage.py").to_string_lossy(), &npy.to_string_lossy()]);
+    let (sk, sk_err) = match sk {
+        Ok(v) => (v, None),
+        Err(e) => {
+            tracing::warn!("scikit-image peer not measured: {e:#}");
+            (serde_json::Value::Null, Some(format!("{e:#}")))
+        }
+    };
+    let _ = std::fs::remove_file(&npy);
+
+    // 5. Memory: 640x480 room at 1 cm.
+    let memory = if a.skip_memory {
+        serde_json::Value::Null
+    } else {
+        let cam2 = crate::bench_scene::camera(640, 480);
+        let mcfg = TsdfConfig { voxel_size: 0.01, max_depth, min_depth: 0.0, ..Default::default() };
+        let mut v = TsdfVolume::new(mcfg)?;
+        let t = Instant::now();
+        for i in 0..a.frames {
+            let pose = room_pose(i, a.frames);
+            let (d, c) = room.render(&cam2, &pose)?;
+            v.integrate(&DepthFrame { cam: &cam2, pose: &pose, depth: &d, color: Some(&c) })?;
+        }
+        json!({
+            "frames": a.frames, "width": 640, "height": 480, "voxel_m": 0.01,
+            "blocks": v.num_blocks(), "bytes": v.memory_bytes(),
+            "gib": v.memory_bytes() as f64 / (1u64 << 30) as f64,
+            "fits_2gib": v.memory_bytes() <= 2 << 30,
+            "wall_s": t.elapsed().as_secs_f64(),
+        })
+    };
+
+    let (ti, te) = (best(&t_int), best(&t_ext));
+    let (oi, oe) = (best(&o3d_int), best(&o3d_ext));
+    let sk_best = sk["best_s"].as_f64().unwrap_or(f64::NAN);
+    let mc_best = best(&t_mc);
+    let out = json!({
+        "bench": "fusion",
+        "threads": rayon::current_num_threads(),
+        "scene": crate::bench_scene::NAME,
+        "frames": a.frames, "width": a.width, "height": a.height,
+        "voxel_m": voxel, "trunc_m": trunc, "max_depth_m": max_depth,
+        "integrate_s": ti, "integrate_runs_s": t_int,
+        "extract_s": te, "extract_runs_s": t_ext,
+        "blocks": vol.num_blocks(), "volume_bytes": vol.memory_bytes(),
+        "vertices": mesh.vertices.len(), "triangles": mesh.faces.len(),
+        "accuracy_m": acc, "accuracy_voxels": acc / voxel,
+        "open3d": o3d, "open3d_error": o3d_err,
+        "open3d_integrate_s": oi, "open3d_extract_s": oe, "open3d_accuracy_m": o3d_acc,
+        "integrate_ratio": ti / oi, "extract_ratio": te / oe,
+        "integrate_target_met": ti / oi <= 0.5, "extract_target_met": te / oe <= 1.0,
+        "accuracy_no_worse": acc <= o3d_acc,
+        "mc_grid": n, "mc_s": mc_best, "mc_runs_s": t_mc,
+        "mc_vertices": mc_mesh.vertices.len(), "mc_triangles": mc_mesh.faces.len(),
+        "skimage": sk, "skimage_error": sk_err, "skimage_s": sk_best, "mc_ratio": mc_best / sk_best,
+        "mc_target_met": mc_best / sk_best <= 0.5,
+        "memory_640x480_1cm": memory,
+    });
+    if !a.json {
+        println!(
+            "integrate {ti:.3} s (Open3D {oi:.3} s, ratio {:.2}); extract {te:.3} s (Open3D {oe:.3} s, ratio {:.2}); accuracy {:.2} mm (Open3D {:.2} mm); dense MC {mc_best:.3} s (scikit-image {sk_best:.3} s, ratio {:.2})",
+            ti / oi,
+            te / oe,
+            acc * 1e3,
+            o3d_acc * 1e3,
+            mc_best / sk_best
+        );
+    }
+    println!("{out}");
+    Ok(())
+}
