@@ -2,7 +2,10 @@
 
 use clap::{Parser, Subcommand};
 
+mod bench;
 mod bench_field;
+mod bench_fusion;
+mod bench_scene;
 mod convert;
 mod info;
 mod render;
@@ -37,16 +40,9 @@ enum Command {
     Train(train::TrainArgs),
     /// Render a trained field at the data set's (or given) cameras.
     Render(render::RenderArgs),
-    /// Benchmarks (one subcommand per stage), printing JSON with `--json`.
+    /// Benchmarks against peers (JSON).
     #[command(subcommand)]
-    Bench(Bench),
-}
-
-/// `nevstereo bench <stage>`.
-#[derive(Subcommand)]
-enum Bench {
-    /// Radiance-field training throughput (the canonical peer step, presets), with the JAX peer.
-    Field(bench_field::BenchFieldArgs),
+    Bench(bench::BenchCmd),
 }
 
 fn main() {
@@ -70,9 +66,7 @@ fn main() {
         Command::Convert(a) => convert::run(&a),
         Command::Train(a) => train::run(a, cli.quiet),
         Command::Render(a) => render::run(a),
-        Command::Bench(b) => match b {
-            Bench::Field(a) => bench_field::run(a),
-        },
+        Command::Bench(b) => bench::run(b),
     };
     if let Err(e) = res {
         eprintln!("error: {e:#}");
