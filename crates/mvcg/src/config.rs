@@ -1,0 +1,184 @@
+//! The Mv-CG configuration: every weight, schedule and size, with the paper's values as defaults (Table 7).
+
+use crate::MvcgError;
+use serde::{Deserialize, Serialize};
+
+/// Configuration of Mv-CG (SPEC.md section 7). Defaults are the paper's values where it gives one
+/// (Table 7), otherwise the choices marked "[defined here]" in SPEC.md or in the field docs.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct MvcgConfig {
+    /// Neighbourhood size N (paper: 10). Also the denominator of the confidence `votes / N`.
+    pub num_neighbors: usize,
+    /// Geometric neighbour selection: only views whose optical axes differ by less than this (degrees).
+    pub max_axis_angle_deg: f64,
+    /// Sparse-point neighbour selection: a view counts as a neighbour only with at least this many shared points.
+    pub min_shared_points: usize,
+    /// Keep a pixel with at least this many votes (paper: m_vote = 2, i.e. confidence > 0.2 at N = 10).
+    pub m_vote: usize,
+    /// Depth-consistency threshold `|d_j - z| / z` at the first step (paper: 5%).
+    pub tau_depth_start: f64,
+    /// Depth-consistency threshold at the end (paper: 1%).
+    pub tau_depth_end: f64,
+    /// Forward-backward reprojection threshold in pixels at the first step (paper: 2.0 px).
+    pub tau_reproj_start: f64,
+    /// Forward-backward reprojection threshold at the end (paper: 1.0 px).
+    pub tau_reproj_end: f64,
+    /// Weight of the confidence-weighted vote term (paper: 0.1).
+    pub lambda_vote: f64,
+    /// Weight of the field's photometric term (paper: 0.01).
+    pub lambda_nerf: f64,
+    /// Steps with poses fixed before pose refinement starts (paper: 500).
+    pub warmup_steps: usize,
+    /// The photometric term is added every this many steps after the warm-up, and votes are recomputed
+    /// at this interval (paper: 100).
+    pub coupling_interval: usize,
+    /// Total number of optimisation steps (each one damped Gauss-Newton step) [defined here: 1000].
+    pub total_steps: usize,
+    /// Kept pixels sampled per view and step for the geometric and vote terms [defined here].
+    pub samples_per_view: usize,
+    /// Huber threshold of the geometric residual (point-to-plane distance relative to depth) [defined here].
+    pub huber_geo: f64,
+    /// Huber threshold of the vote residual (relative depth change) [defined here].
+    pub huber_vote: f64,
+    /// A geometric correspondence is used only when its relative depth disagreement is below
+    /// `gate_factor * tau_depth` (current annealed value) [defined here].
+    pub gate_factor: f64,
+    /// A geometric correspondence needs the four depth taps around its projection to agree within this relative
+    /// tolerance (bilinear interpolation, never across depth edges) [defined here].
+    pub geo_interp_tol: f64,
+    /// Columns of the bilinear depth-correction control grid (0 disables the grid; else >= 2) [defined here: 4].
+    pub grid_w: usize,
+    /// Rows of the bilinear depth-correction control grid (0 disables the grid; else >= 2) [defined here: 3].
+    pub grid_h: usize,
+    /// Weight of the ridge prior on the grid values (keeps the grid and the affine scale apart) [defined here].
+    pub grid_reg: f64,
+    /// Half window (pixels) of the box smoothing of depth before the normals are computed [defined here].
+    pub normal_radius: usize,
+    /// A normal needs at least this fraction of kept pixels in its smoothing window [defined here].
+    pub normal_min_fraction: f64,
+    /// Trust region: largest rotation update of a view per step (degrees) [defined here].
+    pub max_step_rot_deg: f64,
+    /// Trust region: largest camera-centre update per step, relative to the median depth [defined here].
+    pub max_step_trans_rel: f64,
+    /// Initial Levenberg-Marquardt damping (relative to the diagonal) [defined here].
+    pub lm_lambda_init: f64,
+    /// Smallest Levenberg-Marquardt damping: keeps the directions that depth alone does not determine (sliding
+    /// along planes) from random-walking on the per-step pixel samples [defined here].
+    pub lm_lambda_min: f64,
+    /// Pixels per view sampled for the photometric term [defined here].
+    pub nerf_pixels_per_view: usize,
+    /// The view whose pose is held fixed as the gauge; `None`: the refinable view with the most neighbour links.
+    pub gauge_view: Option<usize>,
+    /// Seed of the pixel sampling.
+    pub seed: u64,
+}
+
+impl Default for MvcgConfig {
+    fn default() -> Self {
+        Self {
+            num_neighbors: 10,
+            max_axis_angle_deg: 60.0,
+            min_shared_points: 1,
+            m_vote: 2,
+            tau_depth_start: 0.05,
+            tau_depth_end: 0.01,
+            tau_reproj_start: 2.0,
+            tau_reproj_end: 1.0,
+            lambda_vote: 0.1,
+            lambda_nerf: 0.01,
+            warmup_steps: 500,
+            coupling_interval: 100,
+            total_steps: 1000,
+            samples_per_view: 256,
+            huber_geo: 0.01,
+            huber_vote: 0.01,
+            gate_factor: 3.0,
+            geo_interp_tol: 0.1,
+            grid_w: 4,
+            grid_h: 3,
+            grid_reg: 1e-3,
+            normal_radius: 3,
+            normal_min_fraction: 0.2,
+            max_step_rot_deg: 0.2,
+            max_step_trans_rel: 0.005,
+            lm_lambda_init: 0.1,
+            lm_lambda_min: std::env::var("LMMIN").ok().and_then(|s| s.parse().ok()).unwrap_or(0.05),
+            nerf_pixels_per_view: 256,
+            gauge_view: None,
+            seed: 0,
+        }
+    }
+}
+
+impl MvcgConfig {
+    /// A reduced schedule for tests and small scenes: the same algorithm with fewer steps
+    /// (warm-up, interval and total scaled by `1/factor`).
+    pub fn scaled_schedule(mut self, factor: usize) -> Self {
+        let f = factor.max(1);
+        self.warmup_steps = (self.warmup_steps / f).max(1);
+        self.coupling_interval = (self.coupling_interval / f).max(1);
+        self.total_steps = (self.total_steps / f).max(self.warmup_steps + self.coupling_interval);
+        self
+    }
+
+    /// Checks the values; the error names the offending field.
+    pub fn validate(&self) -> Result<(), MvcgError> {
+        let bad = |m: String| Err(MvcgError::Config(m));
+        if self.num_neighbors == 0 {
+            return bad("num_neighbors must be >= 1".into());
+        }
+        if self.m_vote == 0 || self.m_vote > self.num_neighbors {
+            return bad(format!("m_vote must be in 1..={} (num_neighbors), got {}", self.num_neighbors, self.m_vote));
+        }
+        for (name, v) in [
+            ("tau_depth_start", self.tau_depth_start),
+            ("tau_depth_end", self.tau_depth_end),
+            ("tau_reproj_start", self.tau_reproj_start),
+            ("tau_reproj_end", self.tau_reproj_end),
+            ("huber_geo", self.huber_geo),
+            ("huber_vote", self.huber_vote),
+            ("gate_factor", self.gate_factor),
+            ("max_axis_angle_deg", self.max_axis_angle_deg),
+            ("normal_min_fraction", self.normal_min_fraction),
+            ("geo_interp_tol", self.geo_interp_tol),
+            ("max_step_rot_deg", self.max_step_rot_deg),
+            ("max_step_trans_rel", self.max_step_trans_rel),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return bad(format!("{name} must be finite and > 0, got {v}"));
+            }
+        }
+        for (name, v) in [
+            ("lambda_vote", self.lambda_vote),
+            ("lambda_nerf", self.lambda_nerf),
+            ("grid_reg", self.grid_reg),
+            ("lm_lambda_init", self.lm_lambda_init),
+            ("lm_lambda_min", self.lm_lambda_min),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return bad(format!("{name} must be finite and >= 0, got {v}"));
+            }
+        }
+        if (self.grid_w == 0) != (self.grid_h == 0) || self.grid_w == 1 || self.grid_h == 1 {
+            return bad(format!("grid must be 0x0 (off) or at least 2x2, got {}x{}", self.grid_w, self.grid_h));
+        }
+        if self.coupling_interval == 0 || self.total_steps == 0 {
+            return bad("coupling_interval and total_steps must be >= 1".into());
+        }
+        if self.samples_per_view == 0 {
+            return bad("samples_per_view must be >= 1".into());
+        }
+        Ok(())
+    }
+
+    /// The annealed thresholds `(tau_depth, tau_reproj)` at `step` (linear from start to end over the run).
+    pub fn thresholds_at(&self, step: usize) -> (f64, f64) {
+        let last = self.total_steps.saturating_sub(self.coupling_interval).max(1);
+        let f = (step as f64 / last as f64).clamp(0.0, 1.0);
+        (
+            self.tau_depth_start + (self.tau_depth_end - self.tau_depth_start) * f,
+            self.tau_reproj_start + (self.tau_reproj_end - self.tau_reproj_start) * f,
+        )
+    }
+}
