@@ -126,13 +126,16 @@ impl Camera {
         let (fx, fy, cx, cy) = self.focal_principal();
         Pinhole { fx, fy, cx, cy, width: self.width, height: self.height }
     }
-    /// True when the model has no distortion terms (or all of them are zero).
+    /// True when the model projects like a pinhole: no distortion terms, or all of them zero (never for the
+    /// fisheye model, whose zero-coefficient form is the equidistant projection).
     pub fn is_pinhole(&self) -> bool {
         match self.model {
             CameraModel::SimplePinhole | CameraModel::Pinhole => true,
             CameraModel::SimpleRadial => self.params[3] == 0.0,
             CameraModel::Radial => self.params[3..].iter().all(|&v| v == 0.0),
-            _ => self.params[4..].iter().all(|&v| v == 0.0),
+            CameraModel::Opencv => self.params[4..].iter().all(|&v| v == 0.0),
+            // the fisheye model with k = 0 is the equidistant projection r = atan(r_pinhole), not a pinhole
+            CameraModel::OpencvFisheye => false,
         }
     }
     /// Applies the distortion to normalised coordinates (x/z, y/z).

@@ -118,6 +118,19 @@ fn undistortion_resamples_to_the_pinhole_camera() {
         // a wrong-size image is an error for the map
         assert!(map.apply(&Image::new(10, 10, 1)).is_err());
     }
+    // a fisheye camera with zero coefficients is still a fisheye (equidistant), and is undistorted
+    let fe =
+        Camera::new(CameraModel::OpencvFisheye, 160, 120, vec![80.0, 80.0, 80.0, 60.0, 0.0, 0.0, 0.0, 0.0]).unwrap();
+    assert!(!fe.is_pinhole());
+    let (out, pin) = undistort_image(&fe, &render(&fe));
+    assert_ne!(pin, fe.pinhole());
+    let (x, y) = (20u32, 100u32);
+    let u = (x as f64 + 0.5 - pin.cx) / pin.fx;
+    let v = (y as f64 + 0.5 - pin.cy) / pin.fy;
+    assert!((out.get(x, y, 0) - pattern(u, v)).abs() < 0.01);
+    assert!(
+        Camera::new(CameraModel::Opencv, 10, 10, vec![5.0, 5.0, 5.0, 5.0, 0.0, 0.0, 0.0, 0.0]).unwrap().is_pinhole()
+    );
     // no distortion: unchanged
     let cam = cameras()[1].scaled(64, 48);
     let img = render(&cam);

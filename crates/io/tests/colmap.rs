@@ -32,6 +32,7 @@ fn lund_door_text_model_reprojects() {
         }
     }
     let m = median(errs);
+    eprintln!("lund_door: median reprojection error {m:.4} px");
     assert!(m < 0.5, "median reprojection error {m} px");
 }
 

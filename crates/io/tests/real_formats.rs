@@ -38,6 +38,12 @@ fn astrovision_mesh_projects_onto_lit_pixels() {
         }
         let fin = inside as f64 / mesh.vertices.len() as f64;
         let flit = lit as f64 / inside.max(1) as f64;
+        eprintln!(
+            "astrovision {}: {:.1}% of the vertices inside, {:.1}% of those on lit pixels",
+            f.name,
+            100.0 * fin,
+            100.0 * flit
+        );
         assert!(fin > 0.4, "{}: only {:.1}% of the mesh vertices project inside", f.name, 100.0 * fin);
         assert!(flit > 0.9, "{}: only {:.1}% of the projected vertices land on lit pixels", f.name, 100.0 * flit);
     }
@@ -55,27 +61,35 @@ fn open3d_rgbd_redwood_log_reprojects_depth() {
     let d0 = load_depth_gt(&s, 0).unwrap().unwrap();
     let d4 = load_depth_gt(&s, 4).unwrap().unwrap();
     let (p0, p4) = (s.frames[0].pose.unwrap(), s.frames[4].pose.unwrap());
-    let to4 = p4.inverse().compose(&p0);
-    let mut rel = Vec::new();
-    for y in (0..d0.height).step_by(4) {
-        for x in (0..d0.width).step_by(4) {
-            let z = d0.get(x, y, 0);
-            if !nevstereo_geom::DepthMap::valid_depth(z) {
-                continue;
-            }
-            let x4 = to4.transform_point(&pin.unproject_pixel(x, y, z as f64));
-            let Some(q) = pin.project(&x4) else { continue };
-            if !pin.in_image(&q) {
-                continue;
-            }
-            let d = d4.get(q.x as u32, q.y as u32, 0) as f64;
-            if d > 0.0 {
-                rel.push((d - x4.z).abs() / x4.z);
+    let median_rel = |to4: nevstereo_geom::Pose| -> (f64, usize) {
+        let mut rel = Vec::new();
+        for y in (0..d0.height).step_by(4) {
+            for x in (0..d0.width).step_by(4) {
+                let z = d0.get(x, y, 0);
+                if !nevstereo_geom::DepthMap::valid_depth(z) {
+                    continue;
+                }
+                let x4 = to4.transform_point(&pin.unproject_pixel(x, y, z as f64));
+                let Some(q) = pin.project(&x4) else { continue };
+                if !pin.in_image(&q) {
+                    continue;
+                }
+                let d = d4.get(q.x as u32, q.y as u32, 0) as f64;
+                if d > 0.0 {
+                    rel.push((d - x4.z).abs() / x4.z);
+                }
             }
         }
-    }
-    assert!(rel.len() > 5000, "{} correspondences", rel.len());
-    let m = median(rel);
+        let n = rel.len();
+        (median(rel), n)
+    };
+    let (m, n) = median_rel(p4.inverse().compose(&p0));
+    eprintln!("open3d_rgbd: median relative depth difference frame 0 -> 4: {m:.5} over {n} pixels");
+    assert!(n > 5000, "{n} correspondences");
+    // the .log read as world-to-camera (the wrong convention) is far off
+    let (wrong, _) = median_rel(p4.compose(&p0.inverse()));
+    eprintln!("open3d_rgbd: the same with the poses inverted: {wrong:.5}");
+    assert!(wrong > 3.0 * m.max(0.003), "the check cannot tell the conventions apart: {wrong} vs {m}");
     assert!(m < 0.01, "median relative depth difference frame 0 -> 4: {m}");
 }
 
@@ -98,6 +112,7 @@ fn kermit_bundler_reprojects_its_points() {
         }
     }
     let m = median(errs);
+    eprintln!("kermit: median reprojection error {m:.4} px");
     assert!(m < 1.0, "median reprojection error {m} px");
 }
 
