@@ -264,7 +264,12 @@ pub(crate) fn is_metric(p: &Path) -> bool {
 fn warn_missing(path: &Path, missing: &[PathBuf]) {
     if !missing.is_empty() {
         let list: Vec<String> = missing.iter().map(|p| p.display().to_string()).collect();
-        tracing::warn!("{}: {} frames skipped, files not found: {}", path.display(), missing.len(), list.join(", "));
+        tracing::warn!(
+            "{}: {} files not found (frames without their image are skipped): {}",
+            path.display(),
+            missing.len(),
+            list.join(", ")
+        );
     }
 }
 
