@@ -2,6 +2,10 @@
 
 use clap::{Parser, Subcommand};
 
+mod bench;
+mod bench_stereo;
+mod stereo;
+
 #[derive(Parser)]
 #[command(
     name = "nevstereo",
@@ -23,6 +27,11 @@ struct Cli {
 enum Command {
     /// Print the version.
     Version,
+    /// Match one rectified stereo pair (SGM or an ONNX model) and write the left disparity.
+    Stereo(stereo::StereoArgs),
+    /// Benchmarks (JSON), peers measured in the same run.
+    #[command(subcommand)]
+    Bench(bench::BenchCmd),
 }
 
 fn main() {
@@ -42,6 +51,8 @@ fn main() {
             println!("nevstereo {}", env!("CARGO_PKG_VERSION"));
             Ok(())
         }
+        Command::Stereo(a) => stereo::run(a),
+        Command::Bench(c) => bench::run(c),
     };
     if let Err(e) = res {
         eprintln!("error: {e:#}");

@@ -12,6 +12,7 @@
 
 pub mod onnx;
 pub mod post;
+pub mod rig;
 pub mod sgm;
 pub mod synthetic;
 
@@ -19,6 +20,7 @@ use nevstereo_geom::{DepthMap, Image};
 use serde::{Deserialize, Serialize};
 
 pub use onnx::{Adapter, FixedSize, OnnxConfig, OnnxMatcher};
+pub use rig::{PairConfig, Rotation, StereoPair, synthesize_pair};
 pub use sgm::{Sgm, SgmConfig};
 pub use synthetic::{SyntheticPair, synthetic_pair};
 

@@ -45,6 +45,9 @@ pub struct SgmConfig {
     /// Maximum difference (pixels) between the left disparity and the right-view disparity at the matched pixel;
     /// negative disables the left-right check.
     pub lr_max_diff: i32,
+    /// Reject pixels whose best disparity is the first or the last of the range (0 or `max_disp - 1`): the true
+    /// minimum may lie outside the range, and no parabola can be fitted (OpenCV also drops disparity 0).
+    pub reject_range_ends: bool,
     /// Sub-pixel refinement by a parabola through the costs at `d - 1, d, d + 1`.
     pub subpixel: bool,
     /// Connected regions (4-neighbours within `speckle_range`) of at most this many pixels are removed; 0 disables.
@@ -69,6 +72,7 @@ impl Default for SgmConfig {
             p2_gamma: 20.0,
             uniqueness: 10,
             lr_max_diff: 1,
+            reject_range_ends: true,
             subpixel: true,
             speckle_window: 100,
             speckle_range: 2.0,
@@ -155,6 +159,7 @@ impl Matcher for Sgm {
             gamma: c.p2_gamma,
             border: c.border_cost.map(|b| b as i16).unwrap_or((bits / 2) as i16),
             uniqueness: c.uniqueness as i32,
+            reject_ends: c.reject_range_ends,
             lr: c.lr_max_diff,
             subpixel: c.subpixel,
         };
@@ -262,6 +267,7 @@ struct Ctx<'a> {
     gamma: f32,
     border: i16,
     uniqueness: i32,
+    reject_ends: bool,
     lr: i32,
     subpixel: bool,
 }
@@ -504,6 +510,9 @@ impl WtaScratch {
             self.best[x] = bd as u16;
             if bd > x {
                 continue; // the match would lie outside the right image
+            }
+            if ctx.reject_ends && (bd == 0 || bd + 1 == nd) {
+                continue; // the minimum may lie outside the searched range
             }
             if ctx.uniqueness > 0 {
                 let lo = if bd >= 2 { slice_min(&sx[..bd - 1]) } else { i16::MAX };
