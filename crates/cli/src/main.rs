@@ -5,10 +5,20 @@ use clap::{Parser, Subcommand};
 mod bench;
 mod bench_field;
 mod bench_fusion;
+mod bench_mvcg;
 mod bench_scene;
+mod bench_stereo;
+mod complete;
 mod convert;
+mod eval;
+mod fuse;
 mod info;
+mod mvcg;
+mod pairs;
 mod render;
+mod run;
+mod stereo;
+mod synth;
 mod train;
 
 #[derive(Parser)]
@@ -30,19 +40,37 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
-    /// Print the version.
-    Version,
+    /// Generate the built-in synthetic scene, run the whole pipeline on it and evaluate it against its exact GT.
+    Demo(run::DemoArgs),
+    /// Run the whole pipeline (SfM, coarse field, R1 pairs + stereo, Mv-CG, completion, refined field, R2, TSDF mesh).
+    Run(run::RunArgs),
     /// Show what a data set holds: format, frames, cameras, image sizes, poses, GT depth and mesh, missing files.
     Info(info::InfoArgs),
     /// Write a data set as a COLMAP model (text or binary) or a nerfstudio transforms.json.
     Convert(convert::ConvertArgs),
+    /// Generate a synthetic data set with exact ground truth (images, depth, poses, sparse points, mesh).
+    Synth(synth::SynthArgs),
+    /// Evaluate depth, poses, meshes, novel views, stereo disparities, distributions, or a whole run.
+    Eval(eval::EvalArgs),
     /// Train the radiance field on a posed data set.
     Train(train::TrainArgs),
     /// Render a trained field at the data set's (or given) cameras.
     Render(render::RenderArgs),
-    /// Benchmarks against peers (JSON).
+    /// Render a rectified stereo pair at every camera of a data set with a trained field.
+    Pairs(pairs::PairsArgs),
+    /// Match one rectified stereo pair (SGM or an ONNX model) and write the left disparity.
+    Stereo(stereo::StereoArgs),
+    /// Mv-CG: multi-view confidence voting and joint pose and depth optimisation.
+    Mvcg(mvcg::MvcgArgs),
+    /// Fuse depth maps into a TSDF: mesh, point cloud, ray-cast depths.
+    Fuse(fuse::FuseArgs),
+    /// Depth completion: supervisory depth d^ and sigma from filtered and dense depth.
+    Complete(complete::CompleteArgs),
+    /// Benchmarks (JSON), peers measured in the same run.
     #[command(subcommand)]
     Bench(bench::BenchCmd),
+    /// Print the version.
+    Version,
 }
 
 fn main() {
@@ -58,15 +86,24 @@ fn main() {
         let _ = rayon::ThreadPoolBuilder::new().num_threads(n).build_global();
     }
     let res: anyhow::Result<()> = match cli.command {
+        Command::Demo(a) => run::demo(a, cli.quiet),
+        Command::Run(a) => run::run(a, cli.quiet),
+        Command::Info(a) => info::run(&a),
+        Command::Convert(a) => convert::run(&a),
+        Command::Synth(a) => synth::run(&a, cli.quiet),
+        Command::Eval(a) => eval::run(&a),
+        Command::Train(a) => train::run(a, cli.quiet),
+        Command::Render(a) => render::run(a),
+        Command::Pairs(a) => pairs::run(a),
+        Command::Stereo(a) => stereo::run(a),
+        Command::Mvcg(a) => mvcg::run(a),
+        Command::Fuse(a) => fuse::run(a, cli.quiet),
+        Command::Complete(a) => complete::run(a),
+        Command::Bench(b) => bench::run(b),
         Command::Version => {
             println!("nevstereo {}", env!("CARGO_PKG_VERSION"));
             Ok(())
         }
-        Command::Info(a) => info::run(&a),
-        Command::Convert(a) => convert::run(&a),
-        Command::Train(a) => train::run(a, cli.quiet),
-        Command::Render(a) => render::run(a),
-        Command::Bench(b) => bench::run(b),
     };
     if let Err(e) = res {
         eprintln!("error: {e:#}");
