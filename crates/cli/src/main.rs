@@ -2,6 +2,9 @@
 
 use clap::{Parser, Subcommand};
 
+mod bench;
+mod mvcg;
+
 #[derive(Parser)]
 #[command(
     name = "nevstereo",
@@ -23,6 +26,11 @@ struct Cli {
 enum Command {
     /// Print the version.
     Version,
+    /// Mv-CG: multi-view confidence voting and joint pose and depth optimisation.
+    Mvcg(mvcg::MvcgArgs),
+    /// Benchmarks (one JSON object on the last line).
+    #[command(subcommand)]
+    Bench(bench::BenchCmd),
 }
 
 fn main() {
@@ -42,6 +50,8 @@ fn main() {
             println!("nevstereo {}", env!("CARGO_PKG_VERSION"));
             Ok(())
         }
+        Command::Mvcg(a) => mvcg::run(a),
+        Command::Bench(b) => bench::run(b),
     };
     if let Err(e) = res {
         eprintln!("error: {e:#}");

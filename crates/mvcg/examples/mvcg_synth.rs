@@ -64,15 +64,30 @@ fn main() {
         s / n as f64
     };
     println!("relative rot err {:.3} -> {:.3}", rel(&init), rel(&out.poses));
-    if std::env::var("PERVIEW").is_ok() { per_view(&out, &case); }
-    for l in out.log.iter().filter(|l| l.step % (cfg.coupling_interval / 2).max(1) == 0 || l.step + 1 == cfg.total_steps) {
+    if std::env::var("PERVIEW").is_ok() {
+        per_view(&out, &case);
+    }
+    for l in
+        out.log.iter().filter(|l| l.step % (cfg.coupling_interval / 2).max(1) == 0 || l.step + 1 == cfg.total_steps)
+    {
         println!("{}", serde_json::to_string(l).unwrap());
     }
     println!(
         "ate {:.4} -> {:.4} ({:.3}x), rot {:.3} -> {:.3} deg ({:.3}x), absrel {:.4} -> {:.4} ({:.3}x), kept good {:.3}, kept {:.3}, {:.2}s, {:.1} ms/step, photo {}",
-        e0.ate, e1.ate, e1.ate / e0.ate, e0.mean_rot_deg, e1.mean_rot_deg, e1.mean_rot_deg / e0.mean_rot_deg,
-        s0 / n0 as f64, s1 / n1 as f64, (s1 / n1 as f64) / (s0 / n0 as f64), good_kept as f64 / good as f64, out.kept_fraction,
-        out.seconds, out.seconds_per_step * 1e3, out.photometric
+        e0.ate,
+        e1.ate,
+        e1.ate / e0.ate,
+        e0.mean_rot_deg,
+        e1.mean_rot_deg,
+        e1.mean_rot_deg / e0.mean_rot_deg,
+        s0 / n0 as f64,
+        s1 / n1 as f64,
+        (s1 / n1 as f64) / (s0 / n0 as f64),
+        good_kept as f64 / good as f64,
+        out.kept_fraction,
+        out.seconds,
+        out.seconds_per_step * 1e3,
+        out.photometric
     );
 }
 #[allow(dead_code)]
@@ -82,6 +97,9 @@ fn per_view(out: &nevstereo_mvcg::MvcgOutput, case: &nevstereo_mvcg::synthetic::
         let e1 = out.poses[i].rotation_angle_to(&case.gt_poses[i]).to_degrees();
         let t0 = (case.views[i].pose.t - case.gt_poses[i].t).norm();
         let t1 = (out.poses[i].t - case.gt_poses[i].t).norm();
-        println!("view {i}: rot {e0:.3} -> {e1:.3}  tr {t0:.4} -> {t1:.4} gauge {} nb {:?} kept {:.2}", out.views[i].gauge, out.views[i].neighbours, out.views[i].kept_fraction);
+        println!(
+            "view {i}: rot {e0:.3} -> {e1:.3}  tr {t0:.4} -> {t1:.4} gauge {} nb {:?} kept {:.2}",
+            out.views[i].gauge, out.views[i].neighbours, out.views[i].kept_fraction
+        );
     }
 }

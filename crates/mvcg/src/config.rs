@@ -103,7 +103,7 @@ impl Default for MvcgConfig {
             max_step_rot_deg: 0.2,
             max_step_trans_rel: 0.005,
             lm_lambda_init: 0.1,
-            lm_lambda_min: std::env::var("LMMIN").ok().and_then(|s| s.parse().ok()).unwrap_or(0.05),
+            lm_lambda_min: 0.05,
             nerf_pixels_per_view: 256,
             gauge_view: None,
             seed: 0,

@@ -228,8 +228,11 @@ mod tests {
                     &c,
                 )
             };
-            let (r, row) =
-                geo_linearise(&ViewState { cam: &cam_i, pose: &pi, corr: &ci }, &ViewState { cam: &cam_j, pose: &pj, corr: &cj }, &c);
+            let (r, row) = geo_linearise(
+                &ViewState { cam: &cam_i, pose: &pi, corr: &ci },
+                &ViewState { cam: &cam_j, pose: &pj, corr: &cj },
+                &c,
+            );
             let zero = vec![0.0; 2 * bsz];
             assert!((r - f(&zero)).abs() < 1e-12);
             let mut dense = vec![0.0; 2 * bsz];

@@ -18,6 +18,7 @@ pub mod geo;
 pub mod metrics;
 pub mod neighbours;
 pub mod optimize;
+pub mod output;
 pub mod synthetic;
 pub mod vote;
 

@@ -93,7 +93,10 @@ impl Default for SynthRoom {
                 let hy = rng.random_range(0.3..1.2);
                 let hz = rng.random_range(0.12..0.35);
                 let top = if k % 2 == 0 { 1.5 - hy } else { -1.5 + hy };
-                boxes.push(Aabb { lo: Vector3::new(c.x - hx, top - hy, c.z - hz), hi: Vector3::new(c.x + hx, top + hy, c.z + hz) });
+                boxes.push(Aabb {
+                    lo: Vector3::new(c.x - hx, top - hy, c.z - hz),
+                    hi: Vector3::new(c.x + hx, top + hy, c.z + hz),
+                });
             }
         }
         Self { half, boxes, spheres }
@@ -308,7 +311,13 @@ pub fn make_case_with_poses(cfg: &SynthCaseConfig, gt_poses: Vec<Pose>) -> Synth
             }
             *x = v as f32;
         }
-        views.push(ViewInput { name: format!("view_{i:04}.png"), camera: cam, pose: noisy, depth: d, image: Some(rv.rgb) });
+        views.push(ViewInput {
+            name: format!("view_{i:04}.png"),
+            camera: cam,
+            pose: noisy,
+            depth: d,
+            image: Some(rv.rgb),
+        });
         gt_depth.push(rv.depth);
         outlier.push(out);
         warped.push(warp);
@@ -319,4 +328,84 @@ pub fn make_case_with_poses(cfg: &SynthCaseConfig, gt_poses: Vec<Pose>) -> Synth
 /// Builds the standard case: the ring trajectory with `cfg.num_views` views.
 pub fn make_case(cfg: &SynthCaseConfig) -> SynthCase {
     make_case_with_poses(cfg, ring_poses(cfg.num_views))
+}
+
+/// Figures of a Mv-CG run on a synthetic case (input vs output).
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct CaseFigures {
+    /// ATE (Sim(3)-aligned) of the input poses.
+    pub ate_in: f64,
+    /// ATE of the refined poses.
+    pub ate_out: f64,
+    /// Mean rotation error of the input poses after alignment (degrees).
+    pub rot_in_deg: f64,
+    /// Mean rotation error of the refined poses (degrees).
+    pub rot_out_deg: f64,
+    /// Mean relative rotation error of consecutive views, input (degrees).
+    pub rel_rot_in_deg: f64,
+    /// Mean relative rotation error of consecutive views, output (degrees).
+    pub rel_rot_out_deg: f64,
+    /// AbsRel of the unfiltered input depth over all valid pixels.
+    pub absrel_in: f64,
+    /// AbsRel of the filtered output depth over the kept pixels.
+    pub absrel_out: f64,
+    /// Kept pixels among the non-outlier valid pixels.
+    pub kept_non_outlier: f64,
+    /// Kept pixels among the gross outliers.
+    pub kept_outlier: f64,
+}
+
+/// Compares a Mv-CG output with the ground truth of its case.
+pub fn evaluate_case(case: &SynthCase, out: &crate::MvcgOutput) -> Result<CaseFigures, nevstereo_geom::GeomError> {
+    use crate::metrics::{abs_rel_sum, pose_errors};
+    let init: Vec<Pose> = case.views.iter().map(|v| v.pose).collect();
+    let e0 = pose_errors(&init, &case.gt_poses)?;
+    let e1 = pose_errors(&out.poses, &case.gt_poses)?;
+    let n = init.len();
+    let rel = |p: &[Pose]| {
+        let s: f64 = (0..n)
+            .map(|i| {
+                let j = (i + 1) % n;
+                let a = p[i].inverse().compose(&p[j]);
+                let b = case.gt_poses[i].inverse().compose(&case.gt_poses[j]);
+                a.rotation_angle_to(&b).to_degrees()
+            })
+            .sum();
+        s / n as f64
+    };
+    let (mut s0, mut n0, mut s1, mut n1) = (0.0, 0usize, 0.0, 0usize);
+    let (mut good, mut good_kept, mut bad, mut bad_kept) = (0usize, 0usize, 0usize, 0usize);
+    for i in 0..n {
+        let (a, b) = abs_rel_sum(&case.views[i].depth, &case.gt_depth[i], None);
+        s0 += a;
+        n0 += b;
+        let (a, b) = abs_rel_sum(&out.depth[i], &case.gt_depth[i], None);
+        s1 += a;
+        n1 += b;
+        for k in 0..case.outlier[i].len() {
+            if !DepthMap::valid_depth(case.gt_depth[i].data[k]) || !DepthMap::valid_depth(case.views[i].depth.data[k]) {
+                continue;
+            }
+            let kept = DepthMap::valid_depth(out.depth[i].data[k]);
+            if case.outlier[i][k] {
+                bad += 1;
+                bad_kept += kept as usize;
+            } else {
+                good += 1;
+                good_kept += kept as usize;
+            }
+        }
+    }
+    Ok(CaseFigures {
+        ate_in: e0.ate,
+        ate_out: e1.ate,
+        rot_in_deg: e0.mean_rot_deg,
+        rot_out_deg: e1.mean_rot_deg,
+        rel_rot_in_deg: rel(&init),
+        rel_rot_out_deg: rel(&out.poses),
+        absrel_in: s0 / n0.max(1) as f64,
+        absrel_out: s1 / n1.max(1) as f64,
+        kept_non_outlier: good_kept as f64 / good.max(1) as f64,
+        kept_outlier: bad_kept as f64 / bad.max(1) as f64,
+    })
 }

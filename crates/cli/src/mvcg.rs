@@ -1,0 +1,120 @@
+//! `nevstereo mvcg DATA --depth DIR [--field CKPT] --out DIR [--json]`: multi-view confidence voting and joint
+//! pose and depth optimisation (SPEC.md section 7).
+
+use anyhow::{Context, Result, bail};
+use clap::Args;
+use nevstereo_geom::DepthMap;
+use nevstereo_io::image_io;
+use nevstereo_mvcg::{MvcgConfig, ViewInput};
+use std::path::PathBuf;
+
+/// Arguments of `nevstereo mvcg`.
+#[derive(Args, Debug)]
+pub struct MvcgArgs {
+    /// Input data set with poses (COLMAP model, transforms.json, ...).
+    pub data: PathBuf,
+    /// Folder with one stereo depth map per frame, named by the frame stem (.exr, .pfm, .npy or 16-bit .png in mm).
+    #[arg(long)]
+    pub depth: PathBuf,
+    /// Radiance-field checkpoint for the photometric term (off without it).
+    #[arg(long)]
+    pub field: Option<PathBuf>,
+    /// Output folder (itself a data set).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Mv-CG configuration as JSON (fields of MvcgConfig; missing fields keep the paper's defaults).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Print one JSON object on the last line of stdout.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Runs the command.
+pub fn run(a: MvcgArgs) -> Result<()> {
+    if let Some(f) = &a.field {
+        bail!(
+            "--field {}: loading a radiance-field checkpoint is not available in this build yet; run without --field \
+             (the photometric term is then off)",
+            f.display()
+        );
+    }
+    let cfg: MvcgConfig = match &a.config {
+        Some(p) => {
+            let txt = std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
+            serde_json::from_str(&txt).with_context(|| format!("parsing the Mv-CG config {}", p.display()))?
+        }
+        None => MvcgConfig::default(),
+    };
+    let scene =
+        nevstereo_io::read_scene(&a.data).with_context(|| format!("reading the data set {}", a.data.display()))?;
+    if !scene.has_poses() {
+        bail!("{}: Mv-CG needs a pose for every frame (run SfM first)", a.data.display());
+    }
+    let mut views = Vec::with_capacity(scene.frames.len());
+    let mut missing = vec![];
+    for (i, f) in scene.frames.iter().enumerate() {
+        let cam_full = scene.camera(f);
+        if !cam_full.is_pinhole() {
+            tracing::warn!("frame '{}': camera has distortion; Mv-CG uses its pinhole part", f.name);
+        }
+        let camera = scene.pinhole(i);
+        let depth = match image_io::find_depth(&a.depth, &f.stem()) {
+            Some(p) => image_io::read_depth_sized(&p, None, camera.width, camera.height)
+                .with_context(|| format!("reading the depth of frame '{}'", f.name))?,
+            None => {
+                missing.push(f.name.clone());
+                DepthMap::filled(camera.width, camera.height, 1, f32::NAN)
+            }
+        };
+        views.push(ViewInput {
+            name: f.name.clone(),
+            camera,
+            pose: f.pose.context("pose checked above")?,
+            depth,
+            image: None,
+        });
+    }
+    if missing.len() == views.len() {
+        bail!("{}: no depth map found for any frame (looked for <stem>.exr/.pfm/.npy/.png)", a.depth.display());
+    }
+    for m in &missing {
+        tracing::warn!("frame '{m}': no depth map in {}; kept as a view without valid depth", a.depth.display());
+    }
+    let out = nevstereo_mvcg::run(&views, scene.points.as_ref(), None, &cfg).context("Mv-CG")?;
+    nevstereo_mvcg::output::write_outputs(&a.out, &scene, &out, &cfg)
+        .with_context(|| format!("writing the outputs to {}", a.out.display()))?;
+    let flagged: Vec<_> = out.views.iter().filter(|v| !v.flags.is_empty()).map(|v| (&v.name, &v.flags)).collect();
+    let last = out.log.last();
+    if a.json {
+        let j = serde_json::json!({
+            "out": a.out,
+            "views": out.views.len(),
+            "photometric": out.photometric,
+            "photometric_note": out.photometric_note,
+            "kept_fraction": out.kept_fraction,
+            "steps": out.log.len(),
+            "seconds": out.seconds,
+            "seconds_per_step": out.seconds_per_step,
+            "final_loss": last.map(|l| l.loss),
+            "missing_depth": missing,
+            "flagged_views": flagged.iter().map(|(n, f)| serde_json::json!({"name": n, "flags": f})).collect::<Vec<_>>(),
+        });
+        println!("{j}");
+    } else {
+        println!("{}", out.photometric_note);
+        println!(
+            "Mv-CG: {} views, {} steps in {:.1} s ({:.1} ms/step), kept {:.1}% of the valid depth pixels",
+            out.views.len(),
+            out.log.len(),
+            out.seconds,
+            out.seconds_per_step * 1e3,
+            out.kept_fraction * 100.0
+        );
+        for (n, f) in &flagged {
+            println!("  flagged {n}: {}", f.join(", "));
+        }
+        println!("wrote {}", a.out.display());
+    }
+    Ok(())
+}
