@@ -119,6 +119,9 @@ pub struct MvcgOutput {
     pub seconds_per_step: f64,
 }
 
+/// Pixels and target colours of one view for the photometric term.
+type NerfSamples = (Vec<[f64; 2]>, Vec<[f32; 3]>);
+
 struct VoteState {
     votes: Vec<Vec<u8>>,
     kept: Vec<Vec<u32>>,
@@ -245,12 +248,12 @@ pub fn run(
     for step in 0..cfg.total_steps {
         let ts = Instant::now();
         let (tau_d, tau_r) = cfg.thresholds_at(step);
-        let revoted = step > 0 && step % cfg.coupling_interval == 0;
+        let revoted = step > 0 && step.is_multiple_of(cfg.coupling_interval);
         if revoted {
             vs = revote(&prob, &poses, &corr, (tau_d, tau_r));
         }
         let poses_free = step >= cfg.warmup_steps;
-        let coupled = photometric && poses_free && (step - cfg.warmup_steps) % cfg.coupling_interval == 0;
+        let coupled = photometric && poses_free && (step - cfg.warmup_steps).is_multiple_of(cfg.coupling_interval);
         // correspondences and vote samples for this step
         let samples: Vec<(Vec<GeoCorr>, Vec<VoteSample>)> =
             (0..v).into_par_iter().map(|i| build_samples(&prob, &vs, &poses, &corr, i, step, tau_d)).collect();
@@ -302,7 +305,7 @@ pub fn run(
         let mut loss = lg / ng + cfg.lambda_vote * lv / nv + loss_reg;
         // photometric coupling
         let mut loss_nerf = None;
-        let mut nerf_pix: Vec<Option<(Vec<[f64; 2]>, Vec<[f32; 3]>)>> = vec![None; v];
+        let mut nerf_pix: Vec<Option<NerfSamples>> = vec![None; v];
         if coupled {
             let active: Vec<usize> =
                 (0..v).filter(|&i| prob.refinable[i] && !prob.gauge[i] && views[i].image.is_some()).collect();
@@ -870,7 +873,7 @@ fn solve_damped(h: &DMatrix<f64>, g: &DVector<f64>, active: &[usize], lambda: f6
 }
 
 /// Pixels and target colours of a view for the photometric term.
-fn nerf_samples(views: &[ViewInput], i: usize, step: usize, cfg: &MvcgConfig) -> (Vec<[f64; 2]>, Vec<[f32; 3]>) {
+fn nerf_samples(views: &[ViewInput], i: usize, step: usize, cfg: &MvcgConfig) -> NerfSamples {
     let img = views[i].image.as_ref().expect("checked by the caller");
     let mut rng = step_rng(cfg.seed, step, i, 2);
     let mut px = Vec::with_capacity(cfg.nerf_pixels_per_view);
