@@ -3,7 +3,9 @@
 use clap::{Parser, Subcommand};
 
 mod convert;
+mod eval;
 mod info;
+mod synth;
 
 #[derive(Parser)]
 #[command(
@@ -30,6 +32,10 @@ enum Command {
     Info(info::InfoArgs),
     /// Write a data set as a COLMAP model (text or binary) or a nerfstudio transforms.json.
     Convert(convert::ConvertArgs),
+    /// Generate a synthetic data set with exact ground truth (ray-traced procedural scenes).
+    Synth(synth::SynthArgs),
+    /// Evaluate depth, poses, meshes, novel views, stereo disparities or distributions of per-frame values.
+    Eval(eval::EvalArgs),
 }
 
 fn main() {
@@ -51,6 +57,8 @@ fn main() {
         }
         Command::Info(a) => info::run(&a),
         Command::Convert(a) => convert::run(&a),
+        Command::Synth(a) => synth::run(&a, cli.quiet),
+        Command::Eval(a) => eval::run(&a),
     };
     if let Err(e) = res {
         eprintln!("error: {e:#}");

@@ -1,0 +1,472 @@
+//! `nevstereo eval depth|pose|mesh|nvs|stereo|dist ... [--json]`: the paper's metrics on files.
+//! Each prints a readable table, or with `--json` one JSON object on the last line of stdout.
+
+use anyhow::{Context, bail};
+use clap::{Args, Subcommand};
+use nevstereo_eval::{depth, dist, figures, mesh, nvs, pose, stereo};
+use nevstereo_geom::Image;
+use nevstereo_io::{Scene, image_io, ply, read_scene};
+use serde_json::{Value, json};
+use std::path::{Path, PathBuf};
+
+/// Arguments of `nevstereo eval`.
+#[derive(Args)]
+pub struct EvalArgs {
+    #[command(subcommand)]
+    pub kind: EvalKind,
+}
+
+/// What to evaluate.
+#[derive(Subcommand)]
+pub enum EvalKind {
+    /// Depth maps against a data set's GT depth: AbsRel, RMSE, delta < 1.05 / 1.25, valid fraction.
+    Depth(DepthArgs),
+    /// Camera poses: ATE (Sim3, SE3), RPE, rotation error per view, AUC@30.
+    Pose(PoseArgs),
+    /// A mesh against the GT mesh: accuracy, completeness, Chamfer, precision / recall / F1.
+    Mesh(MeshArgs),
+    /// Rendered views against GT images: PSNR, SSIM.
+    Nvs(NvsArgs),
+    /// A disparity map against the GT disparity: bad-0.5/1/2/4, invalid share, EPE.
+    Stereo(StereoArgs),
+    /// Two sets of per-frame values: KS statistic, 1-Wasserstein, median difference, standard deviations.
+    Dist(DistArgs),
+}
+
+/// `eval depth`.
+#[derive(Args)]
+pub struct DepthArgs {
+    /// Folder of predicted depth maps named after the image stems (.png 16-bit mm, .exr, .pfm, .npy metres),
+    /// or `gt` for the data set's own GT depth.
+    #[arg(long)]
+    pub pred: String,
+    /// The data set with GT depth.
+    #[arg(long)]
+    pub gt: PathBuf,
+    /// Frames to evaluate: all, train or val.
+    #[arg(long, default_value = "all")]
+    pub split: String,
+    /// Scale of predicted 16-bit PNG values to metres (default 0.001 = mm).
+    #[arg(long)]
+    pub pred_png_scale: Option<f64>,
+    /// Ignore GT depths at or below this (metres).
+    #[arg(long, default_value_t = 0.0)]
+    pub min_depth: f64,
+    /// Ignore GT depths above this (metres).
+    #[arg(long, default_value_t = f64::INFINITY)]
+    pub max_depth: f64,
+    /// Write AbsRel heat maps per view and the histogram of per-frame AbsRel into this folder.
+    #[arg(long)]
+    pub figures: Option<PathBuf>,
+    /// Print one JSON object on the last line of stdout.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// `eval pose`.
+#[derive(Args)]
+pub struct PoseArgs {
+    /// The data set (or model) with the predicted poses.
+    #[arg(long)]
+    pub pred: PathBuf,
+    /// The data set with the GT poses.
+    #[arg(long)]
+    pub gt: PathBuf,
+    /// Evaluate on the frames both have (warned) instead of failing on frames missing from the prediction.
+    #[arg(long)]
+    pub allow_missing: bool,
+    /// Print one JSON object on the last line of stdout.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// `eval mesh`.
+#[derive(Args)]
+pub struct MeshArgs {
+    /// Predicted mesh (PLY).
+    #[arg(long)]
+    pub pred: PathBuf,
+    /// GT mesh (PLY), or a data set with a GT mesh.
+    #[arg(long)]
+    pub gt: PathBuf,
+    /// Surface samples per mesh.
+    #[arg(long, default_value_t = 200_000)]
+    pub samples: usize,
+    /// Thresholds of precision / recall / F1 (metres, comma-separated).
+    #[arg(long, default_value = "0.0025,0.005", value_delimiter = ',')]
+    pub thresholds: Vec<f64>,
+    /// Seed of the sampling.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Print one JSON object on the last line of stdout.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// `eval nvs`.
+#[derive(Args)]
+pub struct NvsArgs {
+    /// Folder of rendered images named after the GT image stems (.png, .jpg).
+    #[arg(long)]
+    pub pred: PathBuf,
+    /// A data set (its validation views when it has a split) or a folder of GT images.
+    #[arg(long)]
+    pub gt: PathBuf,
+    /// Frames of a data set to evaluate: val (default when the data set has a split) or all.
+    #[arg(long)]
+    pub split: Option<String>,
+    /// Print one JSON object on the last line of stdout.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// `eval stereo`.
+#[derive(Args)]
+pub struct StereoArgs {
+    /// Predicted disparity (.pfm, .exr, .npy, or .png with raw values); inf / NaN / negative = invalid.
+    #[arg(long)]
+    pub disp: PathBuf,
+    /// GT disparity (.pfm with inf = unknown, or .png with 0 = unknown).
+    #[arg(long)]
+    pub gt: PathBuf,
+    /// Factor from stored GT values to pixels of the predicted disparity.
+    #[arg(long, default_value_t = 1.0)]
+    pub gt_scale: f64,
+    /// Write the error heat map (0..4 px, turbo; black = unknown GT) to this PNG.
+    #[arg(long)]
+    pub figure: Option<PathBuf>,
+    /// Print one JSON object on the last line of stdout.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// `eval dist`.
+#[derive(Args)]
+pub struct DistArgs {
+    /// Sample a: a text file of numbers, a JSON array, or the JSON output of `eval depth` (per-frame values).
+    #[arg(long)]
+    pub a: PathBuf,
+    /// Sample b (the reference), same formats.
+    #[arg(long)]
+    pub b: PathBuf,
+    /// Key of the per-frame value taken from `eval depth` JSON files.
+    #[arg(long, default_value = "absrel")]
+    pub key: String,
+    /// Print one JSON object on the last line of stdout.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Runs `nevstereo eval`.
+pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
+    match &args.kind {
+        EvalKind::Depth(a) => run_depth(a),
+        EvalKind::Pose(a) => run_pose(a),
+        EvalKind::Mesh(a) => run_mesh(a),
+        EvalKind::Nvs(a) => run_nvs(a),
+        EvalKind::Stereo(a) => run_stereo(a),
+        EvalKind::Dist(a) => run_dist(a),
+    }
+}
+
+fn emit(json: bool, v: &Value, table: &[(&str, String)]) {
+    if json {
+        println!("{v}");
+    } else {
+        for (k, s) in table {
+            println!("{k:<20} {s}");
+        }
+    }
+}
+
+fn load_scene(p: &Path) -> anyhow::Result<Scene> {
+    read_scene(p).with_context(|| format!("reading the data set {}", p.display()))
+}
+
+fn frames_of(scene: &Scene, split: &str) -> anyhow::Result<Vec<usize>> {
+    Ok(match split {
+        "all" => (0..scene.frames.len()).collect(),
+        "train" => scene.train_indices(),
+        "val" => {
+            if scene.split.is_none() {
+                bail!("{}: --split val, but the data set has no split", scene.root.display());
+            }
+            scene.val_indices()
+        }
+        other => bail!("unknown split '{other}' (expected all, train or val)"),
+    })
+}
+
+fn run_depth(a: &DepthArgs) -> anyhow::Result<()> {
+    let scene = load_scene(&a.gt)?;
+    let idx = frames_of(&scene, &a.split)?;
+    let idx: Vec<usize> = idx.into_iter().filter(|&i| scene.frames[i].depth_gt.is_some()).collect();
+    if idx.is_empty() {
+        bail!("{}: no frame with GT depth to evaluate (split {})", a.gt.display(), a.split);
+    }
+    let use_gt = a.pred == "gt";
+    let pred_dir = PathBuf::from(&a.pred);
+    if !use_gt && !pred_dir.is_dir() {
+        bail!("--pred {}: not a folder of depth maps (or `gt`)", a.pred);
+    }
+    let missing: Vec<String> = if use_gt {
+        vec![]
+    } else {
+        idx.iter()
+            .map(|&i| scene.frames[i].stem())
+            .filter(|s| image_io::find_depth(&pred_dir, s).is_none())
+            .collect()
+    };
+    if !missing.is_empty() {
+        bail!(
+            "--pred {}: no depth map (.exr, .pfm, .npy or .png) for {} of {} frames: {}",
+            pred_dir.display(),
+            missing.len(),
+            idx.len(),
+            missing.join(", ")
+        );
+    }
+    let cfg = depth::DepthConfig { min_depth: a.min_depth, max_depth: a.max_depth };
+    let mut frames = Vec::new();
+    for &i in &idx {
+        let f = &scene.frames[i];
+        let gt = nevstereo_io::load_depth_gt(&scene, i)
+            .with_context(|| format!("reading the GT depth of frame {}", f.name))?
+            .context("GT depth vanished")?;
+        let pred = if use_gt {
+            gt.clone()
+        } else {
+            let p = image_io::find_depth(&pred_dir, &f.stem()).context("depth map vanished")?;
+            image_io::read_depth(&p, a.pred_png_scale).with_context(|| format!("reading {}", p.display()))?
+        };
+        let m = depth::frame_depth_metrics(&f.stem(), &pred, &gt, &cfg)?;
+        if let Some(dir) = &a.figures {
+            let map = depth::absrel_map(&pred, &gt)?;
+            let p = dir.join(format!("absrel_{}.png", f.stem()));
+            image_io::write_preview(&p, &map, Some(0.0), Some(0.2)).with_context(|| format!("writing {}", p.display()))?;
+        }
+        frames.push(m);
+    }
+    let m = depth::aggregate(frames)?;
+    if let Some(dir) = &a.figures {
+        let vals: Vec<f64> = m.frames.iter().map(|f| f.metric.absrel).collect();
+        let (img, _) = figures::histogram_image(&vals, &figures::HistogramStyle::default())?;
+        let p = dir.join("absrel_hist.png");
+        image_io::write_png8(&p, &img).with_context(|| format!("writing {}", p.display()))?;
+    }
+    let v = serde_json::to_value(&m)?;
+    let s = &m.median_scaled;
+    emit(
+        a.json,
+        &v,
+        &[
+            ("frames", m.n_frames.to_string()),
+            ("absrel", format!("{:.5}   (median-scaled {:.5})", m.metric.absrel, s.absrel)),
+            ("rmse", format!("{:.5} m (median-scaled {:.5})", m.metric.rmse, s.rmse)),
+            ("delta_1_05", format!("{:.4}   (median-scaled {:.4})", m.metric.delta_1_05, s.delta_1_05)),
+            ("delta_1_25", format!("{:.4}   (median-scaled {:.4})", m.metric.delta_1_25, s.delta_1_25)),
+            ("valid_fraction", format!("{:.4}", m.valid_fraction)),
+        ],
+    );
+    Ok(())
+}
+
+fn run_pose(a: &PoseArgs) -> anyhow::Result<()> {
+    let pred = load_scene(&a.pred)?;
+    let gt = load_scene(&a.gt)?;
+    let (mut pp, mut gp, mut missing) = (Vec::new(), Vec::new(), Vec::new());
+    for f in &gt.frames {
+        let Some(g) = f.pose else { continue };
+        match pred.frame_index(&f.name).and_then(|i| pred.frames[i].pose) {
+            Some(p) => {
+                pp.push(p);
+                gp.push(g);
+            }
+            None => missing.push(f.name.clone()),
+        }
+    }
+    if !missing.is_empty() {
+        let msg = format!(
+            "{}: no pose for {} of {} GT frames: {}",
+            a.pred.display(),
+            missing.len(),
+            gt.frames.len(),
+            missing.join(", ")
+        );
+        if !a.allow_missing {
+            bail!("{msg} (use --allow-missing to evaluate the others)");
+        }
+        tracing::warn!("{msg}; evaluating the {} others", pp.len());
+    }
+    let m = pose::pose_metrics(&pp, &gp)?;
+    let mut v = serde_json::to_value(&m)?;
+    v["missing"] = json!(missing);
+    emit(
+        a.json,
+        &v,
+        &[
+            ("views", format!("{} ({} missing)", m.n_views, missing.len())),
+            ("ate_sim3", format!("{:.6} (scale {:.5})", m.ate_sim3, m.sim3_scale)),
+            ("ate_se3", format!("{:.6}", m.ate_se3)),
+            ("rpe_trans", format!("{:.6}", m.rpe_trans)),
+            ("rpe_rot", format!("{:.4} deg", m.rpe_rot)),
+            ("rot_err", format!("{:.4} deg mean, {:.4} median", m.rot_err_mean, m.rot_err_median)),
+            ("auc_30", format!("{:.4}", m.auc_30)),
+        ],
+    );
+    Ok(())
+}
+
+fn run_mesh(a: &MeshArgs) -> anyhow::Result<()> {
+    let gt_path = if a.gt.is_dir() {
+        load_scene(&a.gt)?.gt_mesh.with_context(|| format!("{}: the data set has no GT mesh", a.gt.display()))?
+    } else {
+        a.gt.clone()
+    };
+    let pred = ply::read_mesh(&a.pred).with_context(|| format!("reading the predicted mesh {}", a.pred.display()))?;
+    let gt = ply::read_mesh(&gt_path).with_context(|| format!("reading the GT mesh {}", gt_path.display()))?;
+    let cfg = mesh::MeshConfig { samples: a.samples, thresholds: a.thresholds.clone(), seed: a.seed };
+    let m = mesh::mesh_metrics(&pred, &gt, &cfg)
+        .with_context(|| format!("evaluating {} against {}", a.pred.display(), gt_path.display()))?;
+    let v = serde_json::to_value(&m)?;
+    let mut table = vec![
+        ("accuracy", format!("{:.6}", m.accuracy)),
+        ("completeness", format!("{:.6}", m.completeness)),
+        ("chamfer", format!("{:.6}", m.chamfer)),
+    ];
+    for (k, f) in &m.f1 {
+        table.push(("f1", format!("{f:.4} at {k} (precision {:.4}, recall {:.4})", m.precision[k], m.recall[k])));
+    }
+    emit(a.json, &v, &table);
+    Ok(())
+}
+
+fn find_image(dir: &Path, stem: &str) -> Option<PathBuf> {
+    ["png", "jpg", "jpeg", "PNG", "JPG"].iter().map(|e| dir.join(format!("{stem}.{e}"))).find(|p| p.is_file())
+}
+
+fn run_nvs(a: &NvsArgs) -> anyhow::Result<()> {
+    let scene = load_scene(&a.gt)?;
+    let split = a.split.clone().unwrap_or_else(|| if scene.split.is_some() { "val".into() } else { "all".into() });
+    let idx = frames_of(&scene, &split)?;
+    if idx.is_empty() {
+        bail!("{}: no frames to evaluate (split {split})", a.gt.display());
+    }
+    let missing: Vec<String> =
+        idx.iter().map(|&i| scene.frames[i].stem()).filter(|s| find_image(&a.pred, s).is_none()).collect();
+    if !missing.is_empty() {
+        bail!(
+            "--pred {}: no rendered image for {} of {} views: {}",
+            a.pred.display(),
+            missing.len(),
+            idx.len(),
+            missing.join(", ")
+        );
+    }
+    let mut views = Vec::new();
+    let (mut ps, mut ss) = (Vec::new(), Vec::new());
+    for &i in &idx {
+        let f = &scene.frames[i];
+        let gt = image_io::read_rgb(&f.image).with_context(|| format!("reading the GT image {}", f.image.display()))?;
+        let p = find_image(&a.pred, &f.stem()).context("image vanished")?;
+        let pred = image_io::read_rgb(&p).with_context(|| format!("reading {}", p.display()))?;
+        let m = nvs::nvs_metrics(&pred, &gt).with_context(|| format!("view {}", f.name))?;
+        ps.push(m.psnr);
+        ss.push(m.ssim);
+        views.push(json!({"name": f.name, "psnr": m.psnr, "ssim": m.ssim}));
+    }
+    let (psnr, ssim) = (nevstereo_eval::mean(&ps), nevstereo_eval::mean(&ss));
+    let v = json!({"psnr": psnr, "ssim": ssim, "n_views": idx.len(), "split": split, "views": views});
+    emit(
+        a.json,
+        &v,
+        &[("views", format!("{} ({split})", idx.len())), ("psnr", format!("{psnr:.3} dB")), ("ssim", format!("{ssim:.4}"))],
+    );
+    Ok(())
+}
+
+/// Reads a disparity map with its raw values (no unit conversion).
+fn read_disparity(p: &Path) -> anyhow::Result<Image<f32>> {
+    image_io::read_depth(p, Some(1.0)).with_context(|| format!("reading the disparity map {}", p.display()))
+}
+
+fn run_stereo(a: &StereoArgs) -> anyhow::Result<()> {
+    let pred = read_disparity(&a.disp)?;
+    let gt = read_disparity(&a.gt)?;
+    let cfg = stereo::StereoConfig { gt_scale: a.gt_scale };
+    let m = stereo::stereo_metrics(&pred, &gt, &cfg)
+        .with_context(|| format!("comparing {} with {}", a.disp.display(), a.gt.display()))?;
+    if let Some(p) = &a.figure {
+        let mut e = stereo::disparity_error_map(&pred, &gt, &cfg)?;
+        e.data.iter_mut().for_each(|v| {
+            if v.is_infinite() {
+                *v = 4.0; // invalid predictions show as the worst error
+            }
+        });
+        image_io::write_preview(p, &e, Some(0.0), Some(4.0)).with_context(|| format!("writing {}", p.display()))?;
+    }
+    let v = serde_json::to_value(&m)?;
+    emit(
+        a.json,
+        &v,
+        &[
+            ("bad_0_5", format!("{:.2} %", m.bad_0_5)),
+            ("bad_1", format!("{:.2} %", m.bad_1)),
+            ("bad_2", format!("{:.2} %", m.bad_2)),
+            ("bad_4", format!("{:.2} %", m.bad_4)),
+            ("invalid", format!("{:.2} % (counted as bad)", m.invalid)),
+            ("epe", format!("{:.4} px", m.epe)),
+            ("valid_gt_pixels", m.valid_gt_pixels.to_string()),
+        ],
+    );
+    Ok(())
+}
+
+/// Reads a sample: JSON (an array of numbers, or an object with `frames: [{key: value}]`), else text numbers.
+fn read_values(p: &Path, key: &str) -> anyhow::Result<Vec<f64>> {
+    let text = std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
+    let t = text.trim_start();
+    if t.starts_with('[') || t.starts_with('{') {
+        let v: Value = serde_json::from_str(t).with_context(|| format!("{}: invalid JSON", p.display()))?;
+        let arr = match &v {
+            Value::Array(a) => a.clone(),
+            Value::Object(o) => match o.get("frames") {
+                Some(Value::Array(fr)) => fr.iter().map(|f| f.get(key).cloned().unwrap_or(Value::Null)).collect(),
+                _ => bail!("{}: JSON object without a `frames` array", p.display()),
+            },
+            _ => bail!("{}: expected a JSON array or object", p.display()),
+        };
+        return arr
+            .iter()
+            .enumerate()
+            .map(|(i, x)| x.as_f64().with_context(|| format!("{}: value {i} ({x}) is not a number (key {key})", p.display())))
+            .collect();
+    }
+    let mut out = Vec::new();
+    for (ln, line) in text.lines().enumerate() {
+        let line = line.split('#').next().unwrap_or("");
+        for tok in line.split(|c: char| c.is_whitespace() || c == ',').filter(|s| !s.is_empty()) {
+            out.push(tok.parse::<f64>().with_context(|| format!("{}:{}: '{tok}' is not a number", p.display(), ln + 1))?);
+        }
+    }
+    Ok(out)
+}
+
+fn run_dist(a: &DistArgs) -> anyhow::Result<()> {
+    let va = read_values(&a.a, &a.key)?;
+    let vb = read_values(&a.b, &a.key)?;
+    let s = dist::dist_stats(&va, &vb).with_context(|| format!("comparing {} with {}", a.a.display(), a.b.display()))?;
+    let v = serde_json::to_value(&s)?;
+    emit(
+        a.json,
+        &v,
+        &[
+            ("n", format!("{} vs {}", s.n_a, s.n_b)),
+            ("ks", format!("{:.5}", s.ks)),
+            ("wasserstein", format!("{:.6}", s.wasserstein)),
+            ("median_diff", format!("{:.6} ({:.6} vs {:.6})", s.median_diff, s.median_a, s.median_b)),
+            ("std", format!("{:.6} vs {:.6}", s.std_a, s.std_b)),
+        ],
+    );
+    Ok(())
+}
