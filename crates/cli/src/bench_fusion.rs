@@ -6,6 +6,7 @@ use anyhow::{Context, Result, bail};
 use nevstereo_fusion::{DepthFrame, MeshConfig, TsdfConfig, TsdfVolume, extract_mesh, marching_cubes_dense};
 use nevstereo_geom::{DepthMap, Image, Pinhole, Pose};
 use nevstereo_io::image_io;
+use nevstereo_synth::{SceneKind, SynthConfig, SynthScene, Trajectory};
 use serde_json::json;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -45,23 +46,24 @@ pub struct BenchFusionArgs {
     work: Option<PathBuf>,
 }
 
-/// The synthetic room: exact depth and colour from any camera, and the distance to its surface.
+/// The synthetic room (`nevstereo_synth`, exact depth) and its trajectory.
 struct Room {
-    scene: crate::bench_scene::BenchRoom,
+    scene: SynthScene,
+    poses: Vec<Pose>,
 }
 
 impl Room {
-    fn render(&self, cam: &Pinhole, pose: &Pose) -> Result<(DepthMap, Image<f32>)> {
-        self.scene.render(cam, pose)
+    fn new(frames: usize) -> Self {
+        // One sample per pixel and one shadow ray: the colour only feeds the fused vertex colours.
+        let cfg = SynthConfig { supersampling: 1, shadow_rays: 1, ..Default::default() };
+        let scene = SynthScene::with_config(SceneKind::Room, 0, cfg);
+        let poses = scene.trajectory(Trajectory::Orbit, frames, 0);
+        Self { scene, poses }
     }
-    fn distance(&self, p: &nevstereo_geom::Vector3<f64>) -> f64 {
-        self.scene.distance(p)
+    fn render(&self, cam: &Pinhole, pose: &Pose) -> (DepthMap, Image<f32>) {
+        let v = self.scene.render_view(cam, pose);
+        (v.depth, v.rgb)
     }
-}
-
-/// Camera `i` of `n` on the room's trajectory.
-fn room_pose(i: usize, n: usize) -> Pose {
-    crate::bench_scene::trajectory(i, n)
 }
 
 fn peers_python(a: &BenchFusionArgs) -> PathBuf {
@@ -122,11 +124,38 @@ fn read_frames(dir: &Path, n: usize) -> Result<Vec<(DepthMap, Image<f32>)>> {
         .collect()
 }
 
-fn mean_distance(room: &Room, v: &[nevstereo_geom::Vector3<f32>]) -> f64 {
-    if v.is_empty() {
-        return f64::NAN;
-    }
-    v.iter().map(|p| room.distance(&p.cast::<f64>())).sum::<f64>() / v.len() as f64
+/// Mesh metrics against the room's GT mesh (accuracy = mean distance of predicted surface samples to GT
+/// samples, F1 at one voxel); the GT is restricted to the surface the frames see, for completeness and F1.
+fn metrics(pred: &nevstereo_io::Mesh, gt: &[[f64; 3]], voxel: f64) -> Result<serde_json::Value> {
+    let p = nevstereo_eval::mesh::sample_surface(pred, 1_000_000, 1)?;
+    let m = nevstereo_eval::mesh::point_metrics(&p, gt, &[voxel, 0.5 * voxel])?;
+    let k = nevstereo_eval::mesh::threshold_key(voxel);
+    Ok(json!({
+        "accuracy_m": m.accuracy, "completeness_m": m.completeness,
+        "f1_1voxel": m.f1.get(&k), "precision_1voxel": m.precision.get(&k), "recall_1voxel": m.recall.get(&k),
+    }))
+}
+
+/// GT surface samples seen by at least one frame (within 1 voxel of its depth map).
+fn visible_gt(room: &Room, cam: &Pinhole, frames: &[Frame], voxel: f64) -> Result<Vec<[f64; 3]>> {
+    let mesh = room.scene.mesh();
+    let s = nevstereo_eval::mesh::sample_surface(&mesh, 2_000_000, 7)?;
+    use rayon::prelude::*;
+    Ok(s.into_par_iter()
+        .filter(|p| {
+            let x = nevstereo_geom::Vector3::new(p[0], p[1], p[2]);
+            frames.iter().any(|f| {
+                let c = f.pose.inverse().transform_point(&x);
+                match cam.project(&c) {
+                    Some(px) if cam.in_image(&px) => {
+                        let d = f.depth.get(px.x as u32, px.y as u32, 0) as f64;
+                        d > 0.0 && (d - c.z).abs() < voxel
+                    }
+                    _ => false,
+                }
+            })
+        })
+        .collect())
 }
 
 fn best(ts: &[f64]) -> f64 {
@@ -150,8 +179,8 @@ pub fn run(a: BenchFusionArgs) -> Result<()> {
 fn run_in(a: &BenchFusionArgs, work: &Path) -> Result<()> {
     let python = peers_python(a);
     let peers = nevstereo_io::shared::shared_dir().join("peers");
-    let room = Room { scene: crate::bench_scene::BenchRoom::new()? };
-    let cam = crate::bench_scene::camera(a.width, a.height);
+    let room = Room::new(a.frames);
+    let cam = SynthScene::default_camera(a.width, a.height);
     let voxel = a.room / 256.0;
     let trunc = 4.0 * voxel;
     let max_depth = 6.0;
@@ -160,11 +189,11 @@ fn run_in(a: &BenchFusionArgs, work: &Path) -> Result<()> {
     let t = Instant::now();
     let frames: Vec<Frame> = (0..a.frames)
         .map(|i| {
-            let pose = room_pose(i, a.frames);
-            let (depth, color) = room.render(&cam, &pose)?;
-            Ok(Frame { depth, color, pose })
+            let pose = room.poses[i];
+            let (depth, color) = room.render(&cam, &pose);
+            Frame { depth, color, pose }
         })
-        .collect::<Result<_>>()?;
+        .collect();
     let fdir = work.join("frames");
     write_frames(&fdir, &cam, &frames)?;
     let loaded = read_frames(&fdir, a.frames)?;
@@ -195,7 +224,9 @@ fn run_in(a: &BenchFusionArgs, work: &Path) -> Result<()> {
     let mesh = mesh.context("no mesh")?;
     let ours_ply = work.join("nevstereo_mesh.ply");
     nevstereo_io::ply::write_mesh(&ours_ply, &mesh, true)?;
-    let acc = mean_distance(&room, &mesh.vertices);
+    let gt = visible_gt(&room, &cam, &frames, voxel)?;
+    let ours_metrics = metrics(&mesh, &gt, voxel)?;
+    let acc = ours_metrics["accuracy_m"].as_f64().unwrap_or(f64::NAN);
 
     // 3. Open3D in the same run.
     let mut o3d = serde_json::Value::Null;
@@ -226,16 +257,17 @@ fn run_in(a: &BenchFusionArgs, work: &Path) -> Result<()> {
             }
         }
     }
-    let o3d_acc = if o3d_err.is_none() {
+    let o3d_metrics = if o3d_err.is_none() {
         let m = nevstereo_io::ply::read_mesh(&o3d_ply)?;
-        mean_distance(&room, &m.vertices)
+        metrics(&m, &gt, voxel)?
     } else {
-        f64::NAN
+        serde_json::Value::Null
     };
+    let o3d_acc = o3d_metrics["accuracy_m"].as_f64().unwrap_or(f64::NAN);
 
     // 4. Dense marching cubes vs scikit-image.
     let n = a.grid;
-    let grid = crate::bench_scene::dense_field(n);
+    let grid = dense_field(n);
     let mut t_mc = Vec::new();
     let mut mc_mesh = None;
     for _ in 0..3 {
@@ -264,14 +296,13 @@ fn run_in(a: &BenchFusionArgs, work: &Path) -> Result<()> {
     let memory = if a.skip_memory {
         serde_json::Value::Null
     } else {
-        let cam2 = crate::bench_scene::camera(640, 480);
+        let cam2 = SynthScene::default_camera(640, 480);
         let mcfg = TsdfConfig { voxel_size: 0.01, max_depth, min_depth: 0.0, ..Default::default() };
         let mut v = TsdfVolume::new(mcfg)?;
         let t = Instant::now();
-        for i in 0..a.frames {
-            let pose = room_pose(i, a.frames);
-            let (d, c) = room.render(&cam2, &pose)?;
-            v.integrate(&DepthFrame { cam: &cam2, pose: &pose, depth: &d, color: Some(&c) })?;
+        for pose in &room.poses {
+            let (d, c) = room.render(&cam2, pose);
+            v.integrate(&DepthFrame { cam: &cam2, pose, depth: &d, color: Some(&c) })?;
         }
         json!({
             "frames": a.frames, "width": 640, "height": 480, "voxel_m": 0.01,
@@ -286,28 +317,41 @@ fn run_in(a: &BenchFusionArgs, work: &Path) -> Result<()> {
     let (oi, oe) = (best(&o3d_int), best(&o3d_ext));
     let sk_best = sk["best_s"].as_f64().unwrap_or(f64::NAN);
     let mc_best = best(&t_mc);
-    let out = json!({
+    let mut out = serde_json::Map::new();
+    if let serde_json::Value::Object(m) = json!({
         "bench": "fusion",
         "threads": rayon::current_num_threads(),
-        "scene": crate::bench_scene::NAME,
+        "scene": "synth-room-seed0-orbit",
         "frames": a.frames, "width": a.width, "height": a.height,
         "voxel_m": voxel, "trunc_m": trunc, "max_depth_m": max_depth,
         "integrate_s": ti, "integrate_runs_s": t_int,
         "extract_s": te, "extract_runs_s": t_ext,
-        "blocks": vol.num_blocks(), "volume_bytes": vol.memory_bytes(),
+        "blocks": vol.num_blocks(), "volume_bytes": vol.memory_bytes()
+    }) {
+        out.extend(m);
+    }
+    if let serde_json::Value::Object(m) = json!({
         "vertices": mesh.vertices.len(), "triangles": mesh.faces.len(),
-        "accuracy_m": acc, "accuracy_voxels": acc / voxel,
+        "accuracy_m": acc, "accuracy_voxels": acc / voxel, "metrics": ours_metrics, "open3d_metrics": o3d_metrics,
+        "gt_visible_samples": gt.len(),
         "open3d": o3d, "open3d_error": o3d_err,
         "open3d_integrate_s": oi, "open3d_extract_s": oe, "open3d_accuracy_m": o3d_acc,
         "integrate_ratio": ti / oi, "extract_ratio": te / oe,
         "integrate_target_met": ti / oi <= 0.5, "extract_target_met": te / oe <= 1.0,
-        "accuracy_no_worse": acc <= o3d_acc,
+        "accuracy_no_worse": acc <= o3d_acc
+    }) {
+        out.extend(m);
+    }
+    if let serde_json::Value::Object(m) = json!({
         "mc_grid": n, "mc_s": mc_best, "mc_runs_s": t_mc,
         "mc_vertices": mc_mesh.vertices.len(), "mc_triangles": mc_mesh.faces.len(),
         "skimage": sk, "skimage_error": sk_err, "skimage_s": sk_best, "mc_ratio": mc_best / sk_best,
         "mc_target_met": mc_best / sk_best <= 0.5,
-        "memory_640x480_1cm": memory,
-    });
+        "memory_640x480_1cm": memory
+    }) {
+        out.extend(m);
+    }
+    let out = serde_json::Value::Object(out);
     if !a.json {
         println!(
             "integrate {ti:.3} s (Open3D {oi:.3} s, ratio {:.2}); extract {te:.3} s (Open3D {oe:.3} s, ratio {:.2}); accuracy {:.2} mm (Open3D {:.2} mm); dense MC {mc_best:.3} s (scikit-image {sk_best:.3} s, ratio {:.2})",
@@ -320,4 +364,22 @@ fn run_in(a: &BenchFusionArgs, work: &Path) -> Result<()> {
     }
     println!("{out}");
     Ok(())
+}
+
+/// The dense field of the marching-cubes benchmark: signed distance (in voxels) to a union of spheres.
+fn dense_field(n: usize) -> nevstereo_fusion::DenseGrid {
+    let s = n as f32;
+    let spheres = [
+        ([0.5 * s, 0.5 * s, 0.5 * s], 0.3 * s),
+        ([0.25 * s, 0.3 * s, 0.7 * s], 0.15 * s),
+        ([0.75 * s, 0.7 * s, 0.3 * s], 0.18 * s),
+        ([0.7 * s, 0.25 * s, 0.75 * s], 0.12 * s),
+    ];
+    nevstereo_fusion::DenseGrid::from_fn([n, n, n], |i, j, k| {
+        let p = [i as f32, j as f32, k as f32];
+        spheres
+            .iter()
+            .map(|(c, r)| ((p[0] - c[0]).powi(2) + (p[1] - c[1]).powi(2) + (p[2] - c[2]).powi(2)).sqrt() - r)
+            .fold(f32::INFINITY, f32::min)
+    })
 }

@@ -4,7 +4,8 @@ use clap::{Parser, Subcommand};
 
 mod bench;
 mod bench_fusion;
-mod bench_scene;
+mod complete;
+mod fuse;
 
 #[derive(Parser)]
 #[command(
@@ -27,6 +28,10 @@ struct Cli {
 enum Command {
     /// Print the version.
     Version,
+    /// TSDF fusion of depth maps: mesh, point cloud, ray-cast depths.
+    Fuse(fuse::FuseArgs),
+    /// Depth completion: supervisory depth and sigma from filtered and dense depth.
+    Complete(complete::CompleteArgs),
     /// Benchmarks against peers (JSON).
     #[command(subcommand)]
     Bench(bench::BenchCmd),
@@ -49,6 +54,8 @@ fn main() {
             println!("nevstereo {}", env!("CARGO_PKG_VERSION"));
             Ok(())
         }
+        Command::Fuse(a) => fuse::run(a, cli.quiet),
+        Command::Complete(a) => complete::run(a),
         Command::Bench(b) => bench::run(b),
     };
     if let Err(e) = res {

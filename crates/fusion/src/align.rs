@@ -1,8 +1,10 @@
 //! Robust per-frame affine alignment (SPEC.md section 8, Eq. 21): `target ~ alpha * source + beta` over the
 //! pixels where both depth maps are valid, by iteratively reweighted least squares with a Huber loss.
 //!
-//! The Huber threshold is `huber_k` robust standard deviations of the residuals (1.4826 * MAD, re-estimated at
-//! every iteration). After convergence the inliers are the pixels within `inlier_sigmas` robust deviations,
+//! The start is a least-median-of-squares line through random pixel pairs (high breakdown: gross errors in the
+//! source depth are leverage points, which a Huber fit alone does not resist). The Huber threshold is `huber_k`
+//! robust standard deviations of the residuals (1.4826 * MAD, re-estimated at every iteration); residuals beyond
+//! `inlier_sigmas` deviations get weight 0 (gross outliers). After convergence the inliers are the pixels within `inlier_sigmas` robust deviations,
 //! and (with `polish`) a last least-squares fit over the inliers removes the small bias that the bounded but
 //! non-zero Huber influence of one-sided gross outliers leaves.
 
@@ -28,6 +30,10 @@ pub struct AlignConfig {
     pub min_inlier_fraction: f64,
     /// Final least-squares fit over the inliers.
     pub polish: bool,
+    /// Random pixel pairs tried by the least-median-of-squares start.
+    pub lmeds_trials: usize,
+    /// Seed of the pair sampling.
+    pub seed: u64,
 }
 
 impl Default for AlignConfig {
@@ -40,6 +46,8 @@ impl Default for AlignConfig {
             inlier_sigmas: 3.0,
             min_inlier_fraction: 0.2,
             polish: true,
+            lmeds_trials: 300,
+            seed: 0,
         }
     }
 }
@@ -80,6 +88,40 @@ fn median(v: &mut [f64]) -> f64 {
     let n = v.len();
     let (_, m, _) = v.select_nth_unstable_by(n / 2, |a, b| a.total_cmp(b));
     *m
+}
+
+/// Least median of squares of `t ~ a s + b` over lines through random pairs, scored on at most 4096 evenly
+/// spaced pixels.
+fn lmeds(s: &[f64], t: &[f64], trials: usize, seed: u64) -> (f64, f64) {
+    use rand::{Rng, SeedableRng};
+    let n = s.len();
+    let stride = n.div_ceil(4096).max(1);
+    let idx: Vec<usize> = (0..n).step_by(stride).collect();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let mut mean_ratio = 0.0;
+    for &i in &idx {
+        mean_ratio += t[i] / s[i];
+    }
+    let mut best = (mean_ratio / idx.len() as f64, 0.0);
+    let mut best_score = f64::INFINITY;
+    let mut res = Vec::with_capacity(idx.len());
+    for _ in 0..trials.max(1) {
+        let (i, j) = (rng.random_range(0..n), rng.random_range(0..n));
+        let ds = s[j] - s[i];
+        if ds.abs() < 1e-6 * s[i].abs().max(1e-9) {
+            continue;
+        }
+        let a = (t[j] - t[i]) / ds;
+        let b = t[i] - a * s[i];
+        res.clear();
+        res.extend(idx.iter().map(|&k| (t[k] - a * s[k] - b).abs()));
+        let m = median(&mut res);
+        if m < best_score {
+            best_score = m;
+            best = (a, b);
+        }
+    }
+    best
 }
 
 /// Weighted least squares of `t ~ a s + b`; `None` when degenerate.
@@ -130,11 +172,9 @@ pub fn align_affine(target: &DepthMap, source: &DepthMap, cfg: &AlignConfig) -> 
             cfg.min_overlap_pixels.max(2)
         )));
     }
-    // Robust start: the median ratio as scale, the median offset as shift.
-    let mut ratio: Vec<f64> = s.iter().zip(&t).map(|(a, b)| b / a).collect();
-    let mut alpha = median(&mut ratio);
-    let mut off: Vec<f64> = s.iter().zip(&t).map(|(a, b)| b - alpha * a).collect();
-    let mut beta = median(&mut off);
+    // High-breakdown start (least median of squares over random pixel pairs, deterministic): Huber IRLS alone
+    // breaks down when the gross errors are in the source depth (they are leverage points).
+    let (mut alpha, mut beta) = lmeds(&s, &t, cfg.lmeds_trials, cfg.seed);
     let scale_ref = {
         let mut tt = t.clone();
         median(&mut tt).abs().max(1e-9)
@@ -156,9 +196,16 @@ pub fn align_affine(target: &DepthMap, source: &DepthMap, cfg: &AlignConfig) -> 
         }
         sigma = robust_sigma(&r, &mut absr);
         let delta = cfg.huber_k * sigma;
+        let reject = cfg.inlier_sigmas * sigma;
         for i in 0..n {
             let a = r[i].abs();
-            w[i] = if a <= delta { 1.0 } else { delta / a };
+            w[i] = if a <= delta {
+                1.0
+            } else if a <= reject {
+                delta / a
+            } else {
+                0.0
+            };
         }
         let Some((a, b)) = wls(&s, &t, &w) else {
             return Err(FusionError::Align("the source depth is constant over the overlap (degenerate)".into()));

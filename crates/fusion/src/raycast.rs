@@ -197,7 +197,8 @@ impl TsdfVolume {
                                     break;
                                 }
                                 prev = Some((z, f));
-                                let step = if f > 0.0 { (0.8 * f * trunc).max(0.5 * voxel) } else { voxel };
+                                // At most one voxel, so that thin structures (a negative band of a voxel or two) are not stepped over.
+                                let step = if f > 0.0 { (0.8 * f * trunc).clamp(0.5 * voxel, voxel) } else { voxel };
                                 z += step * inv_len;
                             }
                         }
