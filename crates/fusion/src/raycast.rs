@@ -21,11 +21,15 @@ pub struct RaycastConfig {
     pub refine_steps: usize,
     /// Compute normals.
     pub normals: bool,
+    /// Use partly observed cells when their observed corners carry at least this share of the trilinear
+    /// weight (1 = only fully observed cells). Without it, rays that graze a silhouette miss the foreground
+    /// and report the background.
+    pub min_partial_weight: f32,
 }
 
 impl Default for RaycastConfig {
     fn default() -> Self {
-        Self { min_depth: None, max_depth: None, refine_steps: 3, normals: true }
+        Self { min_depth: None, max_depth: None, refine_steps: 3, normals: true, min_partial_weight: 0.5 }
     }
 }
 
@@ -46,6 +50,9 @@ pub(crate) struct Sampler<'a> {
     inv_voxel: f32,
     last_key: BlockKey,
     last: Option<&'a Block>,
+    /// Samples of partly observed cells are used when the observed corners carry at least this share of the
+    /// trilinear weight (>= 1 = only fully observed cells).
+    min_partial_weight: f32,
 }
 
 /// A trilinear sample.
@@ -61,7 +68,13 @@ pub(crate) enum Sample {
 
 impl<'a> Sampler<'a> {
     pub(crate) fn new(vol: &'a TsdfVolume) -> Self {
-        Self { vol, inv_voxel: (1.0 / vol.config().voxel_size) as f32, last_key: BlockKey([i32::MIN; 3]), last: None }
+        Self {
+            vol,
+            inv_voxel: (1.0 / vol.config().voxel_size) as f32,
+            last_key: BlockKey([i32::MIN; 3]),
+            last: None,
+            min_partial_weight: 1.0,
+        }
     }
 
     #[inline]
@@ -87,6 +100,7 @@ impl<'a> Sampler<'a> {
         let f = [g[0] - g0[0], g[1] - g0[1], g[2] - g0[2]];
         let gi = [g0[0] as i32, g0[1] as i32, g0[2] as i32];
         let mut v = [0.0f32; 8];
+        let mut observed = 0u8;
         let same = (gi[0] & 7) < 7 && (gi[1] & 7) < 7 && (gi[2] & 7) < 7;
         if same {
             let Some(b) = self.block(BlockKey([block_of(gi[0]), block_of(gi[1]), block_of(gi[2])])) else {
@@ -95,39 +109,53 @@ impl<'a> Sampler<'a> {
             let i0 = local_index(gi);
             for (c, vc) in v.iter_mut().enumerate() {
                 let i = i0 + (c & 1) + 8 * ((c >> 1) & 1) + 64 * ((c >> 2) & 1);
-                if b.weight[i] <= 0.0 {
-                    return Sample::Unobserved;
+                if b.weight[i] > 0.0 {
+                    observed |= 1 << c;
+                    *vc = b.tsdf[i];
                 }
-                *vc = b.tsdf[i];
             }
         } else {
             let mut any_block = false;
-            let mut all = true;
             for (c, vc) in v.iter_mut().enumerate() {
                 let gc = [gi[0] + (c & 1) as i32, gi[1] + ((c >> 1) & 1) as i32, gi[2] + ((c >> 2) & 1) as i32];
-                match self.voxel(gc) {
-                    Some((t, w)) => {
-                        any_block = true;
-                        if w <= 0.0 {
-                            all = false;
-                        }
+                if let Some((t, w)) = self.voxel(gc) {
+                    any_block = true;
+                    if w > 0.0 {
+                        observed |= 1 << c;
                         *vc = t;
                     }
-                    None => all = false,
                 }
             }
-            if !all {
-                return if any_block { Sample::Unobserved } else { Sample::Empty };
+            if !any_block {
+                return Sample::Empty;
             }
         }
-        let lx = |a: f32, b: f32| a + (b - a) * f[0];
-        let c00 = lx(v[0], v[1]);
-        let c10 = lx(v[2], v[3]);
-        let c01 = lx(v[4], v[5]);
-        let c11 = lx(v[6], v[7]);
-        let c0 = c00 + (c10 - c00) * f[1];
-        let c1 = c01 + (c11 - c01) * f[1];
-        Sample::Value(c0 + (c1 - c0) * f[2])
+        if observed == 0xff {
+            let lx = |a: f32, b: f32| a + (b - a) * f[0];
+            let c00 = lx(v[0], v[1]);
+            let c10 = lx(v[2], v[3]);
+            let c01 = lx(v[4], v[5]);
+            let c11 = lx(v[6], v[7]);
+            let c0 = c00 + (c10 - c00) * f[1];
+            let c1 = c01 + (c11 - c01) * f[1];
+            return Sample::Value(c0 + (c1 - c0) * f[2]);
+        }
+        if observed == 0 || self.min_partial_weight >= 1.0 {
+            return Sample::Unobserved;
+        }
+        // Partly observed cell (at silhouettes and the edges of the observed surface): trilinear weights of the
+        // observed corners, renormalised, when they carry enough of the total weight.
+        let (mut sw, mut sv) = (0.0f32, 0.0f32);
+        for (c, &vc) in v.iter().enumerate() {
+            if observed & (1 << c) != 0 {
+                let w = (if c & 1 != 0 { f[0] } else { 1.0 - f[0] })
+                    * (if c & 2 != 0 { f[1] } else { 1.0 - f[1] })
+                    * (if c & 4 != 0 { f[2] } else { 1.0 - f[2] });
+                sw += w;
+                sv += w * vc;
+            }
+        }
+        if sw >= self.min_partial_weight { Sample::Value(sv / sw) } else { Sample::Unobserved }
     }
 
     /// Normalised TSDF gradient (central differences of trilinear samples, one voxel apart).
@@ -165,6 +193,7 @@ impl TsdfVolume {
             .into_par_iter()
             .map(|y| {
                 let mut s = Sampler::new(self);
+                s.min_partial_weight = cfg.min_partial_weight;
                 let mut d_row = vec![0.0f32; w];
                 let mut n_row = if cfg.normals { vec![0.0f32; 3 * w] } else { Vec::new() };
                 for x in 0..w {
