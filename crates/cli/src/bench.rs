@@ -3,7 +3,7 @@
 use clap::Subcommand;
 
 /// The benchmarks.
-#[derive(Subcommand, Debug)]
+#[derive(Subcommand)]
 pub enum BenchCmd {
     /// Radiance-field training throughput (the canonical peer step, presets), with the JAX peer.
     Field(crate::bench_field::BenchFieldArgs),

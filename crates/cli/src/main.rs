@@ -6,7 +6,6 @@ mod bench;
 mod bench_field;
 mod bench_fusion;
 mod bench_mvcg;
-mod bench_scene;
 mod bench_stereo;
 mod complete;
 mod convert;

@@ -44,7 +44,6 @@ pub struct RunOptions {
 /// What the stages leave for the next ones.
 struct Ctx<'a> {
     out: &'a Path,
-    cfg: &'a RunConfig,
     opts: &'a RunOptions,
     records: Vec<StageRecord>,
     keys: BTreeMap<String, String>,
@@ -194,7 +193,15 @@ fn train_field(
     Ok(field)
 }
 
-fn render_pairs(scene: &Scene, renderer: &dyn ViewRenderer, cfg: &RunConfig, dir: &Path, notes: &mut Vec<String>) -> Result<()> {
+/// Renders a rectified pair at every camera of `scene` into `dir` (`<stem>_left.png`, `<stem>_right.png`,
+/// `field_depth/<stem>.exr`, `pairs.json`).
+pub fn render_pairs(
+    scene: &Scene,
+    renderer: &dyn ViewRenderer,
+    cfg: &nevstereo_stereo::rig::PairConfig,
+    dir: &Path,
+    notes: &mut Vec<String>,
+) -> Result<()> {
     let poses = poses_of(scene);
     // sparse points seen in each view (their tracks)
     let mut seen: Vec<Vec<Vector3<f64>>> = vec![vec![]; scene.frames.len()];
@@ -213,7 +220,7 @@ fn render_pairs(scene: &Scene, renderer: &dyn ViewRenderer, cfg: &RunConfig, dir
             let f = &scene.frames[i];
             let others: Vec<Pose> = poses.iter().enumerate().filter(|(j, _)| *j != i).map(|(_, p)| *p).collect();
             let pts = (!seen[i].is_empty()).then_some(seen[i].as_slice());
-            let pair = nevstereo_stereo::rig::synthesize_pair(renderer, &scene.pinhole(i), &poses[i], &others, pts, &cfg.pairs)
+            let pair = nevstereo_stereo::rig::synthesize_pair(renderer, &scene.pinhole(i), &poses[i], &others, pts, cfg)
                 .with_context(|| format!("rendering the stereo pair of {}", f.name))?;
             let stem = f.stem();
             image_io::write_rgb_png(&dir.join(format!("{stem}_left.png")), &pair.left.rgb)?;
@@ -344,10 +351,10 @@ pub fn run(input: &Path, out: &Path, cfg: &RunConfig, opts: &RunOptions) -> Resu
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     let t0 = std::time::Instant::now();
     let mut cx =
-        Ctx { out, cfg, opts, records: vec![], keys: BTreeMap::new(), dirs: BTreeMap::new(), force: false };
+        Ctx { out, opts, records: vec![], keys: BTreeMap::new(), dirs: BTreeMap::new(), force: false };
     cx.keys.insert("input".into(), data_key(input));
     let progress = opts.progress;
-    let mut report = Report {
+    let report = Report {
         nevstereo_version: env!("CARGO_PKG_VERSION").into(),
         input: input.display().to_string(),
         preset: cfg.preset.clone(),
@@ -430,7 +437,7 @@ pub fn run(input: &Path, out: &Path, cfg: &RunConfig, opts: &RunOptions) -> Resu
 
     // 2a/2b. R1 pairs and stereo
     stop_if!(cx.stage("r1_pairs", json(&cfg.pairs), &["coarse_field"], |dir, notes| {
-        render_pairs(&scene, &coarse, cfg, dir, notes)
+        render_pairs(&scene, &coarse, &cfg.pairs, dir, notes)
     }));
     let r1_pairs = cx.dir("r1_pairs").to_path_buf();
     stop_if!(cx.stage("r1_stereo", json(&cfg.matcher), &["r1_pairs"], |dir, notes| {
@@ -525,7 +532,7 @@ pub fn run(input: &Path, out: &Path, cfg: &RunConfig, opts: &RunOptions) -> Resu
 
     // 3b/3c. R2 pairs and stereo
     stop_if!(cx.stage("r2_pairs", json(&cfg.pairs), &["refined_field"], |dir, notes| {
-        render_pairs(&refined_scene, &refined, cfg, dir, notes)
+        render_pairs(&refined_scene, &refined, &cfg.pairs, dir, notes)
     }));
     let r2_pairs = cx.dir("r2_pairs").to_path_buf();
     stop_if!(cx.stage("r2_stereo", json(&cfg.matcher), &["r2_pairs"], |dir, notes| {

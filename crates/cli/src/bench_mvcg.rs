@@ -1,0 +1,73 @@
+//! `nevstereo bench mvcg`: Mv-CG on the synthetic room with exact GT.
+
+use anyhow::{Context, Result};
+use clap::Args;
+use nevstereo_mvcg::MvcgConfig;
+use nevstereo_mvcg::synthetic::{SynthCaseConfig, evaluate_case, make_case};
+
+/// Arguments of `nevstereo bench mvcg`.
+#[derive(Args, Debug)]
+pub struct BenchMvcgArgs {
+    /// Number of views.
+    #[arg(long, default_value_t = 48)]
+    pub views: usize,
+    /// Image width.
+    #[arg(long, default_value_t = 160)]
+    pub width: u32,
+    /// Image height.
+    #[arg(long, default_value_t = 120)]
+    pub height: u32,
+    /// Divide the default schedule (500 warm-up, interval 100, 1000 steps) by this.
+    #[arg(long, default_value_t = 1)]
+    pub schedule_div: usize,
+    /// Also run with the photometric term through the synthetic renderer (exact geometry, finite-difference
+    /// pose gradients).
+    #[arg(long)]
+    pub photometric: bool,
+    /// Print only the JSON line.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Runs `nevstereo bench mvcg`.
+pub fn run(a: BenchMvcgArgs) -> Result<()> {
+    let sc = SynthCaseConfig { num_views: a.views, width: a.width, height: a.height, ..Default::default() };
+    let case = make_case(&sc);
+    let cfg = MvcgConfig::default().scaled_schedule(a.schedule_div);
+    let mut runs = serde_json::Map::new();
+    let modes: &[bool] = if a.photometric { &[false, true] } else { &[false] };
+    for &photo in modes {
+        let rend: Option<&dyn nevstereo_geom::ViewRenderer> = if photo { Some(&case.room) } else { None };
+        let out = nevstereo_mvcg::run(&case.views, None, rend, &cfg).context("Mv-CG")?;
+        let f = evaluate_case(&case, &out).context("evaluating")?;
+        let key = if photo { "photometric_on" } else { "photometric_off" };
+        if !a.json {
+            eprintln!("{key}: {}", serde_json::to_string(&f)?);
+        }
+        runs.insert(
+            key.into(),
+            serde_json::json!({
+                "figures": f,
+                "ate_ratio": f.ate_out / f.ate_in,
+                "rot_ratio": f.rot_out_deg / f.rot_in_deg,
+                "absrel_ratio": f.absrel_out / f.absrel_in,
+                "seconds": out.seconds,
+                "seconds_per_step": out.seconds_per_step,
+                "steps": out.log.len(),
+                "photometric": out.photometric,
+            }),
+        );
+    }
+    let j = serde_json::json!({
+        "bench": "mvcg",
+        "views": a.views,
+        "width": a.width,
+        "height": a.height,
+        "threads": rayon::current_num_threads(),
+        "schedule": {"warmup_steps": cfg.warmup_steps, "coupling_interval": cfg.coupling_interval, "total_steps": cfg.total_steps},
+        "peer": "none (no Mv-CG peer in PEERS.md)",
+        "runs": runs,
+    });
+    println!("{j}");
+    Ok(())
+}

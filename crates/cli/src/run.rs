@@ -1,0 +1,102 @@
+//! `nevstereo run` and `nevstereo demo`.
+
+use anyhow::Result;
+use clap::Args;
+use nevstereo_pipeline::{RunOptions, demo, resolve};
+use std::path::PathBuf;
+
+/// Arguments of `nevstereo run`.
+#[derive(Args, Debug)]
+pub struct RunArgs {
+    /// The data set: a folder of photos (SfM is run) or any posed data set `nevstereo info` reads.
+    pub data: PathBuf,
+    /// Output folder (stage folders, poses/, depth/, confidence/, mesh.ply, points.ply, field/, report.json/html).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Preset: cpu (2 cores, ~320 px images), paper (the paper's sizes; needs a GPU to be practical), test (tiny).
+    #[arg(long, default_value = "cpu")]
+    pub preset: String,
+    /// A TOML file whose tables override the preset (`[field]`, `[mvcg]`, `[matcher]`, ...).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Override one value: `--set field.iters=2000` (repeatable).
+    #[arg(long = "set")]
+    pub sets: Vec<String>,
+    /// Rerun from this stage on, even if finished (ingest, sfm, coarse_field, r1_pairs, r1_stereo, mvcg,
+    /// completion, refined_field, r2_pairs, r2_stereo, tsdf_mesh).
+    #[arg(long)]
+    pub from: Option<String>,
+    /// Stop after this stage.
+    #[arg(long)]
+    pub until: Option<String>,
+    /// Evaluate the result against this ground-truth data set (metrics in report.json).
+    #[arg(long)]
+    pub gt: Option<PathBuf>,
+    /// Print the report as one JSON line.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Arguments of `nevstereo demo`.
+#[derive(Args, Debug)]
+pub struct DemoArgs {
+    /// Output folder (data/ with the generated scene, run/ with the pipeline's results).
+    #[arg(long, default_value = "demo_out")]
+    pub out: PathBuf,
+    /// Preset: cpu (about 10 minutes on 2 cores) or test (about a minute).
+    #[arg(long, default_value = "cpu")]
+    pub preset: String,
+    /// Override one value: `--set field.iters=2000` (repeatable).
+    #[arg(long = "set")]
+    pub sets: Vec<String>,
+    /// Print the report as one JSON line.
+    #[arg(long)]
+    pub json: bool,
+}
+
+fn print_report(r: &nevstereo_pipeline::report::Report, json: bool) -> Result<()> {
+    eprintln!("\n{}", r.timing_table());
+    for w in &r.warnings {
+        eprintln!("warning: {w}");
+    }
+    if json {
+        println!("{}", serde_json::to_string(r)?);
+    }
+    Ok(())
+}
+
+/// Runs `nevstereo run`.
+pub fn run(a: RunArgs, quiet: bool) -> Result<()> {
+    let cfg = resolve(&a.preset, a.config.as_deref(), &a.sets)?;
+    let opts = RunOptions { from: a.from.clone(), until: a.until.clone(), progress: !quiet && !a.json };
+    let mut r = nevstereo_pipeline::run(&a.data, &a.out, &cfg, &opts)?;
+    if let Some(gt) = &a.gt {
+        let (m, figs) = nevstereo_pipeline::evaluate::evaluate_run(&a.out, gt)?;
+        r.metrics = m;
+        r.figures.extend(figs);
+        r.write(&a.out)?;
+    }
+    eprintln!("results in {} (report.html)", a.out.display());
+    print_report(&r, a.json)
+}
+
+/// Runs `nevstereo demo`.
+pub fn demo(a: DemoArgs, quiet: bool) -> Result<()> {
+    if !["cpu", "test"].contains(&a.preset.as_str()) {
+        anyhow::bail!("the demo runs with preset cpu or test, not '{}'", a.preset);
+    }
+    let cfg = resolve(&a.preset, None, &a.sets)?;
+    let opts = RunOptions { progress: !quiet && !a.json, ..Default::default() };
+    let r = demo::demo(&a.out, &cfg, &opts)?;
+    print_report(&r, false)?;
+    let rows = demo::summary(&r);
+    eprintln!("{:<42} {:<28} claim", "the paper's claim on the demo scene", "measured");
+    for (name, value, ok) in &rows {
+        eprintln!("{name:<42} {value:<28} {}", if *ok { "holds" } else { "does NOT hold" });
+    }
+    eprintln!("report: {}", a.out.join("run/report.html").display());
+    if a.json {
+        println!("{}", serde_json::to_string(&r)?);
+    }
+    Ok(())
+}

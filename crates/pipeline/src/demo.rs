@@ -1,0 +1,75 @@
+//! `nevstereo demo`: the built-in synthetic scene (with perturbed poses), the whole pipeline, and its
+//! evaluation against the exact ground truth.
+
+use crate::report::Report;
+use anyhow::{Context, Result};
+use nevstereo_synth::dataset::{DatasetConfig, write_dataset};
+use nevstereo_synth::{SceneKind, Trajectory};
+use std::path::Path;
+
+/// The demo scene of a preset: tabletop, orbit, 1 degree / 1% pose noise, every 8th view held out.
+pub fn demo_dataset(preset: &str) -> DatasetConfig {
+    let (views, width, height) = match preset {
+        "test" => (12, 64, 48),
+        _ => (32, 160, 120),
+    };
+    DatasetConfig {
+        scene: SceneKind::Tabletop,
+        views,
+        width,
+        height,
+        trajectory: Trajectory::Orbit,
+        seed: 7,
+        holdout: 8,
+        pose_noise_deg: 1.0,
+        pose_noise_rel: 0.01,
+        ..Default::default()
+    }
+}
+
+/// Generates the demo data set into `out/data` (unless it is there already), runs the pipeline on its
+/// perturbed copy `out/data/noisy` into `out/run`, and evaluates it against `out/data`.
+pub fn demo(out: &Path, cfg: &crate::config::RunConfig, opts: &crate::run::RunOptions) -> Result<Report> {
+    let data = out.join("data");
+    let dcfg = demo_dataset(&cfg.preset);
+    let marker = data.join("demo_dataset.json");
+    let same = std::fs::read(&marker).ok().and_then(|b| serde_json::from_slice::<DatasetConfig>(&b).ok()) == Some(dcfg.clone());
+    if !same {
+        tracing::info!("generating the demo scene ({} views of a tabletop at {}x{})", dcfg.views, dcfg.width, dcfg.height);
+        if data.exists() {
+            std::fs::remove_dir_all(&data).with_context(|| format!("clearing {}", data.display()))?;
+        }
+        write_dataset(&dcfg, &data, &|_| {})?;
+        nevstereo_io::write_atomic(&marker, &serde_json::to_vec_pretty(&dcfg)?)?;
+    }
+    let run_dir = out.join("run");
+    let mut report = crate::run::run(&data.join("noisy"), &run_dir, cfg, opts)?;
+    let (metrics, figures) = crate::evaluate::evaluate_run(&run_dir, &data)?;
+    report.metrics = metrics;
+    report.figures.extend(figures);
+    report.write(&run_dir)?;
+    Ok(report)
+}
+
+/// The demo's summary: the paper's claims checked on the demo scene.
+pub fn summary(report: &Report) -> Vec<(String, String, bool)> {
+    let g = |p: &str, k: &str| report.metrics.get(p).and_then(|v| v.get(k)).and_then(|v| v.as_f64());
+    let mut rows = vec![];
+    if let (Some(c), Some(f)) = (g("coarse_depth", "absrel"), g("final_depth", "absrel")) {
+        rows.push((
+            "final depth AbsRel vs coarse field's".into(),
+            format!("{f:.4} vs {c:.4} ({:+.0}%)", 100.0 * (f / c - 1.0)),
+            f <= 0.7 * c,
+        ));
+    }
+    if let (Some(a), Some(b)) = (g("input_poses", "ate_sim3"), g("refined_poses", "ate_sim3")) {
+        rows.push(("pose ATE (Sim3) refined vs input".into(), format!("{b:.5} vs {a:.5}"), b < a));
+    }
+    if let (Some(a), Some(b)) = (g("coarse_nvs", "psnr"), g("refined_nvs", "psnr")) {
+        rows.push(("held-out PSNR refined vs coarse field".into(), format!("{b:.2} vs {a:.2} dB"), b >= a));
+    }
+    if let Some(f) = g("mesh", "f1_at_1pct") {
+        rows.push(("mesh F1 at 1% of the scene extent".into(), format!("{f:.3}"), f >= 0.9));
+    }
+    rows
+}

@@ -1,0 +1,206 @@
+//! `nevstereo eval run OUT --gt DATA`: metrics of every stage's product against ground truth.
+
+use anyhow::{Context, Result, bail};
+use nalgebra::Vector3;
+use nevstereo_geom::{DepthMap, Pose, umeyama};
+use nevstereo_io::{Scene, image_io};
+use serde_json::{Map, Value, json};
+use std::path::Path;
+
+fn stage_dir(out: &Path, name: &str) -> Option<std::path::PathBuf> {
+    let i = crate::run::STAGES.iter().position(|s| *s == name)?;
+    let d = out.join(format!("{i:02}_{name}"));
+    d.is_dir().then_some(d)
+}
+
+/// Depth metrics of the maps `<dir>/<stem>.exr` against the GT depth of the frames that have both.
+fn depth_product(dir: &Path, run_scene: &Scene, gt: &Scene) -> Result<Option<(Value, Vec<f64>)>> {
+    let mut pairs = vec![];
+    for f in &run_scene.frames {
+        let Some(gi) = gt.frame_index(&f.name) else { continue };
+        let Some(g) = nevstereo_io::load_depth_gt(gt, gi)? else { continue };
+        let p = dir.join(format!("{}.exr", f.stem()));
+        if !p.is_file() {
+            continue;
+        }
+        let d: DepthMap = image_io::read_depth(&p, None)?;
+        let g = if g.same_size(&d) { g } else { crate::data::resize_depth_nearest(&g, d.width, d.height) };
+        pairs.push((f.stem(), d, g));
+    }
+    if pairs.is_empty() {
+        return Ok(None);
+    }
+    let m = nevstereo_eval::depth::depth_metrics(&pairs, &Default::default())?;
+    let per_frame: Vec<f64> = m.frames.iter().map(|f| f.metric.absrel).collect();
+    let mut v = serde_json::to_value(&m)?;
+    if let Some(o) = v.as_object_mut() {
+        o.remove("frames");
+    }
+    Ok(Some((v, per_frame)))
+}
+
+fn matched_poses(run_scene: &Scene, gt: &Scene) -> (Vec<Pose>, Vec<Pose>) {
+    let mut a = vec![];
+    let mut b = vec![];
+    for f in &run_scene.frames {
+        if let (Some(p), Some(gi)) = (f.pose, gt.frame_index(&f.name))
+            && let Some(q) = gt.frames[gi].pose
+        {
+            a.push(p);
+            b.push(q);
+        }
+    }
+    (a, b)
+}
+
+fn nvs_product(dir: &Path, gt: &Scene) -> Result<Option<Value>> {
+    if !dir.is_dir() {
+        return Ok(None);
+    }
+    let (mut psnr, mut ssim, mut n) = (0.0, 0.0, 0usize);
+    for gi in 0..gt.frames.len() {
+        let p = dir.join(format!("{}.png", gt.frames[gi].stem()));
+        if !p.is_file() {
+            continue;
+        }
+        let pred = image_io::read_rgb(&p)?;
+        let g = nevstereo_io::load_rgb(gt, gi)?;
+        if !g.same_size(&pred) {
+            continue;
+        }
+        let m = nevstereo_eval::nvs::nvs_metrics(&pred, &g)?;
+        psnr += m.psnr;
+        ssim += m.ssim;
+        n += 1;
+    }
+    Ok((n > 0).then(|| json!({"psnr": psnr / n as f64, "ssim": ssim / n as f64, "n_views": n})))
+}
+
+/// Evaluates the run folder `out` against the data set `gt_path`; returns the metrics keyed by product and
+/// writes the AbsRel histograms into `out/figures/`.
+pub fn evaluate_run(out: &Path, gt_path: &Path) -> Result<(Map<String, Value>, Vec<(String, String)>)> {
+    let gt = nevstereo_io::read_scene(gt_path).with_context(|| format!("reading the GT data set {}", gt_path.display()))?;
+    let ingest = stage_dir(out, "ingest").with_context(|| format!("{}: not a nevstereo run folder (no 00_ingest)", out.display()))?;
+    let input = nevstereo_io::read_scene(&ingest)?;
+    let scene = match stage_dir(out, "sfm") {
+        Some(d) if d.join("sparse/0").is_dir() => nevstereo_io::read_scene(&d)?,
+        _ => input.clone(),
+    };
+    let mut m = Map::new();
+    let mut figures = vec![];
+    let mut per_frame: Vec<(String, Vec<f64>)> = vec![];
+    for (key, stage, sub) in [
+        ("coarse_depth", "coarse_field", "depth"),
+        ("r1_stereo_depth", "r1_stereo", ""),
+        ("mvcg_depth", "mvcg", "depth"),
+        ("completion_depth", "completion", "depth"),
+        ("refined_field_depth", "refined_field", "depth"),
+        ("final_depth", "r2_stereo", ""),
+    ] {
+        if let Some(d) = stage_dir(out, stage)
+            && let Some((v, pf)) = depth_product(&d.join(sub), &scene, &gt)?
+        {
+            m.insert(key.into(), v);
+            per_frame.push((key.into(), pf));
+        }
+    }
+    // the sparse-SfM-depth baseline of Tables 9/10: depth of the sparse points seen in each view
+    if let Some(pts) = &scene.points {
+        let mut pf = vec![];
+        for (fi, f) in scene.frames.iter().enumerate() {
+            let Some(gi) = gt.frame_index(&f.name) else { continue };
+            let Some(g) = nevstereo_io::load_depth_gt(&gt, gi)? else { continue };
+            let Some(pose) = f.pose else { continue };
+            let inv = pose.inverse();
+            let cam = scene.pinhole(fi);
+            let g = if g.width == cam.width { g } else { crate::data::resize_depth_nearest(&g, cam.width, cam.height) };
+            let (mut s, mut n) = (0.0, 0usize);
+            for p in &pts.points {
+                if !p.track.iter().any(|(i, _)| *i == fi) {
+                    continue;
+                }
+                let xc = inv.transform_point(&p.xyz);
+                if let Some(q) = cam.project(&xc)
+                    && cam.in_image(&q)
+                {
+                    let gd = g.get(q.x as u32, q.y as u32, 0) as f64;
+                    if gd > 0.0 && gd.is_finite() {
+                        s += (xc.z - gd).abs() / gd;
+                        n += 1;
+                    }
+                }
+            }
+            if n > 0 {
+                pf.push(s / n as f64);
+            }
+        }
+        if !pf.is_empty() {
+            m.insert("sparse_sfm_depth".into(), json!({"absrel": nevstereo_eval::mean(&pf), "n_frames": pf.len()}));
+            let mut dist = Map::new();
+            for (k, v) in &per_frame {
+                if let Ok(d) = nevstereo_eval::dist::dist_stats(v, &pf) {
+                    dist.insert(k.clone(), serde_json::to_value(d)?);
+                }
+            }
+            m.insert("distribution_vs_sparse_sfm".into(), Value::Object(dist));
+        }
+    }
+    for (k, v) in &per_frame {
+        let style = nevstereo_eval::figures::HistogramStyle::default();
+        if let Ok((img, _)) = nevstereo_eval::figures::histogram_image(v, &style) {
+            let rel = format!("figures/absrel_{k}.png");
+            image_io::write_png8(&out.join(&rel), &img)?;
+            figures.push((rel, format!("per-frame AbsRel: {k}")));
+        }
+    }
+    // poses
+    let (a, b) = matched_poses(&scene, &gt);
+    if a.len() >= 3 {
+        m.insert("input_poses".into(), serde_json::to_value(nevstereo_eval::pose::pose_metrics(&a, &b)?)?);
+    }
+    let mut align = None;
+    if let Some(d) = stage_dir(out, "mvcg") {
+        let refined = nevstereo_io::colmap::read_text(&d.join("sparse/0"))?;
+        let (a, b) = matched_poses(&refined, &gt);
+        if a.len() >= 3 {
+            m.insert("refined_poses".into(), serde_json::to_value(nevstereo_eval::pose::pose_metrics(&a, &b)?)?);
+            let ca: Vec<Vector3<f64>> = a.iter().map(|p| p.t).collect();
+            let cb: Vec<Vector3<f64>> = b.iter().map(|p| p.t).collect();
+            align = umeyama(&ca, &cb, true).ok();
+        }
+    }
+    for (key, stage) in [("coarse_nvs", "coarse_field"), ("refined_nvs", "refined_field")] {
+        if let Some(d) = stage_dir(out, stage)
+            && let Some(v) = nvs_product(&d.join("val"), &gt)?
+        {
+            m.insert(key.into(), v);
+        }
+    }
+    // mesh, aligned to the GT frame by the Sim(3) of the refined camera centres
+    if let (Some(d), Some(gm)) = (stage_dir(out, "tsdf_mesh"), gt.gt_mesh.as_ref()) {
+        let mut pred = nevstereo_io::ply::read_mesh(&d.join("mesh.ply"))?;
+        let gmesh = nevstereo_io::ply::read_mesh(gm)?;
+        if pred.faces.is_empty() {
+            bail!("{}: the fused mesh is empty", d.join("mesh.ply").display());
+        }
+        if let Some(s) = align {
+            for v in &mut pred.vertices {
+                *v = s.transform_point(&v.cast::<f64>()).cast::<f32>();
+            }
+        }
+        let (lo, hi) = gmesh.vertices.iter().fold(
+            (Vector3::repeat(f64::INFINITY), Vector3::repeat(f64::NEG_INFINITY)),
+            |(lo, hi), v| (lo.inf(&v.cast::<f64>()), hi.sup(&v.cast::<f64>())),
+        );
+        let extent = (hi - lo).norm();
+        let cfg = nevstereo_eval::mesh::MeshConfig { samples: 100_000, thresholds: vec![0.005 * extent, 0.01 * extent], seed: 0 };
+        let mm = nevstereo_eval::mesh::mesh_metrics(&pred, &gmesh, &cfg)?;
+        let mut v = serde_json::to_value(&mm)?;
+        if let Some(o) = v.as_object_mut() {
+            o.insert("extent".into(), json!(extent));
+            o.insert("f1_at_1pct".into(), json!(mm.f1.get(&nevstereo_eval::mesh::threshold_key(0.01 * extent)).copied()));
+        }
+        m.insert("mesh".into(), v);
+    }
+    Ok((m, figures))
+}
