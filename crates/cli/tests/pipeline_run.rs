@@ -1,0 +1,105 @@
+//! End to end: `nevstereo run` with the `test` preset on a tiny synthetic scene with perturbed poses; a run
+//! killed after the R1 stereo stage resumes, skips the finished stages and produces the same outputs as an
+//! uninterrupted run; the metrics against the exact GT are checked.
+
+use std::path::Path;
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+fn bin() -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_nevstereo"));
+    c.arg("--quiet");
+    c
+}
+
+fn ok(c: &mut Command) -> String {
+    let o = c.output().expect("run nevstereo");
+    let err = String::from_utf8_lossy(&o.stderr).into_owned();
+    assert!(o.status.success(), "nevstereo failed: {err}");
+    String::from_utf8_lossy(&o.stdout).into_owned()
+}
+
+fn last_json(s: &str) -> serde_json::Value {
+    serde_json::from_str(s.lines().last().expect("output")).expect("JSON on the last line")
+}
+
+fn files(dir: &Path) -> Vec<(String, Vec<u8>)> {
+    let mut v: Vec<_> = std::fs::read_dir(dir)
+        .unwrap()
+        .flatten()
+        .filter(|e| e.path().is_file())
+        .map(|e| (e.file_name().to_string_lossy().into_owned(), std::fs::read(e.path()).unwrap()))
+        .collect();
+    v.sort();
+    v
+}
+
+#[test]
+fn run_resumes_after_a_kill_and_meets_the_metric_bounds() {
+    let tmp = tempfile::tempdir().unwrap();
+    let data = tmp.path().join("data");
+    ok(bin().args(["synth", "--scene", "tabletop", "--views", "12", "--width", "80", "--height", "60", "--seed", "3"])
+        .args(["--pose-noise-deg", "1", "--pose-noise-rel", "0.01", "--holdout", "6", "--out"])
+        .arg(&data));
+    let input = data.join("noisy");
+
+    // A: killed while Mv-CG runs (after the R1 stereo stage finished), then resumed
+    let a = tmp.path().join("a");
+    let mut child = bin().args(["run", "--preset", "test", "--out"]).arg(&a).arg(&input).stderr(Stdio::null()).spawn().unwrap();
+    let t0 = Instant::now();
+    while !a.join("04_r1_stereo/manifest.json").exists() {
+        assert!(t0.elapsed() < Duration::from_secs(1200), "the R1 stereo stage did not finish");
+        if let Ok(Some(s)) = child.try_wait() {
+            panic!("run ended early: {s}");
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
+    assert!(!a.join("report.json").exists());
+    let resumed = last_json(&ok(bin().args(["run", "--preset", "test", "--json", "--gt"]).arg(&data).arg("--out").arg(&a).arg(&input)));
+    let stages = resumed["stages"].as_array().unwrap();
+    assert_eq!(stages.len(), 11);
+    for s in &stages[..5] {
+        assert_eq!(s["skipped"], true, "stage {} should have been reused", s["name"]);
+    }
+    for s in &stages[5..] {
+        assert_eq!(s["skipped"], false, "stage {} should have run", s["name"]);
+    }
+
+    // B: uninterrupted; the same outputs
+    let b = tmp.path().join("b");
+    ok(bin().args(["run", "--preset", "test", "--out"]).arg(&b).arg(&input));
+    assert_eq!(files(&a.join("depth")), files(&b.join("depth")), "final depth differs after resume");
+    assert_eq!(std::fs::read(a.join("mesh.ply")).unwrap(), std::fs::read(b.join("mesh.ply")).unwrap());
+    assert_eq!(files(&a.join("poses/sparse/0")), files(&b.join("poses/sparse/0")));
+
+    // a rerun reuses every stage
+    let again = last_json(&ok(bin().args(["run", "--preset", "test", "--json", "--out"]).arg(&b).arg(&input)));
+    assert!(again["stages"].as_array().unwrap().iter().all(|s| s["skipped"] == true));
+
+    // outputs and metrics
+    for p in ["poses/sparse/0/images.txt", "poses/transforms.json", "mesh.ply", "points.ply", "field/field.json", "report.html"] {
+        assert!(a.join(p).exists(), "missing {p}");
+    }
+    let m = &resumed["metrics"];
+    let f = |p: &str, k: &str| m[p][k].as_f64().unwrap_or_else(|| panic!("metric {p}.{k} missing: {m}"));
+    // Mv-CG keeps the consistent part of the stereo depth: clearly better than the unfiltered R1 depth
+    assert!(f("mvcg_depth", "absrel") < 0.5 * f("r1_stereo_depth", "absrel"), "{m}");
+    assert!(f("final_depth", "valid_fraction") > 0.5, "{m}");
+    assert!(f("input_poses", "ate_sim3").is_finite() && f("refined_poses", "ate_sim3").is_finite());
+    assert!(f("mesh", "chamfer").is_finite());
+    // the info command reads the pose output as a data set
+    let info = last_json(&ok(bin().args(["info", "--json"]).arg(a.join("poses"))));
+    assert_eq!(info["frames"], 12);
+}
+
+#[test]
+fn run_on_an_empty_folder_is_a_clear_error() {
+    let tmp = tempfile::tempdir().unwrap();
+    std::fs::create_dir_all(tmp.path().join("empty")).unwrap();
+    let o = bin().args(["run", "--preset", "test", "--out"]).arg(tmp.path().join("o")).arg(tmp.path().join("empty")).output().unwrap();
+    assert!(!o.status.success());
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(e.contains("empty") && (e.contains("no images") || e.contains("no ")), "{e}");
+}
