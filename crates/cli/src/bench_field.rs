@@ -26,6 +26,9 @@ pub struct BenchFieldArgs {
     /// Skip the JAX peer.
     #[arg(long)]
     pub no_peer: bool,
+    /// Largest batch timed for a preset (the paper's 65536-ray batch needs many GiB of activations).
+    #[arg(long, default_value_t = 4096)]
+    pub max_batch: usize,
     /// Print one JSON object on the last line.
     #[arg(long)]
     pub json: bool,
@@ -35,13 +38,22 @@ fn run_jax_peer(args: &BenchFieldArgs, steps: usize) -> Result<Option<serde_json
     if args.no_peer {
         return Ok(None);
     }
-    let has_jax = Command::new(&args.python).args(["-c", "import jax"]).output().map(|o| o.status.success()).unwrap_or(false);
+    let has_jax =
+        Command::new(&args.python).args(["-c", "import jax"]).output().map(|o| o.status.success()).unwrap_or(false);
     if !has_jax {
-        tracing::warn!("JAX peer not run: `{} -c 'import jax'` failed (install with /tmp/peers-venv/bin/pip install \"jax[cpu]\")", args.python.display());
+        tracing::warn!(
+            "JAX peer not run: `{} -c 'import jax'` failed (install with /tmp/peers-venv/bin/pip install \"jax[cpu]\")",
+            args.python.display()
+        );
         return Ok(None);
     }
-    let script = args.peer_script.clone().unwrap_or_else(|| nevstereo_io::shared::shared_dir().join("peers/nerf_jax.py"));
-    anyhow::ensure!(script.exists(), "peer script {} not found (set NEVSTEREO_SHARED or --peer-script)", script.display());
+    let script =
+        args.peer_script.clone().unwrap_or_else(|| nevstereo_io::shared::shared_dir().join("peers/nerf_jax.py"));
+    anyhow::ensure!(
+        script.exists(),
+        "peer script {} not found (set NEVSTEREO_SHARED or --peer-script)",
+        script.display()
+    );
     let out = Command::new(&args.python)
         .arg(&script)
         .args(["--steps", &steps.to_string()])
@@ -63,7 +75,8 @@ fn print_bench(b: &StepBench) {
 /// Runs the benchmark.
 pub fn run(args: BenchFieldArgs) -> Result<()> {
     let mut out = serde_json::Map::new();
-    let presets: Vec<&str> = if args.preset == "all" { vec!["peer", "cpu", "paper"] } else { vec![args.preset.as_str()] };
+    let presets: Vec<&str> =
+        if args.preset == "all" { vec!["peer", "cpu", "paper"] } else { vec![args.preset.as_str()] };
     for p in presets {
         if p == "peer" {
             let b = bench_peer(&PeerConfig::default(), args.steps);
@@ -71,7 +84,12 @@ pub fn run(args: BenchFieldArgs) -> Result<()> {
             let mut entry = serde_json::to_value(&b)?;
             if let Some(jax) = run_jax_peer(&args, args.steps.max(3))? {
                 let js = jax.get("samples_per_s").and_then(|v| v.as_f64()).unwrap_or(f64::NAN);
-                eprintln!("     jax: {:.3} s/step, {:.0} samples/s; ratio {:.2}x", jax["median_step_s"].as_f64().unwrap_or(f64::NAN), js, b.samples_per_s / js);
+                eprintln!(
+                    "     jax: {:.3} s/step, {:.0} samples/s; ratio {:.2}x",
+                    jax["median_step_s"].as_f64().unwrap_or(f64::NAN),
+                    js,
+                    b.samples_per_s / js
+                );
                 entry["jax_peer"] = jax;
                 entry["ratio_vs_jax"] = serde_json::json!(b.samples_per_s / js);
             } else {
@@ -79,7 +97,16 @@ pub fn run(args: BenchFieldArgs) -> Result<()> {
             }
             out.insert("peer".into(), entry);
         } else {
-            anyhow::bail!("unknown bench preset '{p}'");
+            let cfg = nevstereo_field::FieldConfig::preset(p)?;
+            let b = nevstereo_field::bench::bench_preset(p, &cfg, args.steps, args.max_batch)?;
+            print_bench(&b.step);
+            eprintln!(
+                "          render {:.0} rays/s; params+grad+Adam {:.1} MiB (fits 2 GiB: {})",
+                b.render_rays_per_s,
+                b.training_state_bytes as f64 / (1 << 20) as f64,
+                b.fits_2gib
+            );
+            out.insert(p.to_string(), serde_json::to_value(&b)?);
         }
     }
     if args.json {

@@ -65,7 +65,12 @@ pub fn run(args: RenderArgs) -> Result<()> {
         nevstereo_io::image_io::write_rgb_png(&args.out.join(format!("{stem}.png")), &r.rgb)?;
         nevstereo_io::image_io::write_depth_png16(&args.out.join(format!("{stem}_depth.png")), &r.depth)?;
         nevstereo_io::image_io::write_pfm(&args.out.join(format!("{stem}_depth.pfm")), &r.depth)?;
-        nevstereo_io::image_io::write_preview(&args.out.join(format!("{stem}_depth_preview.png")), &r.depth, None, None)?;
+        nevstereo_io::image_io::write_preview(
+            &args.out.join(format!("{stem}_depth_preview.png")),
+            &r.depth,
+            None,
+            None,
+        )?;
         if args.cameras.is_none()
             && let Ok(img) = nevstereo_io::image_io::read_rgb(&f.image)
         {

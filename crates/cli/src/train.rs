@@ -44,7 +44,12 @@ pub struct TrainArgs {
 }
 
 /// Resolves preset + config file + overrides.
-pub fn resolve_config(preset: &str, config: Option<&Path>, sets: &[String], iters: Option<usize>) -> Result<FieldConfig> {
+pub fn resolve_config(
+    preset: &str,
+    config: Option<&Path>,
+    sets: &[String],
+    iters: Option<usize>,
+) -> Result<FieldConfig> {
     let mut cfg = FieldConfig::preset(preset)?;
     if let Some(p) = config {
         let text = std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
@@ -112,10 +117,15 @@ pub fn load_views(scene: &Scene, idx: &[usize], max_width: Option<u32>) -> Resul
         let pose = f.pose.with_context(|| format!("frame {} has no pose (run SfM first)", f.name))?;
         let cam_full = scene.cameras[f.camera].clone();
         if !cam_full.is_pinhole() {
-            tracing::warn!("frame {}: camera model {} distortion ignored (not undistorted)", f.name, cam_full.model.name());
+            tracing::warn!(
+                "frame {}: camera model {} distortion ignored (not undistorted)",
+                f.name,
+                cam_full.model.name()
+            );
         }
         let mut cam = cam_full.pinhole();
-        let mut rgb = nevstereo_io::image_io::read_rgb(&f.image).with_context(|| format!("reading {}", f.image.display()))?;
+        let mut rgb =
+            nevstereo_io::image_io::read_rgb(&f.image).with_context(|| format!("reading {}", f.image.display()))?;
         if rgb.width != cam.width || rgb.height != cam.height {
             bail!(
                 "{}: image is {}x{} but its camera is {}x{}",
@@ -147,7 +157,12 @@ pub fn load_views(scene: &Scene, idx: &[usize], max_width: Option<u32>) -> Resul
             tracing::warn!("frame {}: GT depth size differs from the image; depth metrics skipped", f.name);
             depth_gt = None;
         }
-        out.push(LoadedView { name: f.name.clone(), stem: f.stem(), view: TrainView { cam, pose, rgb, depth_prior: None }, depth_gt });
+        out.push(LoadedView {
+            name: f.name.clone(),
+            stem: f.stem(),
+            view: TrainView { cam, pose, rgb, depth_prior: None },
+            depth_gt,
+        });
     }
     Ok(out)
 }
@@ -162,7 +177,8 @@ pub fn ssim(a: &Image<f32>, b: &Image<f32>) -> f64 {
     let mut total = 0.0f64;
     let mut n = 0.0f64;
     for c in 0..ch {
-        let get = |img: &Image<f32>, x: i64, y: i64| img.get(x.clamp(0, w - 1) as u32, y.clamp(0, h - 1) as u32, c) as f64;
+        let get =
+            |img: &Image<f32>, x: i64, y: i64| img.get(x.clamp(0, w - 1) as u32, y.clamp(0, h - 1) as u32, c) as f64;
         // separable blur of a, b, a^2, b^2, ab
         let blur = |f: &dyn Fn(i64, i64) -> f64| -> Vec<f64> {
             let mut tmp = vec![0.0; (w * h) as usize];
@@ -174,7 +190,8 @@ pub fn ssim(a: &Image<f32>, b: &Image<f32>) -> f64 {
             let mut out = vec![0.0; (w * h) as usize];
             for y in 0..h {
                 for x in 0..w {
-                    out[(y * w + x) as usize] = (0..11).map(|k| g[k] * tmp[((y + k as i64 - 5).clamp(0, h - 1) * w + x) as usize]).sum();
+                    out[(y * w + x) as usize] =
+                        (0..11).map(|k| g[k] * tmp[((y + k as i64 - 5).clamp(0, h - 1) * w + x) as usize]).sum();
                 }
             }
             out
@@ -186,7 +203,8 @@ pub fn ssim(a: &Image<f32>, b: &Image<f32>) -> f64 {
         let sab = blur(&|x, y| get(a, x, y) * get(b, x, y));
         for i in 0..(w * h) as usize {
             let (va, vb, cov) = (saa[i] - ma[i] * ma[i], sbb[i] - mb[i] * mb[i], sab[i] - ma[i] * mb[i]);
-            total += ((2.0 * ma[i] * mb[i] + c1) * (2.0 * cov + c2)) / ((ma[i].powi(2) + mb[i].powi(2) + c1) * (va + vb + c2));
+            total += ((2.0 * ma[i] * mb[i] + c1) * (2.0 * cov + c2))
+                / ((ma[i].powi(2) + mb[i].powi(2) + c1) * (va + vb + c2));
             n += 1.0;
         }
     }
@@ -238,7 +256,13 @@ pub fn evaluate(field: &TrainedField, views: &[LoadedView], preview_dir: Option<
             nevstereo_io::image_io::write_rgb_png(&dir.join(format!("{}_rgb.png", v.stem)), &r.rgb)?;
             nevstereo_io::image_io::write_preview(&dir.join(format!("{}_depth.png", v.stem)), &r.depth, None, None)?;
         }
-        out.push(ViewMetrics { name: v.name.clone(), psnr: psnr(mse), ssim: ssim(&r.rgb, &v.view.rgb), depth_absrel: absrel, depth_invalid: invalid });
+        out.push(ViewMetrics {
+            name: v.name.clone(),
+            psnr: psnr(mse),
+            ssim: ssim(&r.rgb, &v.view.rgb),
+            depth_absrel: absrel,
+            depth_invalid: invalid,
+        });
     }
     Ok(out)
 }
@@ -264,7 +288,7 @@ struct Recorder {
 
 impl Callbacks for Recorder {
     fn on_step(&mut self, info: &StepInfo) {
-        if info.iter % 10 == 0 || info.iter == 1 {
+        if info.iter.is_multiple_of(10) || info.iter == 1 {
             self.curve.push(info.clone());
         }
     }
@@ -288,7 +312,8 @@ fn mean(v: impl Iterator<Item = f64>) -> Option<f64> {
 /// Runs `nevstereo train`.
 pub fn run(args: TrainArgs, quiet: bool) -> Result<()> {
     let cfg = resolve_config(&args.preset, args.config.as_deref(), &args.sets, args.iters)?;
-    let scene = nevstereo_io::read_scene(&args.data).with_context(|| format!("reading the data set {}", args.data.display()))?;
+    let scene = nevstereo_io::read_scene(&args.data)
+        .with_context(|| format!("reading the data set {}", args.data.display()))?;
     if !scene.has_poses() {
         bail!("{}: the data set has no camera poses for every frame (run SfM first)", args.data.display());
     }

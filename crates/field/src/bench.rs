@@ -72,6 +72,121 @@ pub fn bench_peer(cfg: &PeerConfig, steps: usize) -> StepBench {
         params: t.num_params(),
         threads: rayon::current_num_threads(),
         phase_s: phases.into_iter().map(median).collect(),
-        phase_names: ["rays_fwd_bwd", "mlp_grad_reduce", "grid_backward", "adam"].iter().map(|s| s.to_string()).collect(),
+        phase_names: ["rays_fwd_bwd", "mlp_grad_reduce", "grid_backward", "adam"]
+            .iter()
+            .map(|s| s.to_string())
+            .collect(),
     }
+}
+
+/// Result of a preset benchmark: the full training step (all levels, multisampling included) and rendering.
+#[derive(Clone, Debug, Serialize)]
+pub struct PresetBench {
+    /// Preset name.
+    pub preset: String,
+    /// Training-step figures (samples = rays x all levels' samples).
+    pub step: StepBench,
+    /// Grid-lookup points per step (samples x multisamples).
+    pub points_per_step: usize,
+    /// Rendering (evaluation forward) rays per second.
+    pub render_rays_per_s: f64,
+    /// Parameters + gradients + Adam moments in bytes (f32), for the preset's full configuration.
+    pub training_state_bytes: usize,
+    /// Whether `training_state_bytes` fits in 2 GiB.
+    pub fits_2gib: bool,
+    /// Batch size actually timed (may be below the preset's, see `batch_note`).
+    pub timed_batch_rays: usize,
+    /// Why the timed batch differs from the preset's, if it does.
+    pub batch_note: Option<String>,
+}
+
+/// Times the full training step of a preset on random rays through a unit-scale scene (`max_batch` caps the
+/// timed batch so the paper preset fits in memory; throughput is per ray and per sample).
+pub fn bench_preset(
+    name: &str,
+    cfg: &crate::config::FieldConfig,
+    steps: usize,
+    max_batch: usize,
+) -> Result<PresetBench, crate::field::FieldError> {
+    use crate::backend::cpu::adam::{AdamHyper, adam_step};
+    use crate::model::{Mode, Model, Rays, Workspace};
+    use rand::Rng;
+    cfg.validate()?;
+    let model = Model::new(cfg);
+    let batch = cfg.batch_rays.min(max_batch);
+    let mut params = model.init_params(cfg.seed);
+    let n = model.n_params;
+    let (mut grad, mut m, mut v) = (vec![0.0f32; n], vec![0.0f32; n], vec![0.0f32; n]);
+    let segs = model.segments();
+    let hyper = AdamHyper { beta1: cfg.beta1, beta2: cfg.beta2, eps: cfg.adam_eps };
+    let mut ws = Workspace::new(&model, batch);
+    let mut rng = ChaCha8Rng::seed_from_u64(1);
+    let make = |rng: &mut ChaCha8Rng| {
+        let mut r = Rays::default();
+        let mut tg = vec![];
+        let mut bg = vec![];
+        for _ in 0..batch {
+            let a: f64 = rng.random_range(0.0..std::f64::consts::TAU);
+            let o = [a.cos() as f32, a.sin() as f32, rng.random_range(-0.2..0.2)];
+            let t = [rng.random_range(-0.2f32..0.2), rng.random_range(-0.2f32..0.2), rng.random_range(-0.2f32..0.2)];
+            let mut d = [t[0] - o[0], t[1] - o[1], t[2] - o[2]];
+            let l = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+            d.iter_mut().for_each(|x| *x /= l);
+            r.o.push(o);
+            r.d.push(d);
+            r.radius.push(0.002);
+            r.prior.push([f32::NAN; 2]);
+            tg.push([rng.random(), rng.random(), rng.random()]);
+            bg.push([rng.random(), rng.random(), rng.random()]);
+        }
+        (r, tg, bg)
+    };
+    let mut times = vec![];
+    let mut loss = 0.0;
+    for it in 0..=steps.max(1) {
+        let (r, tg, bg) = make(&mut rng);
+        let t0 = Instant::now();
+        ws.forward(&model, &params, &r, Some(&bg), Mode::Train { frac: 0.5, step: it as u64 });
+        let l = ws.backward(&model, &params, &tg, &mut grad);
+        adam_step(&mut params, &mut grad, &mut m, &mut v, it as u64 + 1, 1e-3, &hyper, &segs);
+        if it > 0 {
+            times.push(t0.elapsed().as_secs_f64());
+        }
+        loss = l.data;
+    }
+    let med = median(times);
+    let spr = cfg.samples_per_ray();
+    let (r, _, _) = make(&mut rng);
+    let t0 = Instant::now();
+    ws.forward(&model, &params, &r, None, Mode::Eval);
+    let render_s = t0.elapsed().as_secs_f64();
+    let bytes = model.training_state_bytes();
+    Ok(PresetBench {
+        preset: name.into(),
+        step: StepBench {
+            workload: name.into(),
+            rays: batch,
+            samples_per_step: batch * spr,
+            steps: steps.max(1),
+            median_step_s: med,
+            rays_per_s: batch as f64 / med,
+            samples_per_s: (batch * spr) as f64 / med,
+            final_loss: loss,
+            params: n,
+            threads: rayon::current_num_threads(),
+            phase_s: vec![],
+            phase_names: vec![],
+        },
+        points_per_step: batch * spr * model.group(),
+        render_rays_per_s: batch as f64 / render_s,
+        training_state_bytes: bytes,
+        fits_2gib: bytes <= 2 << 30,
+        timed_batch_rays: batch,
+        batch_note: (batch < cfg.batch_rays).then(|| {
+            format!(
+                "preset batch {} rays capped at {} for this machine's memory; figures are per ray / sample",
+                cfg.batch_rays, batch
+            )
+        }),
+    })
 }

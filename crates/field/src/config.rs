@@ -198,7 +198,7 @@ impl FieldConfig {
         if self.proposal_samples.iter().any(|&n| n < 2) || self.nerf_samples < 2 {
             return e("every level needs at least 2 samples".into());
         }
-        if self.batch_rays == 0 || self.batch_rays % 16 != 0 {
+        if self.batch_rays == 0 || !self.batch_rays.is_multiple_of(16) {
             return e(format!("batch_rays must be a positive multiple of 16, got {}", self.batch_rays));
         }
         if self.density_hidden == 0 || self.bottleneck == 0 || self.color_hidden == 0 {

@@ -212,7 +212,8 @@ impl TrainedField {
             let cz = d.dot(&fwd) as f32; // distance along the unit ray -> depth along the optical axis
             rgb.data[i * 3..i * 3 + 3].copy_from_slice(&out.rgb[i]);
             depth.data[i] = if out.median[i].is_finite() { out.median[i] * cz } else { f32::NAN };
-            exp.data[i] = if out.expected[i].is_finite() && out.acc[i] > 1e-3 { out.expected[i] * cz } else { f32::NAN };
+            exp.data[i] =
+                if out.expected[i].is_finite() && out.acc[i] > 1e-3 { out.expected[i] * cz } else { f32::NAN };
             acc.data[i] = out.acc[i];
         }
         RenderedView { rgb, depth, expected_depth: Some(exp), accumulation: Some(acc) }
@@ -221,7 +222,13 @@ impl TrainedField {
     /// Photometric loss `mean_p |render(p) - target(p)|^2` (sum over channels) of pixels at `pose` and its
     /// gradient with respect to the left increment `exp(xi) * pose`, through ray origins and directions (the
     /// sample intervals held fixed, as they are stop-gradient in training).
-    pub fn pose_gradient(&self, cam: &Pinhole, pose: &Pose, pixels: &[[f64; 2]], target: &[[f32; 3]]) -> Result<PoseGradient, FieldError> {
+    pub fn pose_gradient(
+        &self,
+        cam: &Pinhole,
+        pose: &Pose,
+        pixels: &[[f64; 2]],
+        target: &[[f32; 3]],
+    ) -> Result<PoseGradient, FieldError> {
         if pixels.len() != target.len() || pixels.is_empty() {
             return Err(FieldError::Input(format!("{} pixels but {} targets", pixels.len(), target.len())));
         }
@@ -307,7 +314,8 @@ impl TrainedField {
     /// Loads a checkpoint folder written by [`TrainedField::save`] (or its `field.json`); checks the format,
     /// the version and that every tensor matches the configuration.
     pub fn load(path: &Path) -> Result<Self, FieldError> {
-        let dir = if path.is_file() { path.parent().unwrap_or(Path::new(".")).to_path_buf() } else { path.to_path_buf() };
+        let dir =
+            if path.is_file() { path.parent().unwrap_or(Path::new(".")).to_path_buf() } else { path.to_path_buf() };
         let js = dir.join("field.json");
         let err = |p: &Path, m: String| FieldError::Checkpoint { path: p.to_path_buf(), msg: m };
         let text = std::fs::read_to_string(&js).map_err(|e| err(&js, e.to_string()))?;
@@ -316,12 +324,18 @@ impl TrainedField {
             return Err(err(&js, format!("format '{}' is not 'nevstereo-field'", meta.format)));
         }
         if meta.version != CHECKPOINT_VERSION {
-            return Err(err(&js, format!("checkpoint version {} but this build reads version {CHECKPOINT_VERSION}", meta.version)));
+            return Err(err(
+                &js,
+                format!("checkpoint version {} but this build reads version {CHECKPOINT_VERSION}", meta.version),
+            ));
         }
         meta.config.validate().map_err(|e| err(&js, e.to_string()))?;
         let model = Model::new(&meta.config);
         if model.n_params != meta.n_params {
-            return Err(err(&js, format!("config gives {} parameters, checkpoint says {}", model.n_params, meta.n_params)));
+            return Err(err(
+                &js,
+                format!("config gives {} parameters, checkpoint says {}", model.n_params, meta.n_params),
+            ));
         }
         let st = dir.join("field.safetensors");
         let bytes = std::fs::read(&st).map_err(|e| err(&st, e.to_string()))?;
@@ -335,7 +349,10 @@ impl TrainedField {
             let read = |key: &str, dst: &mut [f32]| -> Result<(), FieldError> {
                 let t = tens.tensor(key).map_err(|_| err(&st, format!("tensor '{key}' missing")))?;
                 if t.dtype() != safetensors::Dtype::F32 || t.shape() != [b - a] {
-                    return Err(err(&st, format!("tensor '{key}' has shape {:?}, the config needs [{}]", t.shape(), b - a)));
+                    return Err(err(
+                        &st,
+                        format!("tensor '{key}' has shape {:?}, the config needs [{}]", t.shape(), b - a),
+                    ));
                 }
                 for (d, c) in dst.iter_mut().zip(t.data().chunks_exact(4)) {
                     *d = f32::from_le_bytes([c[0], c[1], c[2], c[3]]);

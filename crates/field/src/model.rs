@@ -56,7 +56,15 @@ impl Model {
         };
         let mut grids = vec![];
         for g in cfg.proposal_grids.iter().chain(std::iter::once(&cfg.nerf_grid)) {
-            grids.push(GridLayout::new(g.levels, g.features, g.log2_table, g.min_res, g.max_res, cfg.dense_coarse_levels, primes));
+            grids.push(GridLayout::new(
+                g.levels,
+                g.features,
+                g.log2_table,
+                g.min_res,
+                g.max_res,
+                cfg.dense_coarse_levels,
+                primes,
+            ));
         }
         let k = grids.len() - 1;
         let mut dmlps = vec![];
@@ -119,7 +127,11 @@ impl Model {
         for (g, &o) in self.grids.iter().zip(&self.grid_off) {
             for l in &g.levels {
                 let n = l.entries * g.features;
-                s.push(Segment { start: o + l.offset, end: o + l.offset + n, l2: (self.cfg.grid_l2 / n as f64) as f32 });
+                s.push(Segment {
+                    start: o + l.offset,
+                    end: o + l.offset + n,
+                    l2: (self.cfg.grid_l2 / n as f64) as f32,
+                });
             }
         }
         let last = s.last().map(|x| x.end).unwrap_or(0);
@@ -708,7 +720,17 @@ impl Workspace {
             }
             let bn = cfg.bottleneck;
             let (gdm, gcm) = ch.grad_mlp.split_at_mut(model.cmlp_off - mlp_start);
-            mlp_backward(&model.cmlp, cp, &ch.xc, rows_k, &ch.acts_c, &ch.g_out_c, gcm, Some((&mut ch.g_xc, bn)), &mut ch.scratch);
+            mlp_backward(
+                &model.cmlp,
+                cp,
+                &ch.xc,
+                rows_k,
+                &ch.acts_c,
+                &ch.g_out_c,
+                gcm,
+                Some((&mut ch.g_xc, bn)),
+                &mut ch.scratch,
+            );
             {
                 let lc = &mut ch.lv[kn];
                 let dout = model.dmlps[kn].out_dim();
@@ -799,7 +821,13 @@ impl Workspace {
     /// Backward to the rays after an evaluation [`Workspace::forward`]: for per-ray colour gradients `g_rgb`
     /// (d loss / d composited colour), returns d loss / d origin and d loss / d direction per ray, with the
     /// sample intervals held fixed (they are stop-gradient, as in training).
-    pub fn backward_rays(&mut self, model: &Model, params: &[f32], rays: &Rays, g_rgb: &[[f32; 3]]) -> Vec<([f64; 3], [f64; 3])> {
+    pub fn backward_rays(
+        &mut self,
+        model: &Model,
+        params: &[f32],
+        rays: &Rays,
+        g_rgb: &[[f32; 3]],
+    ) -> Vec<([f64; 3], [f64; 3])> {
         let n_rays = self.n_rays;
         let padded = n_rays.div_ceil(RAYS_PER_CHUNK) * RAYS_PER_CHUNK;
         let nchunks = padded / RAYS_PER_CHUNK;
@@ -849,7 +877,17 @@ impl Workspace {
                 let cin = model.cmlp.in_dim();
                 let bn = cfg.bottleneck;
                 let (gdm, gcm) = ch.grad_mlp.split_at_mut(model.cmlp_off - mlp_start);
-                mlp_backward(&model.cmlp, cp, &ch.xc, rows, &ch.acts_c, &ch.g_out_c, gcm, Some((&mut ch.g_xc, cin)), &mut ch.scratch);
+                mlp_backward(
+                    &model.cmlp,
+                    cp,
+                    &ch.xc,
+                    rows,
+                    &ch.acts_c,
+                    &ch.g_out_c,
+                    gcm,
+                    Some((&mut ch.g_xc, cin)),
+                    &mut ch.scratch,
+                );
                 let dout = model.dmlps[kn].out_dim();
                 for i in 0..rows {
                     lc.gout_d[i * dout + 1..(i + 1) * dout].copy_from_slice(&ch.g_xc[i * cin..i * cin + bn]);

@@ -100,7 +100,7 @@ fn dir_enc16(d: [f32; 3], out: &mut [f32]) {
 impl PeerTrainer {
     /// Allocates everything for `cfg` (seeded initialisation).
     pub fn new(cfg: PeerConfig, seed: u64) -> Self {
-        assert!(cfg.rays % RAYS_PER_CHUNK == 0, "rays must be a multiple of {RAYS_PER_CHUNK}");
+        assert!(cfg.rays.is_multiple_of(RAYS_PER_CHUNK), "rays must be a multiple of {RAYS_PER_CHUNK}");
         let grid =
             GridLayout::new(cfg.levels, cfg.features, cfg.log2_table, cfg.nmin, cfg.nmax, false, INSTANT_NGP_PRIMES);
         let lf = grid.out_dim();
@@ -172,7 +172,8 @@ impl PeerTrainer {
         let mut t = Vec::with_capacity(b);
         for _ in 0..b {
             o.push([rng.random_range(-0.2..0.2), rng.random_range(-0.2..0.2), rng.random_range(-0.2..0.2) - 1.5]);
-            let n: [f32; 3] = [rng.sample(rand_distr_normal()), rng.sample(rand_distr_normal()), rng.sample(rand_distr_normal())];
+            let n: [f32; 3] =
+                [rng.sample(rand_distr_normal()), rng.sample(rand_distr_normal()), rng.sample(rand_distr_normal())];
             let v = [n[0] * 0.2, n[1] * 0.2, n[2] * 0.2 + 1.0];
             let l = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
             d.push([v[0] / l, v[1] / l, v[2] / l]);
@@ -297,7 +298,8 @@ impl PeerTrainer {
                     &mut ch.scratch,
                 );
                 for i in 0..rows {
-                    ch.g_out_d[i * (1 + GEO) + 1..(i + 1) * (1 + GEO)].copy_from_slice(&ch.g_xc[i * GEO..(i + 1) * GEO]);
+                    ch.g_out_d[i * (1 + GEO) + 1..(i + 1) * (1 + GEO)]
+                        .copy_from_slice(&ch.g_xc[i * GEO..(i + 1) * GEO]);
                 }
                 mlp_backward(
                     dmlp,
@@ -318,7 +320,12 @@ impl PeerTrainer {
                     }
                 }
                 let c4 = std::time::Instant::now();
-                ch.t = [(c1 - c0).as_secs_f64(), (c2 - c1).as_secs_f64(), (c3 - c2).as_secs_f64(), (c4 - c3).as_secs_f64()];
+                ch.t = [
+                    (c1 - c0).as_secs_f64(),
+                    (c2 - c1).as_secs_f64(),
+                    (c3 - c2).as_secs_f64(),
+                    (c4 - c3).as_secs_f64(),
+                ];
             });
         if std::env::var_os("NEVSTEREO_PEER_PROFILE").is_some() {
             let mut tt = [0.0; 4];
@@ -328,7 +335,10 @@ impl PeerTrainer {
                 }
             }
             eprintln!("encode forward (wall) {:.3}", (t_enc - t0).as_secs_f64());
-            eprintln!("chunk phases (thread-seconds): gather {:.3} mlp_fwd {:.3} composite {:.3} mlp_bwd {:.3}", tt[0], tt[1], tt[2], tt[3]);
+            eprintln!(
+                "chunk phases (thread-seconds): gather {:.3} mlp_fwd {:.3} composite {:.3} mlp_bwd {:.3}",
+                tt[0], tt[1], tt[2], tt[3]
+            );
         }
         let t1 = std::time::Instant::now();
         // MLP gradients: reduce the chunks in a fixed order
@@ -360,7 +370,8 @@ impl PeerTrainer {
             &[Segment { start: 0, end: n, l2: 0.0 }],
         );
         let t4 = std::time::Instant::now();
-        self.phase_s = [(t1 - t0).as_secs_f64(), (t2 - t1).as_secs_f64(), (t3 - t2).as_secs_f64(), (t4 - t3).as_secs_f64()];
+        self.phase_s =
+            [(t1 - t0).as_secs_f64(), (t2 - t1).as_secs_f64(), (t3 - t2).as_secs_f64(), (t4 - t3).as_secs_f64()];
         self.chunks.iter().map(|c| c.loss).sum::<f64>() / (3 * b) as f64
     }
 }
@@ -386,7 +397,15 @@ mod tests {
 
     #[test]
     fn canonical_step_learns_a_fixed_batch() {
-        let cfg = PeerConfig { rays: 64, samples: 16, levels: 4, features: 2, log2_table: 12, nmax: 128.0, ..Default::default() };
+        let cfg = PeerConfig {
+            rays: 64,
+            samples: 16,
+            levels: 4,
+            features: 2,
+            log2_table: 12,
+            nmax: 128.0,
+            ..Default::default()
+        };
         let mut t = PeerTrainer::new(cfg, 0);
         let mut rng = ChaCha8Rng::seed_from_u64(1);
         let (o, d, tg) = t.random_batch(&mut rng);

@@ -81,7 +81,8 @@ pub fn learning_rate(cfg: &FieldConfig, it: usize) -> f64 {
             let t = (it as f64 / n).clamp(0.0, 1.0);
             let m = 1e-8;
             let delay = if cfg.warmup_iters > 0 {
-                m + (1.0 - m) * (0.5 * std::f64::consts::PI * (it as f64 / cfg.warmup_iters as f64).clamp(0.0, 1.0)).sin()
+                m + (1.0 - m)
+                    * (0.5 * std::f64::consts::PI * (it as f64 / cfg.warmup_iters as f64).clamp(0.0, 1.0)).sin()
             } else {
                 1.0
             };
@@ -229,8 +230,14 @@ pub fn train(
         let e = ema.get_or_insert(l);
         e.data = 0.9 * e.data + 0.1 * l.data;
         e.mse = 0.9 * e.mse + 0.1 * l.mse;
-        let info =
-            StepInfo { iter: field.step, lr, loss: l.data, psnr: psnr(l.mse), distortion: l.distortion, interlevel: l.interlevel };
+        let info = StepInfo {
+            iter: field.step,
+            lr,
+            loss: l.data,
+            psnr: psnr(l.mse),
+            distortion: l.distortion,
+            interlevel: l.interlevel,
+        };
         cb.on_step(&info);
         if let Some(b) = &bar {
             b.set_position(field.step);
@@ -240,7 +247,12 @@ pub fn train(
         }
         let last = it + 1 == cfg.iters;
         if cfg.val_every > 0 && (it + 1) % cfg.val_every == 0 && !last {
-            let p = validate(&field, if val.is_empty() { views } else { val }, if val.is_empty() { &cum } else { &vcum }, cfg);
+            let p = validate(
+                &field,
+                if val.is_empty() { views } else { val },
+                if val.is_empty() { &cum } else { &vcum },
+                cfg,
+            );
             cb.on_validation(field.step, p);
             if let Some(b) = &bar {
                 b.println(format!("iter {}: validation PSNR {:.2} dB", field.step, p));

@@ -75,13 +75,17 @@ fn trains_tiny_scene_pose_gradient_and_checkpoint() {
     struct Log;
     impl nevstereo_field::Callbacks for Log {
         fn on_step(&mut self, i: &nevstereo_field::StepInfo) {
-            if std::env::var_os("FIELD_TEST_LOG").is_some() && i.iter % 20 == 0 {
-                eprintln!("{} loss {:.4} psnr {:.2} dist {:.4} il {:.4} lr {:.4}", i.iter, i.loss, i.psnr, i.distortion, i.interlevel, i.lr);
+            if std::env::var_os("FIELD_TEST_LOG").is_some() && i.iter.is_multiple_of(20) {
+                eprintln!(
+                    "{} loss {:.4} psnr {:.2} dist {:.4} il {:.4} lr {:.4}",
+                    i.iter, i.loss, i.psnr, i.distortion, i.interlevel, i.lr
+                );
             }
         }
     }
     let iters: usize = std::env::var("FIELD_TEST_ITERS").ok().and_then(|s| s.parse().ok()).unwrap_or(cfg.iters);
-    let sets: Vec<String> = std::env::var("FIELD_TEST_SET").map(|s| s.split(',').map(String::from).collect()).unwrap_or_default();
+    let sets: Vec<String> =
+        std::env::var("FIELD_TEST_SET").map(|s| s.split(',').map(String::from).collect()).unwrap_or_default();
     let cfg = FieldConfig { iters, ..cfg }.with_overrides(&sets).unwrap();
     let field = train(&train_v, &[], &cfg, TrainOptions::default(), &mut Log).unwrap();
     eprintln!("trained {} iters in {:.1} s", cfg.iters, t0.elapsed().as_secs_f64());
@@ -89,11 +93,26 @@ fn trains_tiny_scene_pose_gradient_and_checkpoint() {
         let (v, gt) = make_view(0, n, w, h);
         let r = field.render_view(&v.cam, &v.pose);
         let se: f64 = r.rgb.data.iter().zip(&v.rgb.data).map(|(a, b)| ((a - b) as f64).powi(2)).sum();
-        let ar: f64 = r.depth.data.iter().zip(&gt.data).map(|(a, b)| if a.is_finite() { ((a - b) / b).abs() as f64 } else { 1.0 }).sum();
-        eprintln!("train view 0: PSNR {:.2} AbsRel {:.3} acc mean {:.3}", psnr(se / r.rgb.data.len() as f64), ar / gt.data.len() as f64,
-            r.accumulation.as_ref().unwrap().data.iter().sum::<f32>() / gt.data.len() as f32);
+        let ar: f64 = r
+            .depth
+            .data
+            .iter()
+            .zip(&gt.data)
+            .map(|(a, b)| if a.is_finite() { ((a - b) / b).abs() as f64 } else { 1.0 })
+            .sum();
+        eprintln!(
+            "train view 0: PSNR {:.2} AbsRel {:.3} acc mean {:.3}",
+            psnr(se / r.rgb.data.len() as f64),
+            ar / gt.data.len() as f64,
+            r.accumulation.as_ref().unwrap().data.iter().sum::<f32>() / gt.data.len() as f32
+        );
         for x in [5u32, 20, 35] {
-            eprintln!("  px ({x},15): depth {:.3} gt {:.3} exp {:.3}", r.depth.get(x, 15, 0), gt.get(x, 15, 0), r.expected_depth.as_ref().unwrap().get(x, 15, 0));
+            eprintln!(
+                "  px ({x},15): depth {:.3} gt {:.3} exp {:.3}",
+                r.depth.get(x, 15, 0),
+                gt.get(x, 15, 0),
+                r.expected_depth.as_ref().unwrap().get(x, 15, 0)
+            );
         }
     }
     // held-out PSNR and median-depth AbsRel
@@ -125,10 +144,13 @@ fn trains_tiny_scene_pose_gradient_and_checkpoint() {
     // pose gradient vs central differences (intervals frozen at the unperturbed pose)
     let (v, _) = &val_v[0];
     let pixels: Vec<[f64; 2]> = (0..64).map(|i| [3.0 + (i % 8) as f64 * 4.3, 2.0 + (i / 8) as f64 * 3.4]).collect();
-    let target: Vec<[f32; 3]> = pixels.iter().map(|p| {
-        let q = v.rgb.pixel(p[0] as u32, p[1] as u32);
-        [q[0] * 0.8 + 0.1, q[1], 1.0 - q[2]]
-    }).collect();
+    let target: Vec<[f32; 3]> = pixels
+        .iter()
+        .map(|p| {
+            let q = v.rgb.pixel(p[0] as u32, p[1] as u32);
+            [q[0] * 0.8 + 0.1, q[1], 1.0 - q[2]]
+        })
+        .collect();
     let pg = field.pose_gradient(&v.cam, &v.pose, &pixels, &target).unwrap();
     let loss_at = |xi: &Vector6<f64>| -> f64 {
         let mut ws = Workspace::new(&field.model, pixels.len());
@@ -174,7 +196,10 @@ fn trains_tiny_scene_pose_gradient_and_checkpoint() {
     field.save(dir.path()).unwrap();
     let back = TrainedField::load(dir.path()).unwrap();
     assert_eq!(back.params, field.params);
-    assert!((back.norm.scale - field.norm.scale).abs() < 1e-12 && (back.norm.center[0] - field.norm.center[0]).abs() < 1e-12);
+    assert!(
+        (back.norm.scale - field.norm.scale).abs() < 1e-12
+            && (back.norm.center[0] - field.norm.center[0]).abs() < 1e-12
+    );
     let (a, b) = (back.render_view(&v.cam, &v.pose), field.render_view(&v.cam, &v.pose));
     assert!(a.rgb.data.iter().zip(&b.rgb.data).all(|(x, y)| (x - y).abs() < 1e-5));
     assert!(back.adam.is_some());
@@ -200,8 +225,12 @@ fn bad_input_is_refused() {
 fn whole_step_gradient_matches_finite_differences() {
     use nevstereo_field::model::Model;
     let (v, _) = make_view(1, 4, 16, 12);
-    let cfg = FieldConfig::preset("test").unwrap().with_overrides(&["interlevel_weight=0.0".into(), "distortion_weight=0.05".into()]).unwrap();
-    let mut field = TrainedField::new(&cfg, nevstereo_field::Normalization::from_centers(&[v.pose.t, -v.pose.t])).unwrap();
+    let cfg = FieldConfig::preset("test")
+        .unwrap()
+        .with_overrides(&["interlevel_weight=0.0".into(), "distortion_weight=0.05".into()])
+        .unwrap();
+    let mut field =
+        TrainedField::new(&cfg, nevstereo_field::Normalization::from_centers(&[v.pose.t, -v.pose.t])).unwrap();
     // make densities non-trivial
     for p in field.params.iter_mut() {
         *p *= 1.0;
@@ -209,7 +238,13 @@ fn whole_step_gradient_matches_finite_differences() {
     let model: &Model = &field.model;
     let pixels: Vec<[f64; 2]> = (0..32).map(|i| [0.5 + (i % 8) as f64 * 2.0, 0.5 + (i / 8) as f64 * 3.0]).collect();
     let rays = field.rays(&v.cam, &v.pose, &pixels);
-    let target: Vec<[f32; 3]> = pixels.iter().map(|p| { let q = v.rgb.pixel(p[0] as u32, p[1] as u32); [q[0], q[1], q[2]] }).collect();
+    let target: Vec<[f32; 3]> = pixels
+        .iter()
+        .map(|p| {
+            let q = v.rgb.pixel(p[0] as u32, p[1] as u32);
+            [q[0], q[1], q[2]]
+        })
+        .collect();
     let bg = vec![[0.3f32, 0.6, 0.2]; pixels.len()];
     let mode = Mode::Train { frac: 0.5, step: 3 };
     let loss = |params: &[f32]| -> f64 {

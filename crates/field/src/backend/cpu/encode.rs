@@ -202,7 +202,7 @@ fn fwd_level_dispatch<R: Real>(
 
 fn check_args<R: Real>(layout: &GridLayout, table: &[R], pts: &[[R; 3]], group: usize, aw: Option<&[R]>) -> usize {
     assert_eq!(table.len(), layout.params, "grid table size");
-    assert!(group >= 1 && pts.len() % group == 0);
+    assert!(group >= 1 && pts.len().is_multiple_of(group));
     if let Some(a) = aw {
         assert_eq!(a.len(), pts.len() * layout.num_levels(), "per-level weights");
     }
@@ -412,8 +412,9 @@ mod tests {
         let layout = GridLayout::new(3, 2, 6, 2.0, 8.0, dense, ZIPNERF_PRIMES);
         let mut rng = ChaCha8Rng::seed_from_u64(1);
         let table: Vec<f64> = (0..layout.params).map(|_| rng.random_range(-1.0..1.0)).collect();
-        let pts: Vec<[f64; 3]> =
-            (0..12).map(|_| [rng.random_range(0.02..0.98), rng.random_range(0.02..0.98), rng.random_range(0.02..0.98)]).collect();
+        let pts: Vec<[f64; 3]> = (0..12)
+            .map(|_| [rng.random_range(0.02..0.98), rng.random_range(0.02..0.98), rng.random_range(0.02..0.98)])
+            .collect();
         let aw: Vec<f64> = (0..12 * 3).map(|_| rng.random_range(0.2..1.0)).collect();
         (layout, table, pts, aw)
     }
@@ -491,7 +492,8 @@ mod tests {
                     pp[p][a] += h;
                     let mut pm = pts.clone();
                     pm[p][a] -= h;
-                    let fd = (loss(&layout, &table, &pp, &aw, &gvec) - loss(&layout, &table, &pm, &aw, &gvec)) / (2.0 * h);
+                    let fd =
+                        (loss(&layout, &table, &pp, &aw, &gvec) - loss(&layout, &table, &pm, &aw, &gvec)) / (2.0 * h);
                     assert!((fd - gp[p][a]).abs() < 1e-5 * (1.0 + fd.abs()), "pt {p},{a}: fd {fd} an {}", gp[p][a]);
                 }
             }
@@ -500,7 +502,8 @@ mod tests {
                 ap[i] += h;
                 let mut am = aw.clone();
                 am[i] -= h;
-                let fd = (loss(&layout, &table, &pts, &ap, &gvec) - loss(&layout, &table, &pts, &am, &gvec)) / (2.0 * h);
+                let fd =
+                    (loss(&layout, &table, &pts, &ap, &gvec) - loss(&layout, &table, &pts, &am, &gvec)) / (2.0 * h);
                 assert!((fd - ga[i]).abs() < 1e-7, "aw {i}: fd {fd} an {}", ga[i]);
             }
         }

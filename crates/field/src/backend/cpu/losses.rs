@@ -192,7 +192,17 @@ mod tests {
         }
         // proposal weights that bound the NeRF weights (same edges, tiny blur) give ~zero loss
         let mut tiny = vec![0.0; 6];
-        let l = interlevel(&sn, &wn, &sn, &wn.iter().map(|v| v + 1e-3).collect::<Vec<_>>(), 1e-6, 1e-7, 1.0, &mut tiny, &mut tmp);
+        let l = interlevel(
+            &sn,
+            &wn,
+            &sn,
+            &wn.iter().map(|v| v + 1e-3).collect::<Vec<_>>(),
+            1e-6,
+            1e-7,
+            1.0,
+            &mut tiny,
+            &mut tmp,
+        );
         assert!(l < 1e-9, "{l}");
         // proposal weights of zero under NeRF mass are penalised
         let l0 = interlevel(&sn, &wn, &sn, &[0.0; 6], 1e-6, 1e-3, 1.0, &mut tiny, &mut tmp);

@@ -34,7 +34,8 @@ pub fn contract_backward<R: Real>(x: [R; 3], gy: [R; 3], giso: R) -> [R; 3] {
     let dk = -two / r2 + two / (r2 * r); // dk/dr
     let xg = x[0] * gy[0] + x[1] * gy[1] + x[2] * gy[2];
     let a = two * r - R::ONE;
-    let diso = R::from_f64(4.0 / 3.0) * a.powf(R::from_f64(-1.0 / 3.0)) / r2 - two * a.powf(R::from_f64(2.0 / 3.0)) / (r2 * r);
+    let diso =
+        R::from_f64(4.0 / 3.0) * a.powf(R::from_f64(-1.0 / 3.0)) / r2 - two * a.powf(R::from_f64(2.0 / 3.0)) / (r2 * r);
     let radial = (dk * xg + diso * giso) / r;
     [k * gy[0] + radial * x[0], k * gy[1] + radial * x[1], k * gy[2] + radial * x[2]]
 }
@@ -256,7 +257,8 @@ mod tests {
         for t in tj {
             assert!((1.0..=1.4).contains(&t));
         }
-        let gp = [[0.3, -0.1, 0.2], [0.5, 0.2, -0.4], [0.0, 0.1, 0.3], [-0.2, 0.4, 0.1], [0.3, 0.3, 0.3], [0.1, -0.5, 0.2]];
+        let gp =
+            [[0.3, -0.1, 0.2], [0.5, 0.2, -0.4], [0.0, 0.1, 0.3], [-0.2, 0.4, 0.1], [0.3, 0.3, 0.3], [0.1, -0.5, 0.2]];
         let f = |o: [f64; 3], d: [f64; 3]| {
             let mut p = [[0.0; 3]; HEX];
             let mut s = [0.0; HEX];
