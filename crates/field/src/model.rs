@@ -392,6 +392,12 @@ impl Workspace {
         self.cap
     }
 
+    /// The NeRF level's interval edges (normalised distances) of ray `i` of the last forward pass.
+    pub fn nerf_intervals(&self, i: usize) -> &[f32] {
+        let l = &self.lv[self.lv.len() - 1];
+        &l.t[i * (l.n + 1)..(i + 1) * (l.n + 1)]
+    }
+
     /// Forward pass over `rays` (at most the capacity; padded internally to whole chunks). `bg` per ray
     /// (`None`: the configuration's evaluation background). Fills [`Workspace::out`].
     pub fn forward(&mut self, model: &Model, params: &[f32], rays: &Rays, bg: Option<&[[f32; 3]]>, mode: Mode) {

@@ -287,3 +287,39 @@ fn whole_step_gradient_matches_finite_differences() {
     let _ = field.params.len();
     let _ = &mut field;
 }
+
+/// Same seed, same thread count: bit-identical parameters; another seed: different.
+#[test]
+fn training_is_deterministic_for_a_seed() {
+    let views: Vec<TrainView> = (0..4).map(|i| make_view(i, 4, 16, 12).0).collect();
+    let cfg =
+        FieldConfig::preset("test").unwrap().with_overrides(&["iters=4".into(), "batch_rays=256".into()]).unwrap();
+    let a = train(&views, &[], &cfg, TrainOptions::default(), &mut NoCallbacks).unwrap();
+    let b = train(&views, &[], &cfg, TrainOptions::default(), &mut NoCallbacks).unwrap();
+    assert!(a.params == b.params);
+    let c = train(&views, &[], &FieldConfig { seed: 7, ..cfg }, TrainOptions::default(), &mut NoCallbacks).unwrap();
+    assert!(a.params != c.params);
+}
+
+/// Depth-guided sampling (SPEC.md section 9): with a supervisory depth, the NeRF level's intervals lie in
+/// the truncated Gaussian's support; without one they follow the proposals.
+#[test]
+fn depth_guided_samples_follow_the_prior() {
+    use nevstereo_field::model::{Model, Rays};
+    let cfg = FieldConfig::preset("test").unwrap();
+    let model = Model::new(&cfg);
+    let params = model.init_params(0);
+    let mut rays = Rays::default();
+    for i in 0..32 {
+        rays.o.push([0.0, 0.0, -1.0]);
+        rays.d.push([0.0, 0.0, 1.0]);
+        rays.radius.push(0.01);
+        rays.prior.push(if i % 2 == 0 { [0.8, 0.02] } else { [f32::NAN; 2] });
+    }
+    let mut ws = Workspace::new(&model, 32);
+    ws.forward(&model, &params, &rays, None, Mode::Train { frac: 0.3, step: 1 });
+    let t = ws.nerf_intervals(0);
+    assert!(t.first().unwrap() >= &(0.8 - 0.06 - 1e-4) && t.last().unwrap() <= &(0.8 + 0.06 + 1e-4), "{t:?}");
+    let t1 = ws.nerf_intervals(1);
+    assert!(t1.last().unwrap() - t1.first().unwrap() > 0.5, "{t1:?}");
+}
