@@ -280,7 +280,7 @@ mod tests {
     fn rotated_cameras_see_the_same_pixels() {
         let cam = Pinhole::new(100.0, 90.0, 33.0, 21.0, 64, 40);
         let pose = Pose::identity();
-        let p = Vector3::new(0.3, -0.2, 2.0);
+        let p = Vector3::new(0.3123, -0.2077, 2.0); // not on a pixel boundary
         let px = cam.project(&p).unwrap();
         let (x, y) = (px.x.floor() as u32, px.y.floor() as u32);
         for r in [Rotation::R0, Rotation::R90, Rotation::R180, Rotation::R270] {

@@ -145,6 +145,7 @@ impl Matcher for Sgm {
         let mut crr = census(&gr, w, h, c.census_width as usize, c.census_height as usize);
         crr.par_chunks_mut(w).for_each(|row| row.reverse());
         let bits = c.census_width * c.census_height - 1;
+        let g8: Vec<u8> = gl.iter().map(|&v| v.round().clamp(0.0, 255.0) as u8).collect();
         let ctx = Ctx {
             w,
             h,
@@ -153,10 +154,16 @@ impl Matcher for Sgm {
             pad_cost: (bits + c.p2 as u32 + c.p1 as u32 + 1) as i16,
             cl: &cl,
             crr: &crr,
-            gray: &gl,
+            gray: &g8,
             p1: c.p1 as i16,
-            p2: c.p2 as i16,
-            gamma: c.p2_gamma,
+            p2_lut: std::array::from_fn(|di| {
+                if c.p2_gamma > 0.0 {
+                    let p = c.p2 as f32 * c.p2_gamma / (c.p2_gamma + di as f32);
+                    (p as i16).max(c.p1 as i16)
+                } else {
+                    c.p2 as i16
+                }
+            }),
             border: c.border_cost.map(|b| b as i16).unwrap_or((bits / 2) as i16),
             uniqueness: c.uniqueness as i32,
             reject_ends: c.reject_range_ends,
@@ -260,11 +267,11 @@ struct Ctx<'a> {
     cl: &'a [u64],
     /// Right census with every row reversed: `crr[y * w + (w - 1 - x)] = census_right(x, y)`.
     crr: &'a [u64],
-    /// Left grey values 0..255.
-    gray: &'a [f32],
+    /// Left grey values 0..255, rounded.
+    gray: &'a [u8],
     p1: i16,
-    p2: i16,
-    gamma: f32,
+    /// P2 by the absolute grey-value step along the path.
+    p2_lut: [i16; 256],
     border: i16,
     uniqueness: i32,
     reject_ends: bool,
@@ -274,13 +281,8 @@ struct Ctx<'a> {
 
 impl Ctx<'_> {
     #[inline(always)]
-    fn p2_at(&self, a: f32, b: f32) -> i16 {
-        if self.gamma > 0.0 {
-            let p = self.p2 as f32 * self.gamma / (self.gamma + (a - b).abs());
-            (p as i16).max(self.p1)
-        } else {
-            self.p2
-        }
+    fn p2_at(&self, a: u8, b: u8) -> i16 {
+        self.p2_lut[a.abs_diff(b) as usize]
     }
 }
 
