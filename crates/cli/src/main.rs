@@ -4,6 +4,7 @@ use clap::{Parser, Subcommand};
 
 mod bench;
 mod bench_stereo;
+mod pairs;
 mod stereo;
 
 #[derive(Parser)]
@@ -29,6 +30,9 @@ enum Command {
     Version,
     /// Match one rectified stereo pair (SGM or an ONNX model) and write the left disparity.
     Stereo(stereo::StereoArgs),
+    /// Render the rectified stereo pair of every view (synthetic scene; the field checkpoint variant is wired
+    /// with the field crate).
+    Pairs(pairs::PairsArgs),
     /// Benchmarks (JSON), peers measured in the same run.
     #[command(subcommand)]
     Bench(bench::BenchCmd),
@@ -52,6 +56,7 @@ fn main() {
             Ok(())
         }
         Command::Stereo(a) => stereo::run(a),
+        Command::Pairs(a) => pairs::run(a),
         Command::Bench(c) => bench::run(c),
     };
     if let Err(e) = res {
