@@ -118,10 +118,14 @@ fn read_any(path: &Path) -> Result<(Scene, Vec<PathBuf>)> {
         attach_depth_dirs(&mut s);
         return Ok((s, vec![]));
     }
-    if dir.join("images").is_dir() && !formats::list_images(&dir.join("images"))?.is_empty() {
-        return Ok((formats::read_image_folder(&dir.join("images"))?, vec![]));
-    }
-    Ok((formats::read_image_folder(dir)?, vec![]))
+    let mut s = if dir.join("images").is_dir() && !formats::list_images(&dir.join("images"))?.is_empty() {
+        formats::read_image_folder(&dir.join("images"))?
+    } else {
+        formats::read_image_folder(dir)?
+    };
+    s.root = dir.to_path_buf();
+    attach_depth_dirs(&mut s);
+    Ok((s, vec![]))
 }
 
 /// [`read_scene`], also listing the files the data set names but that do not exist (one warning lists them).

@@ -300,3 +300,20 @@ fn truncated_text_formats_never_panic() {
 fn formats_list(rel: &str) -> Vec<std::path::PathBuf> {
     nevstereo_io::formats::list_images(&nevstereo_io::shared::shared_data(rel)).unwrap()
 }
+
+#[test]
+fn image_folder_with_depth_folder() {
+    let tmp = tempfile::tempdir().unwrap();
+    for n in ["a", "b"] {
+        write_png(&tmp.path().join(format!("images/{n}.png")), 16, 12);
+    }
+    image_io::write_depth_exr(&tmp.path().join("depth/b.exr"), &DepthMap::filled(16, 12, 1, 3.0)).unwrap();
+    let s = read_scene(tmp.path()).unwrap();
+    assert_eq!(s.format, "images");
+    assert_eq!(s.frames.len(), 2);
+    assert!(s.frames[0].depth_gt.is_none());
+    let d = s.frames[1].depth_gt.as_ref().unwrap();
+    assert_eq!(d.scale, 1.0);
+    assert_eq!(load_depth_gt(&s, 1).unwrap().unwrap().get(0, 0, 0), 3.0);
+    assert!(!s.has_poses());
+}
