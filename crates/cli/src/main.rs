@@ -2,6 +2,8 @@
 
 use clap::{Parser, Subcommand};
 
+mod convert;
+mod info;
 mod bench;
 mod bench_stereo;
 mod pairs;
@@ -28,6 +30,10 @@ struct Cli {
 enum Command {
     /// Print the version.
     Version,
+    /// Show what a data set holds: format, frames, cameras, image sizes, poses, GT depth and mesh, missing files.
+    Info(info::InfoArgs),
+    /// Write a data set as a COLMAP model (text or binary) or a nerfstudio transforms.json.
+    Convert(convert::ConvertArgs),
     /// Match one rectified stereo pair (SGM or an ONNX model) and write the left disparity.
     Stereo(stereo::StereoArgs),
     /// Render the rectified stereo pair of every view (synthetic scene; the field checkpoint variant is wired
@@ -55,6 +61,8 @@ fn main() {
             println!("nevstereo {}", env!("CARGO_PKG_VERSION"));
             Ok(())
         }
+        Command::Info(a) => info::run(&a),
+        Command::Convert(a) => convert::run(&a),
         Command::Stereo(a) => stereo::run(a),
         Command::Pairs(a) => pairs::run(a),
         Command::Bench(c) => bench::run(c),
