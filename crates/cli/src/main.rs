@@ -2,10 +2,10 @@
 
 use clap::{Parser, Subcommand};
 
-mod convert;
-mod info;
 mod bench;
 mod bench_stereo;
+mod convert;
+mod info;
 mod pairs;
 mod stereo;
 
