@@ -468,11 +468,8 @@ fn sweep(ctx: &Ctx, down: bool, slots: &[Mutex<Option<Vec<i16>>>]) -> Vec<RowRes
             }
         };
         if let Some(o) = other {
-            for (a, &b) in sum.iter_mut().zip(&o) {
-                *a += b;
-            }
+            results.push((y, wta.row(ctx, &sum, &o)));
             spare.push(o);
-            results.push((y, wta.row(ctx, &sum)));
         }
     }
     results
@@ -491,15 +488,20 @@ impl WtaScratch {
         Self { rmin: vec![0; w], best: vec![0; w] }
     }
 
-    /// Winner-take-all of one row of the aggregated costs `s[x * nd + d]`; NaN = invalid.
+    /// Winner-take-all of one row of the aggregated costs `sa[x * ndp + d] + sb[x * ndp + d]` (the halves of the
+    /// two sweeps, added here); NaN = invalid.
     #[inline(always)]
-    fn row(&mut self, ctx: &Ctx, s: &[i16]) -> Vec<f32> {
+    fn row(&mut self, ctx: &Ctx, sa: &[i16], sb: &[i16]) -> Vec<f32> {
         let (w, nd) = (ctx.w, ctx.nd);
         self.rmin.fill(i16::MAX);
         let mut out = vec![f32::NAN; w];
         let ndp = ctx.ndp;
-        for (x, sx) in s.chunks_exact(ndp).enumerate() {
-            let sx = &sx[..nd];
+        let mut tmp = vec![0i16; ndp];
+        for (x, (a, b)) in sa.chunks_exact(ndp).zip(sb.chunks_exact(ndp)).enumerate() {
+            for ((t, &a), &b) in tmp.iter_mut().zip(a).zip(b) {
+                *t = a + b;
+            }
+            let sx = &tmp[..nd];
             // right-view minima: x_right = x - d, stored at w - 1 - x + d
             let n = (x + 1).min(nd);
             let base = w - 1 - x;
@@ -544,7 +546,7 @@ impl WtaScratch {
                 let target = self.rmin[w - 1 - xr];
                 let lo = bd.saturating_sub(lr);
                 let hi = (bd + lr).min(nd - 1).min(w - 1 - xr);
-                let ok = (lo..=hi).any(|d| s[(xr + d) * ndp + d] == target);
+                let ok = (lo..=hi).any(|d| sa[(xr + d) * ndp + d] + sb[(xr + d) * ndp + d] == target);
                 if !ok {
                     *o = f32::NAN;
                 }
