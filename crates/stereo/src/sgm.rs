@@ -145,6 +145,7 @@ impl Matcher for Sgm {
         let mut crr = census(&gr, w, h, c.census_width as usize, c.census_height as usize);
         crr.par_chunks_mut(w).for_each(|row| row.reverse());
         let bits = c.census_width * c.census_height - 1;
+        let g8: Vec<u8> = gl.iter().map(|&v| v.round().clamp(0.0, 255.0) as u8).collect();
         let ctx = Ctx {
             w,
             h,
@@ -153,10 +154,16 @@ impl Matcher for Sgm {
             pad_cost: (bits + c.p2 as u32 + c.p1 as u32 + 1) as i16,
             cl: &cl,
             crr: &crr,
-            gray: &gl,
+            gray: &g8,
             p1: c.p1 as i16,
-            p2: c.p2 as i16,
-            gamma: c.p2_gamma,
+            p2_lut: std::array::from_fn(|di| {
+                if c.p2_gamma > 0.0 {
+                    let p = c.p2 as f32 * c.p2_gamma / (c.p2_gamma + di as f32);
+                    (p as i16).max(c.p1 as i16)
+                } else {
+                    c.p2 as i16
+                }
+            }),
             border: c.border_cost.map(|b| b as i16).unwrap_or((bits / 2) as i16),
             uniqueness: c.uniqueness as i32,
             reject_ends: c.reject_range_ends,
@@ -260,11 +267,11 @@ struct Ctx<'a> {
     cl: &'a [u64],
     /// Right census with every row reversed: `crr[y * w + (w - 1 - x)] = census_right(x, y)`.
     crr: &'a [u64],
-    /// Left grey values 0..255.
-    gray: &'a [f32],
+    /// Left grey values 0..255, rounded.
+    gray: &'a [u8],
     p1: i16,
-    p2: i16,
-    gamma: f32,
+    /// P2 by the absolute grey-value step along the path.
+    p2_lut: [i16; 256],
     border: i16,
     uniqueness: i32,
     reject_ends: bool,
@@ -274,13 +281,8 @@ struct Ctx<'a> {
 
 impl Ctx<'_> {
     #[inline(always)]
-    fn p2_at(&self, a: f32, b: f32) -> i16 {
-        if self.gamma > 0.0 {
-            let p = self.p2 as f32 * self.gamma / (self.gamma + (a - b).abs());
-            (p as i16).max(self.p1)
-        } else {
-            self.p2
-        }
+    fn p2_at(&self, a: u8, b: u8) -> i16 {
+        self.p2_lut[a.abs_diff(b) as usize]
     }
 }
 
@@ -466,11 +468,8 @@ fn sweep(ctx: &Ctx, down: bool, slots: &[Mutex<Option<Vec<i16>>>]) -> Vec<RowRes
             }
         };
         if let Some(o) = other {
-            for (a, &b) in sum.iter_mut().zip(&o) {
-                *a += b;
-            }
+            results.push((y, wta.row(ctx, &sum, &o)));
             spare.push(o);
-            results.push((y, wta.row(ctx, &sum)));
         }
     }
     results
@@ -489,15 +488,20 @@ impl WtaScratch {
         Self { rmin: vec![0; w], best: vec![0; w] }
     }
 
-    /// Winner-take-all of one row of the aggregated costs `s[x * nd + d]`; NaN = invalid.
+    /// Winner-take-all of one row of the aggregated costs `sa[x * ndp + d] + sb[x * ndp + d]` (the halves of the
+    /// two sweeps, added here); NaN = invalid.
     #[inline(always)]
-    fn row(&mut self, ctx: &Ctx, s: &[i16]) -> Vec<f32> {
+    fn row(&mut self, ctx: &Ctx, sa: &[i16], sb: &[i16]) -> Vec<f32> {
         let (w, nd) = (ctx.w, ctx.nd);
         self.rmin.fill(i16::MAX);
         let mut out = vec![f32::NAN; w];
         let ndp = ctx.ndp;
-        for (x, sx) in s.chunks_exact(ndp).enumerate() {
-            let sx = &sx[..nd];
+        let mut tmp = vec![0i16; ndp];
+        for (x, (a, b)) in sa.chunks_exact(ndp).zip(sb.chunks_exact(ndp)).enumerate() {
+            for ((t, &a), &b) in tmp.iter_mut().zip(a).zip(b) {
+                *t = a + b;
+            }
+            let sx = &tmp[..nd];
             // right-view minima: x_right = x - d, stored at w - 1 - x + d
             let n = (x + 1).min(nd);
             let base = w - 1 - x;
@@ -542,7 +546,7 @@ impl WtaScratch {
                 let target = self.rmin[w - 1 - xr];
                 let lo = bd.saturating_sub(lr);
                 let hi = (bd + lr).min(nd - 1).min(w - 1 - xr);
-                let ok = (lo..=hi).any(|d| s[(xr + d) * ndp + d] == target);
+                let ok = (lo..=hi).any(|d| sa[(xr + d) * ndp + d] + sb[(xr + d) * ndp + d] == target);
                 if !ok {
                     *o = f32::NAN;
                 }
