@@ -111,15 +111,16 @@ pub fn read_depth(path: &Path, scale: Option<f64>) -> Result<DepthMap> {
     let mut img = match ext.as_str() {
         "png" => {
             let dynimg = open_dynamic(path)?;
+            let dynimg_dims = (dynimg.width(), dynimg.height());
             let s = scale.unwrap_or(0.001) as f32;
-            let g = dynimg.into_luma16();
-            let (w, h) = g.dimensions();
-            return Ok(Image {
-                width: w,
-                height: h,
-                channels: 1,
-                data: g.into_raw().into_iter().map(|v| v as f32 * s).collect(),
-            });
+            // 8-bit PNGs keep their raw values (into_luma16 would stretch 255 to 65535)
+            let raw: Vec<f32> = if dynimg.color().bytes_per_pixel() / dynimg.color().channel_count().max(1) == 1 {
+                dynimg.into_luma8().into_raw().into_iter().map(|v| v as f32).collect()
+            } else {
+                dynimg.into_luma16().into_raw().into_iter().map(|v| v as f32).collect()
+            };
+            let (w, h) = (dynimg_dims.0, dynimg_dims.1);
+            return Ok(Image { width: w, height: h, channels: 1, data: raw.into_iter().map(|v| v * s).collect() });
         }
         "exr" => read_exr(path)?,
         "pfm" => read_pfm(path)?,
