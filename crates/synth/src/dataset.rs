@@ -22,6 +22,7 @@ use nevstereo_io::{DepthRef, Frame, Scene, Split, image_io, ply, write_atomic};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
@@ -105,7 +106,7 @@ pub struct DatasetSummary {
     pub extent: f64,
     /// Whether a `noisy/` copy was written.
     pub noisy: bool,
-    /// Seconds spent rendering.
+    /// Seconds spent rendering and writing the views.
     pub render_s: f64,
     /// Seconds in total.
     pub total_s: f64,
@@ -193,11 +194,11 @@ fn write_json(path: &Path, v: &impl Serialize) -> Result<(), DatasetError> {
 }
 
 /// Renders and writes the data set into `out` (see the module docs). `progress` is called after each view
-/// with the number of views done.
+/// with the number of views done (views are rendered in parallel, so calls may come from any thread).
 pub fn write_dataset(
     cfg: &DatasetConfig,
     out: &Path,
-    progress: &dyn Fn(usize),
+    progress: &(dyn Fn(usize) + Sync),
 ) -> Result<DatasetSummary, DatasetError> {
     let t0 = std::time::Instant::now();
     if cfg.views < 2 {
@@ -213,17 +214,21 @@ pub fn write_dataset(
     let cam = SynthScene::default_camera(cfg.width, cfg.height);
     let poses = scene.trajectory(cfg.trajectory, cfg.views, cfg.seed);
     let names: Vec<String> = (0..cfg.views).map(view_name).collect();
-    let mut render_s = 0.0;
-    for (i, (pose, name)) in poses.iter().zip(&names).enumerate() {
-        let t = std::time::Instant::now();
-        let v = scene.render(&cam, pose).map_err(|msg| DatasetError::Render { view: i, msg })?;
-        render_s += t.elapsed().as_secs_f64();
-        let stem = name.trim_end_matches(".png");
-        image_io::write_rgb_png(&out.join("images").join(name), &v.rgb)?;
-        image_io::write_depth_png16(&out.join("depth").join(format!("{stem}.png")), &v.depth)?;
-        image_io::write_depth_exr(&out.join("depth").join(format!("{stem}.exr")), &v.depth)?;
-        progress(i + 1);
-    }
+    // views in parallel (each render is parallel too): file encoding overlaps with rendering
+    let t = std::time::Instant::now();
+    let done = std::sync::atomic::AtomicUsize::new(0);
+    poses.par_iter().zip(names.par_iter()).enumerate().try_for_each(
+        |(i, (pose, name))| -> Result<(), DatasetError> {
+            let v = scene.render(&cam, pose).map_err(|msg| DatasetError::Render { view: i, msg })?;
+            let stem = name.trim_end_matches(".png");
+            image_io::write_rgb_png(&out.join("images").join(name), &v.rgb)?;
+            image_io::write_depth_png16(&out.join("depth").join(format!("{stem}.png")), &v.depth)?;
+            image_io::write_depth_exr(&out.join("depth").join(format!("{stem}.exr")), &v.depth)?;
+            progress(done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1);
+            Ok(())
+        },
+    )?;
+    let render_s = t.elapsed().as_secs_f64();
     let points = scene.sparse_points(&poses, &cam, cfg.points);
     let sp = split(&names, cfg.holdout);
     let gt = scene_model(out, &cam, &names, &poses, true, &points, &sp);
