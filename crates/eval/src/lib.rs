@@ -23,7 +23,14 @@ pub mod stereo;
 pub enum EvalError {
     /// Two inputs that must have the same size do not.
     #[error("size mismatch: {what}: {a} vs {b}")]
-    Size { what: String, a: String, b: String },
+    Size {
+        /// What was compared.
+        what: String,
+        /// Size of the first input.
+        a: String,
+        /// Size of the second input.
+        b: String,
+    },
     /// An input with nothing to evaluate (empty mesh, no valid pixels, no frames).
     #[error("empty input: {0}")]
     Empty(String),

@@ -37,7 +37,12 @@ pub enum DatasetError {
     Io(#[from] nevstereo_io::IoError),
     /// Rendering failed.
     #[error("rendering view {view}: {msg}")]
-    Render { view: usize, msg: String },
+    Render {
+        /// Index of the view.
+        view: usize,
+        /// The renderer's message.
+        msg: String,
+    },
 }
 
 /// Settings of a generated data set.

@@ -38,7 +38,14 @@ use serde::{Deserialize, Serialize};
 pub enum SynthError {
     /// A name that is not a scene kind or trajectory.
     #[error("unknown {what} '{name}' (expected one of: {expected})")]
-    UnknownName { what: &'static str, name: String, expected: &'static str },
+    UnknownName {
+        /// What was named (scene, trajectory).
+        what: &'static str,
+        /// The name given.
+        name: String,
+        /// The valid names.
+        expected: &'static str,
+    },
     /// Bad parameters (image size, view count).
     #[error("invalid parameter: {0}")]
     Invalid(String),
