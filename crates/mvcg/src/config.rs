@@ -47,6 +47,12 @@ pub struct MvcgConfig {
     /// A geometric correspondence needs the four depth taps around its projection to agree within this relative
     /// tolerance (bilinear interpolation, never across depth edges) [defined here].
     pub geo_interp_tol: f64,
+    /// A geometric correspondence needs its target pixel to be kept by the vote too (else any valid depth,
+    /// gated and robust) [defined here].
+    pub geo_target_kept: bool,
+    /// Weight of a weak prior of the poses towards the initial poses (regularises the directions that depth does
+    /// not determine, e.g. sliding along planes) [defined here].
+    pub pose_prior: f64,
     /// Columns of the bilinear depth-correction control grid (0 disables the grid; else >= 2) [defined here: 4].
     pub grid_w: usize,
     /// Rows of the bilinear depth-correction control grid (0 disables the grid; else >= 2) [defined here: 3].
@@ -95,6 +101,8 @@ impl Default for MvcgConfig {
             huber_vote: 0.01,
             gate_factor: 3.0,
             geo_interp_tol: 0.1,
+            geo_target_kept: true,
+            pose_prior: 1e-3,
             grid_w: 4,
             grid_h: 3,
             grid_reg: 1e-3,
@@ -153,6 +161,7 @@ impl MvcgConfig {
             ("lambda_vote", self.lambda_vote),
             ("lambda_nerf", self.lambda_nerf),
             ("grid_reg", self.grid_reg),
+            ("pose_prior", self.pose_prior),
             ("lm_lambda_init", self.lm_lambda_init),
             ("lm_lambda_min", self.lm_lambda_min),
         ] {

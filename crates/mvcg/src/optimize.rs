@@ -302,7 +302,17 @@ pub fn run(
                 g[idx] += 2.0 * reg_w * gv;
             }
         }
-        let mut loss = lg / ng + cfg.lambda_vote * lv / nv + loss_reg;
+        let (loss_prior, prior_w) = pose_prior(&poses, &init_poses, cfg);
+        if poses_free && prior_w > 0.0 {
+            for i in 0..v {
+                let xi = poses[i].compose(&init_poses[i].inverse()).log();
+                for k in 0..6 {
+                    h[(i * bsz + k, i * bsz + k)] += 2.0 * prior_w;
+                    g[i * bsz + k] += 2.0 * prior_w * xi[k];
+                }
+            }
+        }
+        let mut loss = lg / ng + cfg.lambda_vote * lv / nv + loss_reg + loss_prior;
         // photometric coupling
         let mut loss_nerf = None;
         let mut nerf_pix: Vec<Option<NerfSamples>> = vec![None; v];
@@ -396,7 +406,8 @@ pub fn run(
                     }
                     cand_corr[i].add(&d[6..]);
                 }
-                let mut lc = evaluate(&prob, &cand_poses, &cand_corr, &samples, ng, nv);
+                let mut lc = evaluate(&prob, &cand_poses, &cand_corr, &samples, ng, nv)
+                    + pose_prior(&cand_poses, &init_poses, cfg).0;
                 if coupled {
                     let rend = renderer.expect("photometric implies a renderer");
                     let ids: Vec<usize> = (0..v).filter(|&i| nerf_pix[i].is_some()).collect();
@@ -705,7 +716,10 @@ fn build_samples(
         return (vec![], vec![]);
     }
     let cfg = prob.cfg;
-    let mut rng = step_rng(cfg.seed, step, i, 1);
+    // the same pixels for a whole coupling interval (votes, kept masks and normals change only between intervals):
+    // within an interval the damped Gauss-Newton steps then minimise one deterministic objective instead of
+    // random-walking on per-step samples along the directions that depth determines weakly
+    let mut rng = step_rng(cfg.seed, step / cfg.coupling_interval, i, 1);
     let cam = &prob.cams[i];
     let (w, h) = (cam.width, cam.height);
     let mut geo = Vec::with_capacity(cfg.samples_per_view * prob.nbrs[i].len());
@@ -729,7 +743,7 @@ fn build_samples(
                 continue;
             }
             let qi = (q.y as usize) * cj.width as usize + q.x as usize;
-            if !vs.mask[j][qi] {
+            if cfg.geo_target_kept && !vs.mask[j][qi] {
                 continue;
             }
             let nc = vs.normals[j][qi];
@@ -929,4 +943,14 @@ mod tests {
         // box-smoothed depth is not exactly planar on a tilted plane (depth is not affine in pixels): a few degrees
         assert!(worst < 4.0, "normal error {worst} deg");
     }
+}
+
+/// `(loss, weight)` of the weak prior `weight * sum |log(T_i T0_i^-1)|^2` (`weight = pose_prior / V`) that keeps the
+/// directions depth does not determine near the initial poses.
+fn pose_prior(poses: &[Pose], init: &[Pose], cfg: &MvcgConfig) -> (f64, f64) {
+    let w = cfg.pose_prior / poses.len().max(1) as f64;
+    if w == 0.0 {
+        return (0.0, 0.0);
+    }
+    (w * poses.iter().zip(init).map(|(p, q)| p.compose(&q.inverse()).log().norm_squared()).sum::<f64>(), w)
 }

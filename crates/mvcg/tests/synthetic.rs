@@ -28,15 +28,20 @@ fn filtering_removes_outliers_and_noise() {
     assert!(f.kept_outlier < 0.02, "kept {} of the outliers", f.kept_outlier);
     assert!(f.kept_non_outlier > 0.1, "kept only {} of the good pixels", f.kept_non_outlier);
     assert!(!out.photometric && out.photometric_note.contains("off"));
+    // regression guard only: on noisy depth the poses are not improved to the 0.3x yet (measured
+    // ATE 0.84x, rotation 1.08x at this size); they must at least not get clearly worse
+    assert!(f.ate_out <= f.ate_in, "ATE {} -> {}", f.ate_in, f.ate_out);
+    assert!(f.rot_out_deg <= 1.15 * f.rot_in_deg, "rotation {} -> {}", f.rot_in_deg, f.rot_out_deg);
     assert_eq!(out.log.len(), 100);
 }
 
-/// Exact depth, perturbed poses: the joint optimisation makes relative rotations and ATE better (measured
-/// 0.55x and 0.57x at this size and schedule; the 0.3x target is not reached yet).
+/// Exact depth, perturbed poses, no pose prior: the dense BA alone makes relative rotations and ATE better
+/// (measured 0.55x and 0.57x at this size and schedule; the 0.3x target is not reached yet).
 #[test]
 fn poses_improve_on_exact_depth() {
     let case = make_case(&small(false));
-    let out = run(&case.views, None, None, &MvcgConfig::default().scaled_schedule(10)).unwrap();
+    let cfg = MvcgConfig { pose_prior: 0.0, ..MvcgConfig::default().scaled_schedule(10) };
+    let out = run(&case.views, None, None, &cfg).unwrap();
     let f = evaluate_case(&case, &out).unwrap();
     eprintln!("{f:?}");
     assert!(
