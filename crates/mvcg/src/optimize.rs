@@ -914,6 +914,16 @@ fn median_depth(raw: &[DepthMap]) -> f64 {
     d[k] as f64
 }
 
+/// `(loss, weight)` of the weak prior `weight * sum |log(T_i T0_i^-1)|^2` (`weight = pose_prior / V`) that keeps the
+/// directions depth does not determine near the initial poses.
+fn pose_prior(poses: &[Pose], init: &[Pose], cfg: &MvcgConfig) -> (f64, f64) {
+    let w = cfg.pose_prior / poses.len().max(1) as f64;
+    if w == 0.0 {
+        return (0.0, 0.0);
+    }
+    (w * poses.iter().zip(init).map(|(p, q)| p.compose(&q.inverse()).log().norm_squared()).sum::<f64>(), w)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -943,14 +953,4 @@ mod tests {
         // box-smoothed depth is not exactly planar on a tilted plane (depth is not affine in pixels): a few degrees
         assert!(worst < 4.0, "normal error {worst} deg");
     }
-}
-
-/// `(loss, weight)` of the weak prior `weight * sum |log(T_i T0_i^-1)|^2` (`weight = pose_prior / V`) that keeps the
-/// directions depth does not determine near the initial poses.
-fn pose_prior(poses: &[Pose], init: &[Pose], cfg: &MvcgConfig) -> (f64, f64) {
-    let w = cfg.pose_prior / poses.len().max(1) as f64;
-    if w == 0.0 {
-        return (0.0, 0.0);
-    }
-    (w * poses.iter().zip(init).map(|(p, q)| p.compose(&q.inverse()).log().norm_squared()).sum::<f64>(), w)
 }
