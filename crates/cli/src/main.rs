@@ -2,6 +2,10 @@
 
 use clap::{Parser, Subcommand};
 
+mod convert;
+mod eval;
+mod info;
+mod synth;
 mod bench;
 mod mvcg;
 
@@ -26,6 +30,14 @@ struct Cli {
 enum Command {
     /// Print the version.
     Version,
+    /// Show what a data set holds: format, frames, cameras, image sizes, poses, GT depth and mesh, missing files.
+    Info(info::InfoArgs),
+    /// Write a data set as a COLMAP model (text or binary) or a nerfstudio transforms.json.
+    Convert(convert::ConvertArgs),
+    /// Generate a synthetic data set with exact ground truth (ray-traced procedural scenes).
+    Synth(synth::SynthArgs),
+    /// Evaluate depth, poses, meshes, novel views, stereo disparities or distributions of per-frame values.
+    Eval(eval::EvalArgs),
     /// Mv-CG: multi-view confidence voting and joint pose and depth optimisation.
     Mvcg(mvcg::MvcgArgs),
     /// Benchmarks (one JSON object on the last line).
@@ -50,6 +62,10 @@ fn main() {
             println!("nevstereo {}", env!("CARGO_PKG_VERSION"));
             Ok(())
         }
+        Command::Info(a) => info::run(&a),
+        Command::Convert(a) => convert::run(&a),
+        Command::Synth(a) => synth::run(&a, cli.quiet),
+        Command::Eval(a) => eval::run(&a),
         Command::Mvcg(a) => mvcg::run(a),
         Command::Bench(b) => bench::run(b),
     };
