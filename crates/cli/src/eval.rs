@@ -212,10 +212,7 @@ fn run_depth(a: &DepthArgs) -> anyhow::Result<()> {
     let missing: Vec<String> = if use_gt {
         vec![]
     } else {
-        idx.iter()
-            .map(|&i| scene.frames[i].stem())
-            .filter(|s| image_io::find_depth(&pred_dir, s).is_none())
-            .collect()
+        idx.iter().map(|&i| scene.frames[i].stem()).filter(|s| image_io::find_depth(&pred_dir, s).is_none()).collect()
     };
     if !missing.is_empty() {
         bail!(
@@ -243,7 +240,8 @@ fn run_depth(a: &DepthArgs) -> anyhow::Result<()> {
         if let Some(dir) = &a.figures {
             let map = depth::absrel_map(&pred, &gt)?;
             let p = dir.join(format!("absrel_{}.png", f.stem()));
-            image_io::write_preview(&p, &map, Some(0.0), Some(0.2)).with_context(|| format!("writing {}", p.display()))?;
+            image_io::write_preview(&p, &map, Some(0.0), Some(0.2))
+                .with_context(|| format!("writing {}", p.display()))?;
         }
         frames.push(m);
     }
@@ -380,7 +378,11 @@ fn run_nvs(a: &NvsArgs) -> anyhow::Result<()> {
     emit(
         a.json,
         &v,
-        &[("views", format!("{} ({split})", idx.len())), ("psnr", format!("{psnr:.3} dB")), ("ssim", format!("{ssim:.4}"))],
+        &[
+            ("views", format!("{} ({split})", idx.len())),
+            ("psnr", format!("{psnr:.3} dB")),
+            ("ssim", format!("{ssim:.4}")),
+        ],
     );
     Ok(())
 }
@@ -439,14 +441,18 @@ fn read_values(p: &Path, key: &str) -> anyhow::Result<Vec<f64>> {
         return arr
             .iter()
             .enumerate()
-            .map(|(i, x)| x.as_f64().with_context(|| format!("{}: value {i} ({x}) is not a number (key {key})", p.display())))
+            .map(|(i, x)| {
+                x.as_f64().with_context(|| format!("{}: value {i} ({x}) is not a number (key {key})", p.display()))
+            })
             .collect();
     }
     let mut out = Vec::new();
     for (ln, line) in text.lines().enumerate() {
         let line = line.split('#').next().unwrap_or("");
         for tok in line.split(|c: char| c.is_whitespace() || c == ',').filter(|s| !s.is_empty()) {
-            out.push(tok.parse::<f64>().with_context(|| format!("{}:{}: '{tok}' is not a number", p.display(), ln + 1))?);
+            out.push(
+                tok.parse::<f64>().with_context(|| format!("{}:{}: '{tok}' is not a number", p.display(), ln + 1))?,
+            );
         }
     }
     Ok(out)
@@ -455,7 +461,8 @@ fn read_values(p: &Path, key: &str) -> anyhow::Result<Vec<f64>> {
 fn run_dist(a: &DistArgs) -> anyhow::Result<()> {
     let va = read_values(&a.a, &a.key)?;
     let vb = read_values(&a.b, &a.key)?;
-    let s = dist::dist_stats(&va, &vb).with_context(|| format!("comparing {} with {}", a.a.display(), a.b.display()))?;
+    let s =
+        dist::dist_stats(&va, &vb).with_context(|| format!("comparing {} with {}", a.a.display(), a.b.display()))?;
     let v = serde_json::to_value(&s)?;
     emit(
         a.json,

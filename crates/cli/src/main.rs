@@ -2,12 +2,12 @@
 
 use clap::{Parser, Subcommand};
 
+mod bench;
 mod convert;
 mod eval;
 mod info;
-mod synth;
-mod bench;
 mod mvcg;
+mod synth;
 
 #[derive(Parser)]
 #[command(
