@@ -56,6 +56,7 @@ fn mvcg_command_writes_a_data_set() {
     assert_eq!(s.frames.len(), 12);
     assert!(s.has_poses());
     assert!(out.join("transforms.json").is_file());
+    assert!(s.frames.iter().all(|f| f.image.is_file()), "images travel with the output");
     for f in [
         "depth/view_0000.exr",
         "depth/view_0000.png",

@@ -1,5 +1,5 @@
 //! Writing the Mv-CG results as a data set: refined poses (COLMAP text `sparse/0/` and `transforms.json`),
-//! filtered depth maps (EXR + 16-bit PNG), confidence maps (EXR + PNG previews), the step log (JSON lines)
+//! the images (copied), filtered depth maps (EXR + 16-bit PNG), confidence maps (EXR + PNG previews), the step log (JSON lines)
 //! and a report.
 
 use crate::{MvcgConfig, MvcgOutput};
@@ -16,6 +16,17 @@ pub fn write_outputs(out_dir: &Path, scene: &Scene, out: &MvcgOutput, cfg: &Mvcg
     }
     s.points = None;
     s.root = out_dir.to_path_buf();
+    // the images travel with the data set (COLMAP text stores names only, relative to `images/`)
+    for f in s.frames.iter_mut() {
+        if f.image.is_file() {
+            let dst = out_dir.join("images").join(&f.name);
+            let bytes = std::fs::read(&f.image).map_err(|e| IoError::io(&f.image, e))?;
+            write_atomic(&dst, &bytes)?;
+            f.image = dst;
+        } else {
+            tracing::warn!("frame '{}': image {} not found; not copied", f.name, f.image.display());
+        }
+    }
     nevstereo_io::colmap::write_text(&s, &out_dir.join("sparse").join("0"))?;
     nevstereo_io::transforms::write(&s, &out_dir.join("transforms.json"))?;
     for (i, f) in s.frames.iter().enumerate() {
