@@ -142,7 +142,7 @@ fn wls(s: &[f64], t: &[f64], w: &[f64]) -> Option<(f64, f64)> {
     let mt = swt / sw;
     let var = swss / sw - ms * ms;
     let cov = swst / sw - ms * mt;
-    if !(var > 1e-12 * (ms * ms).max(1e-12)) {
+    if var.is_nan() || var <= 1e-12 * (ms * ms).max(1e-12) {
         return None;
     }
     let a = cov / var;

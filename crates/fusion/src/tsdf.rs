@@ -76,7 +76,7 @@ impl TsdfConfig {
         if !(self.min_depth >= 0.0 && self.max_depth > self.min_depth && self.max_depth.is_finite()) {
             return bad(format!("need 0 <= min_depth < max_depth, got {} and {}", self.min_depth, self.max_depth));
         }
-        if !(self.max_weight >= 1.0) {
+        if self.max_weight.is_nan() || self.max_weight < 1.0 {
             return bad(format!("max_weight must be >= 1, got {}", self.max_weight));
         }
         Ok(())

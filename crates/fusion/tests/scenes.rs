@@ -55,7 +55,7 @@ fn depth_edges(d: &DepthMap, rel: f32) -> Vec<bool> {
                         continue;
                     }
                     let q = d.data[(qy * w + qx) as usize];
-                    if !(q > 0.0) || ((q - v) / v).abs() > rel {
+                    if q.is_nan() || q <= 0.0 || ((q - v) / v).abs() > rel {
                         out[(y * w + x) as usize] = true;
                         break 'n;
                     }
