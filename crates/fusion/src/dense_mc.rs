@@ -104,6 +104,64 @@ const ROW_OUT: u8 = 0;
 const ROW_IN: u8 = 1;
 const ROW_MIXED: u8 = 2;
 
+/// The triangles of the cells of slice `si` of a slab (see [`slab`]).
+#[allow(clippy::too_many_arguments)]
+fn cells(
+    si: usize,
+    dims: [usize; 3],
+    sign: &[u8],
+    row_state: &[u8],
+    idx: &[Vec<u32>; 2],
+    q0: &mut [u8],
+    q1: &mut [u8],
+    faces: &mut Vec<[u32; 3]>,
+) {
+    let [_, n1, n2] = dims;
+    let n12 = n1 * n2;
+    let tab = table();
+    let uniform_as = |a: u8, b: u8| a != ROW_MIXED && a == b;
+    // Offsets of the cell corners inside their slice (the slice is chosen by bit 0).
+    let corner_off: [usize; 8] = std::array::from_fn(|c| ((c >> 1) & 1) * n2 + ((c >> 2) & 1));
+    for j in 0..n1 - 1 {
+        let r00 = row_state[si * n1 + j];
+        if uniform_as(r00, row_state[(si + 1) * n1 + j])
+            && uniform_as(r00, row_state[si * n1 + j + 1])
+            && uniform_as(r00, row_state[(si + 1) * n1 + j + 1])
+        {
+            continue;
+        }
+        let row = si * n12 + j * n2;
+        for k in 0..n2 {
+            q0[k] = sign[row + k] | (sign[row + n12 + k] << 1);
+            q1[k] = sign[row + n2 + k] | (sign[row + n12 + n2 + k] << 1);
+        }
+        let mut k = 0;
+        while k < n2 - 1 {
+            // Skip 8 cells at once when their 16 corner pairs are all outside or all inside.
+            if k + 9 <= n2 {
+                let a = u64::from_le_bytes(q0[k..k + 8].try_into().expect("8 bytes"));
+                let b = u64::from_le_bytes(q1[k..k + 8].try_into().expect("8 bytes"));
+                if a == b && (a == 0 || a == 0x0303_0303_0303_0303) && q0[k + 8] == a as u8 && q1[k + 8] == a as u8 {
+                    k += 8;
+                    continue;
+                }
+            }
+            let case = (q0[k] | (q1[k] << 2) | (q0[k + 1] << 4) | (q1[k + 1] << 6)) as usize;
+            k += 1;
+            if case == 0 || case == 255 {
+                continue;
+            }
+            let p = j * n2 + k - 1;
+            for tri in tab.case(case) {
+                faces.push(tri.map(|e| {
+                    let lo = EDGE_LO[e as usize] as usize;
+                    idx[(si + (lo & 1)) & 1][(p + corner_off[lo]) * 3 + EDGE_AXIS[e as usize] as usize]
+                }));
+            }
+        }
+    }
+}
+
 fn slab(grid: &DenseGrid, level: f32, s0: usize, s1: usize) -> Slab {
     let [n0, n1, n2] = grid.dims;
     let n12 = n1 * n2;
@@ -136,9 +194,13 @@ fn slab(grid: &DenseGrid, level: f32, s0: usize, s1: usize) -> Slab {
             };
         }
     }
-    let uniform_as = |a: u8, b: u8| a != ROW_MIXED && a == b;
     // Vertex index of each (slice, j, k, axis) edge with a crossing; other entries are never read.
-    let mut idx = vec![0u32; n_slices * n12 * 3];
+    // Two slices of edge indices (the cells of slice i read slices i and i + 1), reused in turn.
+    let mut idx = [vec![0u32; n12 * 3], vec![0u32; n12 * 3]];
+    let mut faces = Vec::new();
+    let cell_end = s1.min(n0 - 1);
+    let mut q0 = vec![0u8; n2];
+    let mut q1 = vec![0u8; n2];
     let mut verts = Vec::new();
     let mut first_in_slice = Vec::new();
     let mut borrowed = 0u32;
@@ -155,82 +217,70 @@ fn slab(grid: &DenseGrid, level: f32, s0: usize, s1: usize) -> Slab {
             {
                 continue;
             }
-            for k in 0..n2 {
+            let cur = si * n12 + j * n2;
+            let mut k = 0;
+            while k < n2 {
+                // Skip 8 voxels at once when they, their +1 neighbours along axis 2 and their neighbours in the
+                // next row and slice all have the same sign.
+                if k + 9 <= n2 {
+                    let c = u64::from_le_bytes(sign[cur + k..cur + k + 8].try_into().expect("8 bytes"));
+                    if (c == 0 || c == 0x0101_0101_0101_0101)
+                        && sign[cur + k + 8] == c as u8
+                        && (next.is_none()
+                            || u64::from_le_bytes(sign[cur + n12 + k..cur + n12 + k + 8].try_into().expect("8 bytes"))
+                                == c)
+                        && (j + 1 == n1
+                            || u64::from_le_bytes(sign[cur + n2 + k..cur + n2 + k + 8].try_into().expect("8 bytes"))
+                                == c)
+                    {
+                        k += 8;
+                        continue;
+                    }
+                }
                 let p = j * n2 + k;
+                k += 1;
+                let k = k - 1;
                 let a = sl[p];
                 let sa = sign[si * n12 + p];
-                let base = (si * n12 + p) * 3;
+                let base = p * 3;
+                let buf = &mut idx[si & 1];
                 if let Some(nx) = next
                     && sign[(si + 1) * n12 + p] != sa
                 {
                     let t = (level - a) / (nx[p] - a);
-                    idx[base] = verts.len() as u32;
+                    buf[base] = verts.len() as u32;
                     verts.push(Vector3::new(i as f32 + t, j as f32, k as f32));
                 }
                 if j + 1 < n1 && sign[si * n12 + p + n2] != sa {
                     if own {
                         let t = (level - a) / (sl[p + n2] - a);
-                        idx[base + 1] = verts.len() as u32;
+                        buf[base + 1] = verts.len() as u32;
                         if i == s0 {
                             first_in_slice.push(verts.len() as u32);
                         }
                         verts.push(Vector3::new(i as f32, j as f32 + t, k as f32));
                     } else {
-                        idx[base + 1] = BORROWED | borrowed;
+                        buf[base + 1] = BORROWED | borrowed;
                         borrowed += 1;
                     }
                 }
                 if k + 1 < n2 && sign[si * n12 + p + 1] != sa {
                     if own {
                         let t = (level - a) / (sl[p + 1] - a);
-                        idx[base + 2] = verts.len() as u32;
+                        buf[base + 2] = verts.len() as u32;
                         if i == s0 {
                             first_in_slice.push(verts.len() as u32);
                         }
                         verts.push(Vector3::new(i as f32, j as f32, k as f32 + t));
                     } else {
-                        idx[base + 2] = BORROWED | borrowed;
+                        buf[base + 2] = BORROWED | borrowed;
                         borrowed += 1;
                     }
                 }
             }
         }
-    }
-    let tab = table();
-    let mut faces = Vec::new();
-    let cell_end = s1.min(n0 - 1);
-    let corner_off: [usize; 8] = std::array::from_fn(|c| (c & 1) * n12 + ((c >> 1) & 1) * n2 + ((c >> 2) & 1));
-    // q[k] = sign(i, j', k) | sign(i + 1, j', k) << 1 for the two rows j' = j, j + 1 of the cell row.
-    let mut q0 = vec![0u8; n2];
-    let mut q1 = vec![0u8; n2];
-    for i in s0..cell_end {
-        let si = i - s0;
-        for j in 0..n1 - 1 {
-            let r00 = row_state[si * n1 + j];
-            if uniform_as(r00, row_state[(si + 1) * n1 + j])
-                && uniform_as(r00, row_state[si * n1 + j + 1])
-                && uniform_as(r00, row_state[(si + 1) * n1 + j + 1])
-            {
-                continue;
-            }
-            let row = si * n12 + j * n2;
-            for k in 0..n2 {
-                q0[k] = sign[row + k] | (sign[row + n12 + k] << 1);
-                q1[k] = sign[row + n2 + k] | (sign[row + n12 + n2 + k] << 1);
-            }
-            for k in 0..n2 - 1 {
-                let case = (q0[k] | (q1[k] << 2) | (q0[k + 1] << 4) | (q1[k + 1] << 6)) as usize;
-                if case == 0 || case == 255 {
-                    continue;
-                }
-                let p = row + k;
-                for tri in tab.case(case) {
-                    faces.push(tri.map(|e| {
-                        let lo = EDGE_LO[e as usize] as usize;
-                        idx[(p + corner_off[lo]) * 3 + EDGE_AXIS[e as usize] as usize]
-                    }));
-                }
-            }
+        if si >= 1 && s0 + si - 1 < cell_end {
+            cells(si - 1, grid.dims, &sign, &row_state, &idx, &mut q0, &mut q1, &mut faces);
         }
     }
     Slab { verts, first_in_slice, faces }
