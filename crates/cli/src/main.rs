@@ -6,6 +6,8 @@ mod bench;
 mod bench_fusion;
 mod complete;
 mod fuse;
+mod convert;
+mod info;
 
 #[derive(Parser)]
 #[command(
@@ -35,6 +37,10 @@ enum Command {
     /// Benchmarks against peers (JSON).
     #[command(subcommand)]
     Bench(bench::BenchCmd),
+    /// Show what a data set holds: format, frames, cameras, image sizes, poses, GT depth and mesh, missing files.
+    Info(info::InfoArgs),
+    /// Write a data set as a COLMAP model (text or binary) or a nerfstudio transforms.json.
+    Convert(convert::ConvertArgs),
 }
 
 fn main() {
@@ -57,6 +63,8 @@ fn main() {
         Command::Fuse(a) => fuse::run(a, cli.quiet),
         Command::Complete(a) => complete::run(a),
         Command::Bench(b) => bench::run(b),
+        Command::Info(a) => info::run(&a),
+        Command::Convert(a) => convert::run(&a),
     };
     if let Err(e) = res {
         eprintln!("error: {e:#}");

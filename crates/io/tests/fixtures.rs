@@ -264,3 +264,56 @@ fn undecodable_image_and_wrong_size_depth_are_clear_errors() {
     let msg = read_scene(&d).unwrap_err().to_string();
     assert!(msg.contains("b.jpg"), "{msg}");
 }
+
+/// Every truncation of the text formats is read without a panic, and the errors name the file.
+#[test]
+fn truncated_text_formats_never_panic() {
+    let tmp = tempfile::tempdir().unwrap();
+    let s = small_scene(tmp.path());
+    for f in &s.frames {
+        let c = &s.cameras[f.camera];
+        write_png(&f.image, c.width, c.height);
+    }
+    nevstereo_io::transforms::write(&s, &tmp.path().join("transforms.json")).unwrap();
+    let text = std::fs::read(tmp.path().join("transforms.json")).unwrap();
+    let bundle =
+        std::fs::read(nevstereo_io::shared::shared_data("multiview/kermit/results.example/bundle.out")).unwrap();
+    let bdir = tmp.path().join("kermit");
+    for img in formats_list("multiview/kermit") {
+        std::fs::create_dir_all(&bdir).unwrap();
+        std::fs::copy(&img, bdir.join(img.file_name().unwrap())).unwrap();
+    }
+    for n in (0..text.len()).step_by(7) {
+        std::fs::write(tmp.path().join("transforms.json"), &text[..n]).unwrap();
+        if let Err(e) = read_scene(&tmp.path().join("transforms.json")) {
+            assert!(e.to_string().contains("transforms.json"), "{e}");
+        }
+    }
+    for n in (0..bundle.len()).step_by(997) {
+        std::fs::write(bdir.join("bundle.out"), &bundle[..n]).unwrap();
+        if let Err(e) = read_scene(&bdir) {
+            assert!(e.to_string().contains("bundle.out"), "{e}");
+        }
+    }
+}
+
+fn formats_list(rel: &str) -> Vec<std::path::PathBuf> {
+    nevstereo_io::formats::list_images(&nevstereo_io::shared::shared_data(rel)).unwrap()
+}
+
+#[test]
+fn image_folder_with_depth_folder() {
+    let tmp = tempfile::tempdir().unwrap();
+    for n in ["a", "b"] {
+        write_png(&tmp.path().join(format!("images/{n}.png")), 16, 12);
+    }
+    image_io::write_depth_exr(&tmp.path().join("depth/b.exr"), &DepthMap::filled(16, 12, 1, 3.0)).unwrap();
+    let s = read_scene(tmp.path()).unwrap();
+    assert_eq!(s.format, "images");
+    assert_eq!(s.frames.len(), 2);
+    assert!(s.frames[0].depth_gt.is_none());
+    let d = s.frames[1].depth_gt.as_ref().unwrap();
+    assert_eq!(d.scale, 1.0);
+    assert_eq!(load_depth_gt(&s, 1).unwrap().unwrap().get(0, 0, 0), 3.0);
+    assert!(!s.has_poses());
+}
