@@ -5,8 +5,8 @@ use clap::{Parser, Subcommand};
 mod bench;
 mod bench_fusion;
 mod complete;
-mod fuse;
 mod convert;
+mod fuse;
 mod info;
 
 #[derive(Parser)]
