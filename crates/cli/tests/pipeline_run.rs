@@ -38,14 +38,16 @@ fn files(dir: &Path) -> Vec<(String, Vec<u8>)> {
 fn run_resumes_after_a_kill_and_meets_the_metric_bounds() {
     let tmp = tempfile::tempdir().unwrap();
     let data = tmp.path().join("data");
-    ok(bin().args(["synth", "--scene", "tabletop", "--views", "12", "--width", "80", "--height", "60", "--seed", "3"])
+    ok(bin()
+        .args(["synth", "--scene", "tabletop", "--views", "12", "--width", "80", "--height", "60", "--seed", "3"])
         .args(["--pose-noise-deg", "1", "--pose-noise-rel", "0.01", "--holdout", "6", "--out"])
         .arg(&data));
     let input = data.join("noisy");
 
     // A: killed while Mv-CG runs (after the R1 stereo stage finished), then resumed
     let a = tmp.path().join("a");
-    let mut child = bin().args(["run", "--preset", "test", "--out"]).arg(&a).arg(&input).stderr(Stdio::null()).spawn().unwrap();
+    let mut child =
+        bin().args(["run", "--preset", "test", "--out"]).arg(&a).arg(&input).stderr(Stdio::null()).spawn().unwrap();
     let t0 = Instant::now();
     while !a.join("04_r1_stereo/manifest.json").exists() {
         assert!(t0.elapsed() < Duration::from_secs(1200), "the R1 stereo stage did not finish");
@@ -57,7 +59,12 @@ fn run_resumes_after_a_kill_and_meets_the_metric_bounds() {
     child.kill().unwrap();
     child.wait().unwrap();
     assert!(!a.join("report.json").exists());
-    let resumed = last_json(&ok(bin().args(["run", "--preset", "test", "--json", "--gt"]).arg(&data).arg("--out").arg(&a).arg(&input)));
+    let resumed = last_json(&ok(bin()
+        .args(["run", "--preset", "test", "--json", "--gt"])
+        .arg(&data)
+        .arg("--out")
+        .arg(&a)
+        .arg(&input)));
     let stages = resumed["stages"].as_array().unwrap();
     assert_eq!(stages.len(), 11);
     for s in &stages[..5] {
@@ -79,7 +86,14 @@ fn run_resumes_after_a_kill_and_meets_the_metric_bounds() {
     assert!(again["stages"].as_array().unwrap().iter().all(|s| s["skipped"] == true));
 
     // outputs and metrics
-    for p in ["poses/sparse/0/images.txt", "poses/transforms.json", "mesh.ply", "points.ply", "field/field.json", "report.html"] {
+    for p in [
+        "poses/sparse/0/images.txt",
+        "poses/transforms.json",
+        "mesh.ply",
+        "points.ply",
+        "field/field.json",
+        "report.html",
+    ] {
         assert!(a.join(p).exists(), "missing {p}");
     }
     let m = &resumed["metrics"];
@@ -98,7 +112,12 @@ fn run_resumes_after_a_kill_and_meets_the_metric_bounds() {
 fn run_on_an_empty_folder_is_a_clear_error() {
     let tmp = tempfile::tempdir().unwrap();
     std::fs::create_dir_all(tmp.path().join("empty")).unwrap();
-    let o = bin().args(["run", "--preset", "test", "--out"]).arg(tmp.path().join("o")).arg(tmp.path().join("empty")).output().unwrap();
+    let o = bin()
+        .args(["run", "--preset", "test", "--out"])
+        .arg(tmp.path().join("o"))
+        .arg(tmp.path().join("empty"))
+        .output()
+        .unwrap();
     assert!(!o.status.success());
     let e = String::from_utf8_lossy(&o.stderr);
     assert!(e.contains("empty") && (e.contains("no images") || e.contains("no ")), "{e}");

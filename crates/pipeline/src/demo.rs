@@ -33,9 +33,15 @@ pub fn demo(out: &Path, cfg: &crate::config::RunConfig, opts: &crate::run::RunOp
     let data = out.join("data");
     let dcfg = demo_dataset(&cfg.preset);
     let marker = data.join("demo_dataset.json");
-    let same = std::fs::read(&marker).ok().and_then(|b| serde_json::from_slice::<DatasetConfig>(&b).ok()) == Some(dcfg.clone());
+    let same = std::fs::read(&marker).ok().and_then(|b| serde_json::from_slice::<DatasetConfig>(&b).ok())
+        == Some(dcfg.clone());
     if !same {
-        tracing::info!("generating the demo scene ({} views of a tabletop at {}x{})", dcfg.views, dcfg.width, dcfg.height);
+        tracing::info!(
+            "generating the demo scene ({} views of a tabletop at {}x{})",
+            dcfg.views,
+            dcfg.width,
+            dcfg.height
+        );
         if data.exists() {
             std::fs::remove_dir_all(&data).with_context(|| format!("clearing {}", data.display()))?;
         }

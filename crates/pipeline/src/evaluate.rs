@@ -79,8 +79,10 @@ fn nvs_product(dir: &Path, gt: &Scene) -> Result<Option<Value>> {
 /// Evaluates the run folder `out` against the data set `gt_path`; returns the metrics keyed by product and
 /// writes the AbsRel histograms into `out/figures/`.
 pub fn evaluate_run(out: &Path, gt_path: &Path) -> Result<(Map<String, Value>, Vec<(String, String)>)> {
-    let gt = nevstereo_io::read_scene(gt_path).with_context(|| format!("reading the GT data set {}", gt_path.display()))?;
-    let ingest = stage_dir(out, "ingest").with_context(|| format!("{}: not a nevstereo run folder (no 00_ingest)", out.display()))?;
+    let gt =
+        nevstereo_io::read_scene(gt_path).with_context(|| format!("reading the GT data set {}", gt_path.display()))?;
+    let ingest = stage_dir(out, "ingest")
+        .with_context(|| format!("{}: not a nevstereo run folder (no 00_ingest)", out.display()))?;
     let input = nevstereo_io::read_scene(&ingest)?;
     let scene = match stage_dir(out, "sfm") {
         Some(d) if d.join("sparse/0").is_dir() => nevstereo_io::read_scene(&d)?,
@@ -188,17 +190,26 @@ pub fn evaluate_run(out: &Path, gt_path: &Path) -> Result<(Map<String, Value>, V
                 *v = s.transform_point(&v.cast::<f64>()).cast::<f32>();
             }
         }
-        let (lo, hi) = gmesh.vertices.iter().fold(
-            (Vector3::repeat(f64::INFINITY), Vector3::repeat(f64::NEG_INFINITY)),
-            |(lo, hi), v| (lo.inf(&v.cast::<f64>()), hi.sup(&v.cast::<f64>())),
-        );
+        let (lo, hi) = gmesh
+            .vertices
+            .iter()
+            .fold((Vector3::repeat(f64::INFINITY), Vector3::repeat(f64::NEG_INFINITY)), |(lo, hi), v| {
+                (lo.inf(&v.cast::<f64>()), hi.sup(&v.cast::<f64>()))
+            });
         let extent = (hi - lo).norm();
-        let cfg = nevstereo_eval::mesh::MeshConfig { samples: 100_000, thresholds: vec![0.005 * extent, 0.01 * extent], seed: 0 };
+        let cfg = nevstereo_eval::mesh::MeshConfig {
+            samples: 100_000,
+            thresholds: vec![0.005 * extent, 0.01 * extent],
+            seed: 0,
+        };
         let mm = nevstereo_eval::mesh::mesh_metrics(&pred, &gmesh, &cfg)?;
         let mut v = serde_json::to_value(&mm)?;
         if let Some(o) = v.as_object_mut() {
             o.insert("extent".into(), json!(extent));
-            o.insert("f1_at_1pct".into(), json!(mm.f1.get(&nevstereo_eval::mesh::threshold_key(0.01 * extent)).copied()));
+            o.insert(
+                "f1_at_1pct".into(),
+                json!(mm.f1.get(&nevstereo_eval::mesh::threshold_key(0.01 * extent)).copied()),
+            );
         }
         m.insert("mesh".into(), v);
     }

@@ -220,8 +220,9 @@ pub fn render_pairs(
             let f = &scene.frames[i];
             let others: Vec<Pose> = poses.iter().enumerate().filter(|(j, _)| *j != i).map(|(_, p)| *p).collect();
             let pts = (!seen[i].is_empty()).then_some(seen[i].as_slice());
-            let pair = nevstereo_stereo::rig::synthesize_pair(renderer, &scene.pinhole(i), &poses[i], &others, pts, cfg)
-                .with_context(|| format!("rendering the stereo pair of {}", f.name))?;
+            let pair =
+                nevstereo_stereo::rig::synthesize_pair(renderer, &scene.pinhole(i), &poses[i], &others, pts, cfg)
+                    .with_context(|| format!("rendering the stereo pair of {}", f.name))?;
             let stem = f.stem();
             image_io::write_rgb_png(&dir.join(format!("{stem}_left.png")), &pair.left.rgb)?;
             image_io::write_rgb_png(&dir.join(format!("{stem}_right.png")), &pair.right)?;
@@ -262,7 +263,9 @@ fn match_pairs(scene: &Scene, pairs_dir: &Path, cfg: &RunConfig, dir: &Path, not
         let stem = f.stem();
         let left = image_io::read_rgb(&pairs_dir.join(format!("{stem}_left.png")))?;
         let right = image_io::read_rgb(&pairs_dir.join(format!("{stem}_right.png")))?;
-        let disp = matcher.compute(&left, &right, info.max_disp).with_context(|| format!("matching the pair of {}", f.name))?;
+        let disp = matcher
+            .compute(&left, &right, info.max_disp)
+            .with_context(|| format!("matching the pair of {}", f.name))?;
         let pair = StereoPair {
             view_camera: info.view_camera,
             view_pose: f.pose.unwrap_or_default(),
@@ -291,7 +294,11 @@ fn match_pairs(scene: &Scene, pairs_dir: &Path, cfg: &RunConfig, dir: &Path, not
         total += depth.data.len();
         write_depth_set(dir, &f.name, &depth, true)?;
     }
-    notes.push(format!("matcher {}, {:.1}% of pixels with depth", matcher.name(), 100.0 * valid as f64 / total.max(1) as f64));
+    notes.push(format!(
+        "matcher {}, {:.1}% of pixels with depth",
+        matcher.name(),
+        100.0 * valid as f64 / total.max(1) as f64
+    ));
     Ok(())
 }
 
@@ -332,7 +339,11 @@ fn depth_extent(scene: &Scene, depths: &[DepthMap]) -> Option<(f64, f64, f64)> {
     Some((diag.sqrt(), zmin, zmax))
 }
 
-fn tsdf_config(stage: &crate::config::FusionStageConfig, scene: &Scene, depths: &[DepthMap]) -> Result<(nevstereo_fusion::TsdfConfig, f64)> {
+fn tsdf_config(
+    stage: &crate::config::FusionStageConfig,
+    scene: &Scene,
+    depths: &[DepthMap],
+) -> Result<(nevstereo_fusion::TsdfConfig, f64)> {
     let (extent, zmin, zmax) = depth_extent(scene, depths).context("no valid depth to fuse")?;
     let mut t = stage.tsdf.clone();
     t.voxel_size = extent / stage.voxels_per_extent;
@@ -350,8 +361,7 @@ pub fn run(input: &Path, out: &Path, cfg: &RunConfig, opts: &RunOptions) -> Resu
     }
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     let t0 = std::time::Instant::now();
-    let mut cx =
-        Ctx { out, opts, records: vec![], keys: BTreeMap::new(), dirs: BTreeMap::new(), force: false };
+    let mut cx = Ctx { out, opts, records: vec![], keys: BTreeMap::new(), dirs: BTreeMap::new(), force: false };
     cx.keys.insert("input".into(), data_key(input));
     let progress = opts.progress;
     let report = Report {
@@ -469,7 +479,12 @@ pub fn run(input: &Path, out: &Path, cfg: &RunConfig, opts: &RunOptions) -> Resu
             write_depth_set(&dir.join("depth"), &f.name, &o.depth[i], true)?;
             let stem = f.stem();
             image_io::write_exr(&dir.join("confidence").join(format!("{stem}.exr")), &o.confidence[i])?;
-            image_io::write_preview(&dir.join("confidence").join(format!("{stem}.png")), &o.confidence[i], Some(0.0), Some(1.0))?;
+            image_io::write_preview(
+                &dir.join("confidence").join(format!("{stem}.png")),
+                &o.confidence[i],
+                Some(0.0),
+                Some(1.0),
+            )?;
         }
         for v in o.views.iter().filter(|v| !v.flags.is_empty()) {
             notes.push(format!("warning: view {}: {}", v.name, v.flags.join(", ")));
@@ -490,27 +505,37 @@ pub fn run(input: &Path, out: &Path, cfg: &RunConfig, opts: &RunOptions) -> Resu
     let filtered = read_depths(&mvcg_dir.join("depth"), &scene)?;
 
     // 2d. completion
-    stop_if!(cx.stage("completion", json(&(&cfg.completion, &cfg.completion_depth)), &["mvcg", "r1_stereo"], |dir, notes| {
-        let (tsdf, extent) = tsdf_config(&cfg.completion, &refined_scene, &filtered)?;
-        let cams: Vec<Pinhole> = (0..scene.frames.len()).map(|i| scene.pinhole(i)).collect();
-        let poses = poses_of(&refined_scene);
-        let views: Vec<nevstereo_fusion::CompletionView> = (0..scene.frames.len())
-            .map(|i| nevstereo_fusion::CompletionView { cam: &cams[i], pose: &poses[i], filtered: &filtered[i], dense: &r1_depth[i] })
-            .collect();
-        let (done, vol) = nevstereo_fusion::complete_views(&views, &tsdf, &cfg.completion_depth)?;
-        notes.push(format!("extent {extent:.3}, voxel {:.4}, {} MiB", tsdf.voxel_size, vol.memory_bytes() >> 20));
-        let refused = done.iter().filter(|c| c.alignment.is_none()).count();
-        if refused > 0 {
-            notes.push(format!("warning: affine alignment refused for {refused} views (dense depth used as is)"));
+    stop_if!(cx.stage(
+        "completion",
+        json(&(&cfg.completion, &cfg.completion_depth)),
+        &["mvcg", "r1_stereo"],
+        |dir, notes| {
+            let (tsdf, extent) = tsdf_config(&cfg.completion, &refined_scene, &filtered)?;
+            let cams: Vec<Pinhole> = (0..scene.frames.len()).map(|i| scene.pinhole(i)).collect();
+            let poses = poses_of(&refined_scene);
+            let views: Vec<nevstereo_fusion::CompletionView> = (0..scene.frames.len())
+                .map(|i| nevstereo_fusion::CompletionView {
+                    cam: &cams[i],
+                    pose: &poses[i],
+                    filtered: &filtered[i],
+                    dense: &r1_depth[i],
+                })
+                .collect();
+            let (done, vol) = nevstereo_fusion::complete_views(&views, &tsdf, &cfg.completion_depth)?;
+            notes.push(format!("extent {extent:.3}, voxel {:.4}, {} MiB", tsdf.voxel_size, vol.memory_bytes() >> 20));
+            let refused = done.iter().filter(|c| c.alignment.is_none()).count();
+            if refused > 0 {
+                notes.push(format!("warning: affine alignment refused for {refused} views (dense depth used as is)"));
+            }
+            for (f, c) in scene.frames.iter().zip(&done) {
+                let stem = f.stem();
+                write_depth_set(&dir.join("depth"), &f.name, &c.depth, true)?;
+                image_io::write_exr(&dir.join("sigma").join(format!("{stem}.exr")), &c.sigma)?;
+                image_io::write_png8(&dir.join("source").join(format!("{stem}.png")), &c.source)?;
+            }
+            Ok(())
         }
-        for (f, c) in scene.frames.iter().zip(&done) {
-            let stem = f.stem();
-            write_depth_set(&dir.join("depth"), &f.name, &c.depth, true)?;
-            image_io::write_exr(&dir.join("sigma").join(format!("{stem}.exr")), &c.sigma)?;
-            image_io::write_png8(&dir.join("source").join(format!("{stem}.png")), &c.source)?;
-        }
-        Ok(())
-    }));
+    ));
     let comp_dir = cx.dir("completion").to_path_buf();
     let priors: Vec<(DepthMap, Image<f32>)> = scene
         .frames
@@ -550,7 +575,12 @@ pub fn run(input: &Path, out: &Path, cfg: &RunConfig, opts: &RunOptions) -> Resu
         let rgbs: Vec<Image<f32>> =
             (0..scene.frames.len()).map(|i| nevstereo_io::load_rgb(&scene, i)).collect::<Result<_, _>>()?;
         let frames: Vec<nevstereo_fusion::DepthFrame> = (0..scene.frames.len())
-            .map(|i| nevstereo_fusion::DepthFrame { cam: &cams[i], pose: &poses[i], depth: &final_depth[i], color: Some(&rgbs[i]) })
+            .map(|i| nevstereo_fusion::DepthFrame {
+                cam: &cams[i],
+                pose: &poses[i],
+                depth: &final_depth[i],
+                color: Some(&rgbs[i]),
+            })
             .collect();
         vol.check_memory(&frames)?;
         for f in &frames {
