@@ -7,6 +7,9 @@ use nevstereo_io::{Scene, image_io};
 use serde_json::{Map, Value, json};
 use std::path::Path;
 
+/// Figures as (path relative to the run folder, caption).
+pub type Figures = Vec<(String, String)>;
+
 fn stage_dir(out: &Path, name: &str) -> Option<std::path::PathBuf> {
     let i = crate::run::STAGES.iter().position(|s| *s == name)?;
     let d = out.join(format!("{i:02}_{name}"));
@@ -78,7 +81,7 @@ fn nvs_product(dir: &Path, gt: &Scene) -> Result<Option<Value>> {
 
 /// Evaluates the run folder `out` against the data set `gt_path`; returns the metrics keyed by product and
 /// writes the AbsRel histograms into `out/figures/`.
-pub fn evaluate_run(out: &Path, gt_path: &Path) -> Result<(Map<String, Value>, Vec<(String, String)>)> {
+pub fn evaluate_run(out: &Path, gt_path: &Path) -> Result<(Map<String, Value>, Figures)> {
     let gt =
         nevstereo_io::read_scene(gt_path).with_context(|| format!("reading the GT data set {}", gt_path.display()))?;
     let ingest = stage_dir(out, "ingest")
