@@ -1,4 +1,4 @@
-//! `nevstereo eval depth|pose|mesh|nvs|stereo|dist ... [--json]`: the paper's metrics on files.
+//! `nevstereo eval depth|pose|mesh|nvs|stereo|dist|run ... [--json]`: the paper's metrics on files.
 //! Each prints a readable table, or with `--json` one JSON object on the last line of stdout.
 
 use anyhow::{Context, bail};
@@ -31,6 +31,41 @@ pub enum EvalKind {
     Stereo(StereoArgs),
     /// Two sets of per-frame values: KS statistic, 1-Wasserstein, median difference, standard deviations.
     Dist(DistArgs),
+    /// A whole `nevstereo run` folder: depth of every stage's product, input and refined poses, held-out NVS of
+    /// the coarse and refined fields, the mesh, and the distribution statistics against the sparse-SfM depth.
+    Run(RunEvalArgs),
+}
+
+/// `eval run`.
+#[derive(Args)]
+pub struct RunEvalArgs {
+    /// The output folder of `nevstereo run`.
+    pub out: PathBuf,
+    /// The ground-truth data set.
+    #[arg(long)]
+    pub gt: PathBuf,
+    /// Print one JSON object.
+    #[arg(long)]
+    pub json: bool,
+}
+
+fn run_run(a: &RunEvalArgs) -> anyhow::Result<()> {
+    let (m, figs) = nevstereo_pipeline::evaluate::evaluate_run(&a.out, &a.gt)?;
+    if a.json {
+        println!("{}", Value::Object(m));
+        return Ok(());
+    }
+    for (product, v) in &m {
+        if let Some(o) = v.as_object() {
+            let nums: Vec<String> =
+                o.iter().filter_map(|(k, x)| x.as_f64().map(|f| format!("{k}={f:.4}"))).take(6).collect();
+            println!("{product:<22} {}", nums.join("  "));
+        }
+    }
+    for (p, c) in figs {
+        println!("figure {p}: {c}");
+    }
+    Ok(())
 }
 
 /// `eval depth`.
@@ -166,6 +201,7 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
         EvalKind::Nvs(a) => run_nvs(a),
         EvalKind::Stereo(a) => run_stereo(a),
         EvalKind::Dist(a) => run_dist(a),
+        EvalKind::Run(a) => run_run(a),
     }
 }
 

@@ -39,8 +39,8 @@ fn run_resumes_after_a_kill_and_meets_the_metric_bounds() {
     let tmp = tempfile::tempdir().unwrap();
     let data = tmp.path().join("data");
     ok(bin()
-        .args(["synth", "--scene", "tabletop", "--views", "12", "--width", "80", "--height", "60", "--seed", "3"])
-        .args(["--pose-noise-deg", "1", "--pose-noise-rel", "0.01", "--holdout", "6", "--out"])
+        .args(["synth", "--scene", "tabletop", "--views", "24", "--width", "64", "--height", "48", "--seed", "3"])
+        .args(["--pose-noise-deg", "1", "--pose-noise-rel", "0.01", "--holdout", "8", "--out"])
         .arg(&data));
     let input = data.join("noisy");
 
@@ -105,7 +105,7 @@ fn run_resumes_after_a_kill_and_meets_the_metric_bounds() {
     assert!(f("mesh", "chamfer").is_finite());
     // the info command reads the pose output as a data set
     let info = last_json(&ok(bin().args(["info", "--json"]).arg(a.join("poses"))));
-    assert_eq!(info["frames"], 12);
+    assert_eq!(info["frames"], 24);
 }
 
 #[test]

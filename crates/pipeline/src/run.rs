@@ -344,7 +344,10 @@ fn tsdf_config(
     scene: &Scene,
     depths: &[DepthMap],
 ) -> Result<(nevstereo_fusion::TsdfConfig, f64)> {
-    let (extent, zmin, zmax) = depth_extent(scene, depths).context("no valid depth to fuse")?;
+    let (extent, zmin, zmax) = depth_extent(scene, depths).context(
+        "no valid depth to fuse: the depth maps are (almost) empty; if Mv-CG rejected nearly every pixel, the coarse \
+         field's stereo pairs are too poor (more views, larger images or more field iterations help)",
+    )?;
     let mut t = stage.tsdf.clone();
     t.voxel_size = extent / stage.voxels_per_extent;
     t.min_depth = (zmin * 0.5).max(1e-6);
@@ -624,6 +627,7 @@ fn collect_outputs(cx: &Ctx, refined: &Scene) -> Result<()> {
     crate::data::write_layout(refined, &out.join("poses"))?;
     let depth = read_depths(cx.dir("r2_stereo"), refined)?;
     for (f, d) in refined.frames.iter().zip(&depth) {
+        // final depth maps: EXR (metres), 16-bit PNG (mm) and a turbo preview
         let stem = f.stem();
         image_io::write_depth_exr(&out.join("depth").join(format!("{stem}.exr")), d)?;
         image_io::write_depth_png16(&out.join("depth").join(format!("{stem}.png")), d)?;
