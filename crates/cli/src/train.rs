@@ -167,50 +167,6 @@ pub fn load_views(scene: &Scene, idx: &[usize], max_width: Option<u32>) -> Resul
     Ok(out)
 }
 
-/// SSIM (11x11 Gaussian window, sigma 1.5, on each channel of [0, 1] images, averaged).
-pub fn ssim(a: &Image<f32>, b: &Image<f32>) -> f64 {
-    let (w, h, ch) = (a.width as i64, a.height as i64, a.channels);
-    let g: Vec<f64> = (-5..=5).map(|i: i64| (-(i * i) as f64 / (2.0 * 1.5 * 1.5)).exp()).collect();
-    let gs: f64 = g.iter().sum();
-    let g: Vec<f64> = g.iter().map(|v| v / gs).collect();
-    let (c1, c2) = (0.01f64.powi(2), 0.03f64.powi(2));
-    let mut total = 0.0f64;
-    let mut n = 0.0f64;
-    for c in 0..ch {
-        let get =
-            |img: &Image<f32>, x: i64, y: i64| img.get(x.clamp(0, w - 1) as u32, y.clamp(0, h - 1) as u32, c) as f64;
-        // separable blur of a, b, a^2, b^2, ab
-        let blur = |f: &dyn Fn(i64, i64) -> f64| -> Vec<f64> {
-            let mut tmp = vec![0.0; (w * h) as usize];
-            for y in 0..h {
-                for x in 0..w {
-                    tmp[(y * w + x) as usize] = (0..11).map(|k| g[k] * f(x + k as i64 - 5, y)).sum();
-                }
-            }
-            let mut out = vec![0.0; (w * h) as usize];
-            for y in 0..h {
-                for x in 0..w {
-                    out[(y * w + x) as usize] =
-                        (0..11).map(|k| g[k] * tmp[((y + k as i64 - 5).clamp(0, h - 1) * w + x) as usize]).sum();
-                }
-            }
-            out
-        };
-        let ma = blur(&|x, y| get(a, x, y));
-        let mb = blur(&|x, y| get(b, x, y));
-        let saa = blur(&|x, y| get(a, x, y).powi(2));
-        let sbb = blur(&|x, y| get(b, x, y).powi(2));
-        let sab = blur(&|x, y| get(a, x, y) * get(b, x, y));
-        for i in 0..(w * h) as usize {
-            let (va, vb, cov) = (saa[i] - ma[i] * ma[i], sbb[i] - mb[i] * mb[i], sab[i] - ma[i] * mb[i]);
-            total += ((2.0 * ma[i] * mb[i] + c1) * (2.0 * cov + c2))
-                / ((ma[i].powi(2) + mb[i].powi(2) + c1) * (va + vb + c2));
-            n += 1.0;
-        }
-    }
-    total / n.max(1.0)
-}
-
 /// Per-view evaluation of a field.
 #[derive(serde::Serialize)]
 pub struct ViewMetrics {
@@ -259,7 +215,7 @@ pub fn evaluate(field: &TrainedField, views: &[LoadedView], preview_dir: Option<
         out.push(ViewMetrics {
             name: v.name.clone(),
             psnr: psnr(mse),
-            ssim: ssim(&r.rgb, &v.view.rgb),
+            ssim: nevstereo_eval::nvs::ssim(&r.rgb, &v.view.rgb)?,
             depth_absrel: absrel,
             depth_invalid: invalid,
         });
