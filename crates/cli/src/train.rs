@@ -191,20 +191,14 @@ pub fn evaluate(field: &TrainedField, views: &[LoadedView], preview_dir: Option<
             / r.rgb.data.len().max(1) as f64;
         let (mut absrel, mut invalid) = (None, None);
         if let Some(gt) = &v.depth_gt {
-            let (mut s, mut n, mut bad) = (0.0f64, 0.0f64, 0.0f64);
-            for (d, g) in r.depth.data.iter().zip(&gt.data) {
-                if g.is_finite() && *g > 0.0 {
-                    if d.is_finite() && *d > 0.0 {
-                        s += ((d - g) / g).abs() as f64;
-                        n += 1.0;
-                    } else {
-                        bad += 1.0;
-                    }
+            match nevstereo_eval::depth::frame_depth_metrics(&v.name, &r.depth, gt, &Default::default()) {
+                Ok(m) => {
+                    absrel = Some(m.metric.absrel);
+                    invalid = Some(1.0 - m.valid_fraction);
                 }
-            }
-            if n + bad > 0.0 {
-                absrel = Some(s / n.max(1.0));
-                invalid = Some(bad / (n + bad));
+                // no valid GT, or no valid prediction where the GT is valid: nothing to score
+                Err(nevstereo_eval::EvalError::Empty(msg)) => tracing::warn!("{msg}"),
+                Err(e) => return Err(e.into()),
             }
         }
         if let Some(dir) = preview_dir {

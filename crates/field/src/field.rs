@@ -175,12 +175,7 @@ impl TrainedField {
         let inv = 1.0 / self.norm.scale as f32;
         for start in (0..rays.len()).step_by(RENDER_BATCH) {
             let end = (start + RENDER_BATCH).min(rays.len());
-            let sub = Rays {
-                o: rays.o[start..end].to_vec(),
-                d: rays.d[start..end].to_vec(),
-                radius: rays.radius[start..end].to_vec(),
-                prior: rays.prior[start..end].to_vec(),
-            };
+            let sub = rays.slice(start, end);
             ws.forward(&self.model, &self.params, &sub, None, Mode::Eval);
             out.rgb.extend_from_slice(&ws.out.rgb);
             out.acc.extend_from_slice(&ws.out.acc);
@@ -241,12 +236,7 @@ impl TrainedField {
         let mut ws = Workspace::new(&self.model, RENDER_BATCH.min(pixels.len()));
         for start in (0..pixels.len()).step_by(RENDER_BATCH) {
             let end = (start + RENDER_BATCH).min(pixels.len());
-            let sub = Rays {
-                o: rays.o[start..end].to_vec(),
-                d: rays.d[start..end].to_vec(),
-                radius: rays.radius[start..end].to_vec(),
-                prior: rays.prior[start..end].to_vec(),
-            };
+            let sub = rays.slice(start, end);
             ws.forward(&self.model, &self.params, &sub, None, Mode::Eval);
             let mut g = vec![[0.0f32; 3]; end - start];
             for i in 0..end - start {

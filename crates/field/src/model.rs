@@ -213,6 +213,15 @@ pub struct Rays {
 }
 
 impl Rays {
+    /// A copy of the rays `start..end`.
+    pub fn slice(&self, start: usize, end: usize) -> Rays {
+        Rays {
+            o: self.o[start..end].to_vec(),
+            d: self.d[start..end].to_vec(),
+            radius: self.radius[start..end].to_vec(),
+            prior: self.prior[start..end].to_vec(),
+        }
+    }
     /// Number of rays.
     pub fn len(&self) -> usize {
         self.o.len()

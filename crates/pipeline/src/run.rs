@@ -8,7 +8,7 @@ use nalgebra::Vector3;
 use nevstereo_field::{TrainOptions, TrainView, TrainedField};
 use nevstereo_geom::{DepthMap, Image, Pinhole, Pose, ViewRenderer};
 use nevstereo_io::{Scene, image_io};
-use nevstereo_stereo::rig::{Rotation, StereoPair};
+use nevstereo_stereo::rig::Rotation;
 use nevstereo_stereo::{Matcher, Sgm};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -266,26 +266,11 @@ fn match_pairs(scene: &Scene, pairs_dir: &Path, cfg: &RunConfig, dir: &Path, not
         let disp = matcher
             .compute(&left, &right, info.max_disp)
             .with_context(|| format!("matching the pair of {}", f.name))?;
-        let pair = StereoPair {
-            view_camera: info.view_camera,
-            view_pose: f.pose.unwrap_or_default(),
-            camera: info.camera,
-            left_pose: Pose::identity(),
-            right_pose: Pose::identity(),
-            rotation: info.rotation,
-            baseline: info.baseline,
-            z_ref: info.z_ref,
-            z_ref_source: info.z_ref_source.clone(),
-            max_disp: info.max_disp,
-            left: nevstereo_geom::RenderedView {
-                rgb: Image::new(0, 0, 3),
-                depth: Image::new(0, 0, 1),
-                expected_depth: None,
-                accumulation: None,
-            },
-            right: Image::new(0, 0, 3),
-        };
-        let depth = pair.depth(&disp, cfg.matcher.use_filled);
+        let depth = info.rotation.to_view(
+            &nevstereo_stereo::disparity_to_depth(&disp, info.camera.fx, info.baseline, cfg.matcher.use_filled),
+            info.view_camera.width,
+            info.view_camera.height,
+        );
         let c = scene.pinhole(i);
         if depth.width != c.width || depth.height != c.height {
             bail!("{}: stereo depth is {}x{}, the camera {}x{}", f.name, depth.width, depth.height, c.width, c.height);

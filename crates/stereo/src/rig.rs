@@ -106,6 +106,19 @@ impl Rotation {
             Rotation::R270 => (h - 1 - y, x),
         }
     }
+    /// Maps a map of the rotated pair back to the pixel grid of the `w` x `h` view.
+    pub fn to_view<T: Copy + Default>(self, img: &Image<T>, w: u32, h: u32) -> Image<T> {
+        let mut out = Image::new(w, h, img.channels);
+        let c = img.channels as usize;
+        for y in 0..h {
+            for x in 0..w {
+                let (u, v) = self.map(x, y, w, h);
+                let (s, d) = (img.idx(u, v), out.idx(x, y));
+                out.data[d..d + c].copy_from_slice(&img.data[s..s + c]);
+            }
+        }
+        out
+    }
 }
 
 /// One rendered, rectified pair.
@@ -140,17 +153,7 @@ pub struct StereoPair {
 impl StereoPair {
     /// Maps a map of the rotated pair back to the view's own pixel grid.
     pub fn to_view<T: Copy + Default>(&self, img: &Image<T>) -> Image<T> {
-        let (w, h) = (self.view_camera.width, self.view_camera.height);
-        let mut out = Image::new(w, h, img.channels);
-        for y in 0..h {
-            for x in 0..w {
-                let (u, v) = self.rotation.map(x, y, w, h);
-                let (s, d) = (img.idx(u, v), out.idx(x, y));
-                let c = img.channels as usize;
-                out.data[d..d + c].copy_from_slice(&img.data[s..s + c]);
-            }
-        }
-        out
+        self.rotation.to_view(img, self.view_camera.width, self.view_camera.height)
     }
 
     /// Depth in the view's own pixel grid from a disparity of the rotated pair (`Z = f b / d`, the focal length
