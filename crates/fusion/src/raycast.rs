@@ -25,11 +25,24 @@ pub struct RaycastConfig {
     /// weight (1 = only fully observed cells). Without it, rays that graze a silhouette miss the foreground
     /// and report the background.
     pub min_partial_weight: f32,
+    /// Invalidates hits at depth discontinuities of the ray-cast map: a pixel whose depth differs from a
+    /// 4-neighbour's by more than this share of its depth, where linear extrapolation from the opposite neighbour
+    /// does not explain the difference (slanted planes are kept), or that borders a missed pixel. Such a pixel's
+    /// footprint straddles two surfaces (or a silhouette the voxels blur), so its back-projected depth is
+    /// unreliable; completion fills it from the aligned dense depth instead. 0 = off.
+    pub discontinuity_rel: f32,
 }
 
 impl Default for RaycastConfig {
     fn default() -> Self {
-        Self { min_depth: None, max_depth: None, refine_steps: 3, normals: true, min_partial_weight: 0.5 }
+        Self {
+            min_depth: None,
+            max_depth: None,
+            refine_steps: 3,
+            normals: true,
+            min_partial_weight: 0.5,
+            discontinuity_rel: 0.05,
+        }
     }
 }
 
@@ -42,6 +55,8 @@ pub struct RaycastResult {
     pub normals: Option<Image<f32>>,
     /// Pixels with a valid depth.
     pub valid_pixels: u64,
+    /// Hits invalidated at depth discontinuities (`RaycastConfig::discontinuity_rel`).
+    pub discontinuity_pixels: u64,
 }
 
 /// Trilinear sampling with a one-block cache.
@@ -252,9 +267,57 @@ impl TsdfVolume {
                 nm.data[3 * y * w..3 * (y + 1) * w].copy_from_slice(&n);
             }
         }
+        let discontinuity_pixels = if cfg.discontinuity_rel > 0.0 {
+            let flags = discontinuities(&depth, cfg.discontinuity_rel);
+            let mut n = 0u64;
+            for (i, f) in flags.iter().enumerate() {
+                if *f {
+                    n += 1;
+                    depth.data[i] = 0.0;
+                    if let Some(nm) = normals.as_mut() {
+                        nm.data[3 * i..3 * i + 3].fill(0.0);
+                    }
+                }
+            }
+            n
+        } else {
+            0
+        };
         let valid_pixels = depth.data.iter().filter(|&&d| d > 0.0).count() as u64;
-        RaycastResult { depth, normals, valid_pixels }
+        RaycastResult { depth, normals, valid_pixels, discontinuity_pixels }
     }
+}
+
+/// Valid pixels of a depth map at a discontinuity (see `RaycastConfig::discontinuity_rel`).
+fn discontinuities(depth: &DepthMap, rel: f32) -> Vec<bool> {
+    let (w, h) = (depth.width as i64, depth.height as i64);
+    let at = |x: i64, y: i64| -> Option<f32> {
+        (x >= 0 && y >= 0 && x < w && y < h).then(|| depth.data[(y * w + x) as usize])
+    };
+    (0..h)
+        .into_par_iter()
+        .flat_map_iter(|y| {
+            (0..w).map(move |x| {
+                let d = depth.data[(y * w + x) as usize];
+                if d <= 0.0 {
+                    return false;
+                }
+                [(1i64, 0i64), (-1, 0), (0, 1), (0, -1)].iter().any(|&(dx, dy)| {
+                    let Some(q) = at(x + dx, y + dy) else { return false };
+                    if q <= 0.0 {
+                        return true;
+                    }
+                    if (q - d).abs() <= rel * d {
+                        return false;
+                    }
+                    match at(x - dx, y - dy) {
+                        Some(o) if o > 0.0 => (q - (2.0 * d - o)).abs() > rel * d,
+                        _ => true,
+                    }
+                })
+            })
+        })
+        .collect()
 }
 
 /// Zero crossing between `a` (positive) and `b` (non-positive): linear estimate, then regula falsi.

@@ -170,9 +170,10 @@ fn mesh_metrics(
 fn raycast_check(kind: SceneKind, vol: &TsdfVolume, cam: &Pinhole, poses: &[Pose], clipped: &[DepthMap]) {
     // Ray casting of fused views (Eq. 20 back-projects the volume into the views it was fused from).
     let (mut sum, mut n, mut total) = (0.0, 0usize, 0usize);
-    let (mut sum_all, mut n_all) = (0.0, 0usize);
+    let (mut sum_all, mut n_all, mut disc) = (0.0, 0usize, 0u64);
     for (p, gt) in poses.iter().zip(clipped).step_by(10) {
         let r = vol.raycast(cam, p, &RaycastConfig { normals: false, ..Default::default() });
+        disc += r.discontinuity_pixels;
         let edge = depth_edges(gt, 0.05);
         for (i, (d, g)) in r.depth.data.iter().zip(&gt.data).enumerate() {
             if *g > 0.0 {
@@ -192,14 +193,13 @@ fn raycast_check(kind: SceneKind, vol: &TsdfVolume, cam: &Pinhole, poses: &[Pose
     let absrel = sum / n as f64;
     let absrel_all = sum_all / n_all as f64;
     eprintln!(
-        "{kind:?}: ray-cast AbsRel {absrel:.5} over {n} pixels off GT depth edges, {absrel_all:.5} over all {n_all} valid of {total}"
+        "{kind:?}: ray-cast AbsRel {absrel:.5} over {n} pixels off GT depth edges, {absrel_all:.5} over all {n_all} valid of {total} ({disc} invalidated at ray-cast discontinuities)"
     );
-    assert!(n_all as f64 > 0.95 * total as f64, "{kind:?}: only {n_all} of {total} ray-cast pixels valid");
+    assert!(n_all as f64 > 0.9 * total as f64, "{kind:?}: only {n_all} of {total} ray-cast pixels valid");
     assert!(n as f64 > 0.9 * n_all as f64);
     assert!(absrel <= 0.005, "{kind:?}: ray-cast AbsRel {absrel} off depth edges");
-    // Pixels on GT depth edges (two surfaces in one footprint) and thin structures the TSDF cannot hold
-    // raise the mean over all pixels.
-    assert!(absrel_all <= 0.01, "{kind:?}: ray-cast AbsRel {absrel_all} over all pixels");
+    // The figure: over every valid pixel (hits at the ray-cast map's own discontinuities are invalid).
+    assert!(absrel_all <= 0.005, "{kind:?}: ray-cast AbsRel {absrel_all} over all valid pixels");
 }
 
 #[test]
