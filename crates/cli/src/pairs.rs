@@ -29,7 +29,7 @@ pub fn run(a: PairsArgs) -> Result<()> {
     anyhow::ensure!(scene.has_poses(), "{}: the data set has frames without poses", a.data.display());
     let cfg = PairConfig { disparity_frac: a.disparity_frac, ..Default::default() };
     let mut notes = vec![];
-    nevstereo_pipeline::run::render_pairs(&scene, &field, &cfg, &a.out, &mut notes)?;
+    nevstereo_pipeline::run::render_pairs(&scene, &field, &cfg, None, &a.out, &mut notes)?;
     for n in notes {
         eprintln!("{n}");
     }

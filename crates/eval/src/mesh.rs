@@ -143,6 +143,82 @@ pub fn mesh_metrics(pred: &Mesh, gt: &Mesh, cfg: &MeshConfig) -> Result<MeshMetr
     point_metrics(&p, &g, &cfg.thresholds)
 }
 
+/// A view that tells which GT surface samples were observed: pinhole camera, camera-to-world pose and GT depth.
+pub struct VisibilityView<'a> {
+    /// Pinhole camera of the depth map.
+    pub cam: &'a nevstereo_geom::Pinhole,
+    /// Camera-to-world pose.
+    pub pose: &'a nevstereo_geom::Pose,
+    /// GT depth (z along the optical axis); invalid pixels see nothing.
+    pub depth: &'a nevstereo_geom::DepthMap,
+}
+
+/// The samples that at least `min_views` of `views` observe: they project into the image and their depth is within
+/// `tol` of the view's GT depth at that pixel (not occluded, not beyond the depth range).
+pub fn visible_samples(samples: &[[f64; 3]], views: &[VisibilityView], tol: f64, min_views: usize) -> Vec<[f64; 3]> {
+    let inv: Vec<nevstereo_geom::Pose> = views.iter().map(|v| v.pose.inverse()).collect();
+    samples
+        .par_iter()
+        .filter(|p| {
+            let x = Vector3::new(p[0], p[1], p[2]);
+            let mut seen = 0;
+            for (w2c, v) in inv.iter().zip(views) {
+                let c = w2c.transform_point(&x);
+                if let Some(px) = v.cam.project(&c)
+                    && v.cam.in_image(&px)
+                {
+                    let z = v.depth.get(px.x as u32, px.y as u32, 0) as f64;
+                    if z > 0.0 && z.is_finite() && (z - c.z).abs() < tol {
+                        seen += 1;
+                        if seen >= min_views {
+                            return true;
+                        }
+                    }
+                }
+            }
+            false
+        })
+        .copied()
+        .collect()
+}
+
+/// [`mesh_metrics`] where completeness and recall count only the GT surface the `views` observe (the part a
+/// reconstruction from those views can recover: the standard visibility mask of multi-view benchmarks);
+/// accuracy and precision are measured against the whole GT surface.
+pub fn mesh_metrics_visible(
+    pred: &Mesh,
+    gt: &Mesh,
+    views: &[VisibilityView],
+    tol: f64,
+    cfg: &MeshConfig,
+) -> Result<MeshMetrics> {
+    if cfg.samples == 0 {
+        return Err(EvalError::Invalid("samples must be > 0".into()));
+    }
+    let p = sample_surface(pred, cfg.samples, cfg.seed).map_err(|e| prefix("predicted mesh", e))?;
+    let g = sample_surface(gt, cfg.samples, cfg.seed.wrapping_add(1)).map_err(|e| prefix("GT mesh", e))?;
+    let gv = visible_samples(&g, views, tol, 1);
+    if gv.is_empty() {
+        return Err(EvalError::Empty("no GT surface sample is visible in the GT views".into()));
+    }
+    let all = point_metrics(&p, &g, &cfg.thresholds)?;
+    let vis = point_metrics(&p, &gv, &cfg.thresholds)?;
+    let mut f1 = BTreeMap::new();
+    for (k, &pr) in &all.precision {
+        let r = vis.recall[k];
+        f1.insert(k.clone(), if pr + r > 0.0 { 2.0 * pr * r / (pr + r) } else { 0.0 });
+    }
+    Ok(MeshMetrics {
+        accuracy: all.accuracy,
+        completeness: vis.completeness,
+        chamfer: all.accuracy + vis.completeness,
+        precision: all.precision,
+        recall: vis.recall,
+        f1,
+        samples: p.len().min(gv.len()),
+    })
+}
+
 fn prefix(what: &str, e: EvalError) -> EvalError {
     match e {
         EvalError::Empty(m) => EvalError::Empty(format!("{what}: {m}")),
@@ -208,6 +284,46 @@ mod tests {
         let half = Mesh { faces: vec![[0, 1, 2]], ..gt.clone() };
         let m = mesh_metrics(&half, &gt, &cfg).unwrap();
         assert!(m.precision["0.005"] > 0.99 && (m.recall["0.005"] - 0.524).abs() < 0.01, "{m:?}");
+    }
+
+    #[test]
+    fn visibility_mask_limits_recall_to_the_observed_surface() {
+        // GT: a 0.3 m square at z = 1 in front of a camera at the origin looking along +z, plus a second square
+        // at z = 5 hidden behind it (occluded) and one far to the side (outside the image). The prediction is
+        // the front square: recall 1 against the visible GT, ~1/3 against the whole GT; precision 1 either way.
+        let mut gt = square(1.0, 0.3);
+        for (dx, z) in [(0.0f32, 5.0f32), (50.0, 1.0)] {
+            let mut b = square(z, 0.3);
+            for v in &mut b.vertices {
+                v.x += dx;
+            }
+            let off = gt.vertices.len() as u32;
+            gt.vertices.extend(b.vertices);
+            gt.faces.extend(b.faces.iter().map(|f| f.map(|v| v + off)));
+        }
+        let pred = square(1.0, 0.3);
+        let cam = nevstereo_geom::Pinhole::new(100.0, 100.0, 15.0, 15.0, 40, 40);
+        let pose = nevstereo_geom::Pose::identity();
+        // GT depth: 1 m where the front square is, else nothing
+        let mut depth = nevstereo_geom::DepthMap::new(40, 40, 1);
+        for y in 0..40 {
+            for x in 0..40 {
+                let r = cam.unproject_pixel(x, y, 1.0);
+                if (0.0..=0.3).contains(&r.x) && (0.0..=0.3).contains(&r.y) {
+                    depth.data[(y * 40 + x) as usize] = 1.0;
+                }
+            }
+        }
+        let cfg = MeshConfig { samples: 30_000, thresholds: vec![0.01], seed: 0 };
+        let views = [VisibilityView { cam: &cam, pose: &pose, depth: &depth }];
+        let v = mesh_metrics_visible(&pred, &gt, &views, 0.02, &cfg).unwrap();
+        let a = mesh_metrics(&pred, &gt, &cfg).unwrap();
+        assert!(v.recall["0.01"] > 0.98 && v.precision["0.01"] > 0.99 && v.f1["0.01"] > 0.98, "{v:?}");
+        assert!((a.recall["0.01"] - 1.0 / 3.0).abs() < 0.02, "{a:?}");
+        // a camera that sees nothing: a clear error
+        let none = nevstereo_geom::DepthMap::new(40, 40, 1);
+        let views = [VisibilityView { cam: &cam, pose: &pose, depth: &none }];
+        assert!(mesh_metrics_visible(&pred, &gt, &views, 0.02, &cfg).is_err());
     }
 
     #[test]

@@ -4,7 +4,7 @@
 use crate::config::FieldConfig;
 use crate::model::{Mode, Model, Rays, Workspace};
 use nalgebra::{Matrix3, Vector3, Vector6};
-use nevstereo_geom::{DepthMap, Image, Pinhole, Pose, PoseGradient, RenderedView, ViewRenderer};
+use nevstereo_geom::{DepthMap, DepthPrior, Image, Pinhole, Pose, PoseGradient, RenderedView, ViewRenderer};
 use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -188,6 +188,30 @@ impl TrainedField {
     /// Renders a full image (RGB, median and expected depth along the optical axis, accumulation), in tiles
     /// of rows; each tile's rays are processed in parallel.
     pub fn render_view(&self, cam: &Pinhole, pose: &Pose) -> RenderedView {
+        self.render_prior_checked(cam, pose, None)
+    }
+
+    /// [`TrainedField::render_view`] with a depth prior (d^ and sigma along the optical axis, on `cam`'s grid):
+    /// with `depth_guided` on, the NeRF level samples the truncated Gaussian around d^ (SPEC.md section 9) at
+    /// the pixels that have a prior, and the proposals elsewhere. A prior of another size is an error.
+    pub fn render_view_with_prior(
+        &self,
+        cam: &Pinhole,
+        pose: &Pose,
+        prior: Option<&DepthPrior>,
+    ) -> Result<RenderedView, FieldError> {
+        if let Some(p) = prior
+            && (!p.depth.same_size(&p.sigma) || p.depth.width != cam.width || p.depth.height != cam.height)
+        {
+            return Err(FieldError::Input(format!(
+                "depth prior is {}x{} (sigma {}x{}) but the camera {}x{}",
+                p.depth.width, p.depth.height, p.sigma.width, p.sigma.height, cam.width, cam.height
+            )));
+        }
+        Ok(self.render_prior_checked(cam, pose, prior))
+    }
+
+    fn render_prior_checked(&self, cam: &Pinhole, pose: &Pose, prior: Option<&DepthPrior>) -> RenderedView {
         let (w, h) = (cam.width, cam.height);
         let mut pixels = Vec::with_capacity((w * h) as usize);
         for y in 0..h {
@@ -195,7 +219,19 @@ impl TrainedField {
                 pixels.push([x as f64 + 0.5, y as f64 + 0.5]);
             }
         }
-        let rays = self.rays(cam, pose, &pixels);
+        let mut rays = self.rays(cam, pose, &pixels);
+        if let Some(pr) = prior {
+            let fwd = pose.forward();
+            let s = self.norm.scale as f32;
+            for (i, p) in pixels.iter().enumerate() {
+                let (dz, sz) = (pr.depth.data[i], pr.sigma.data[i]);
+                if dz.is_finite() && dz > 0.0 && sz.is_finite() && sz > 0.0 {
+                    let (_, d) = cam.ray(pose, p[0], p[1]);
+                    let cz = d.dot(&fwd).max(1e-6) as f32;
+                    rays.prior[i] = [dz / cz * s, sz / cz * s];
+                }
+            }
+        }
         let out = self.render_rays(&rays);
         let mut rgb = Image::new(w, h, 3);
         let mut depth: DepthMap = Image::new(w, h, 1);
@@ -375,6 +411,14 @@ impl TrainedField {
 impl ViewRenderer for TrainedField {
     fn render(&self, cam: &Pinhole, pose: &Pose) -> Result<RenderedView, String> {
         Ok(self.render_view(cam, pose))
+    }
+    fn render_with_prior(
+        &self,
+        cam: &Pinhole,
+        pose: &Pose,
+        prior: Option<&DepthPrior>,
+    ) -> Result<RenderedView, String> {
+        self.render_view_with_prior(cam, pose, prior).map_err(|e| e.to_string())
     }
     fn photometric_pose_gradient(
         &self,

@@ -17,6 +17,16 @@ pub struct RenderedView {
     pub accumulation: Option<Image<f32>>,
 }
 
+/// A per-pixel depth prior on a camera's pixel grid: supervisory depth d^ and its sigma (both metres along the
+/// optical axis; a pixel without a prior has a non-finite or non-positive value in either map).
+#[derive(Clone, Debug)]
+pub struct DepthPrior {
+    /// d^.
+    pub depth: DepthMap,
+    /// sigma.
+    pub sigma: DepthMap,
+}
+
 /// Photometric loss of a batch of pixels and its gradient with respect to a camera pose.
 #[derive(Clone, Debug)]
 pub struct PoseGradient {
@@ -30,6 +40,19 @@ pub struct PoseGradient {
 pub trait ViewRenderer: Sync {
     /// Renders the full image of `cam` at camera-to-world `pose`.
     fn render(&self, cam: &Pinhole, pose: &Pose) -> Result<RenderedView, String>;
+
+    /// Renders with a per-pixel depth prior `(depth, sigma)` (metres along the optical axis, invalid = not
+    /// finite or <= 0 in either map) that a depth-guided renderer samples around (SPEC.md section 9); pixels
+    /// without a prior are rendered as by [`ViewRenderer::render`]. Renderers without depth guidance ignore it.
+    fn render_with_prior(
+        &self,
+        cam: &Pinhole,
+        pose: &Pose,
+        prior: Option<&DepthPrior>,
+    ) -> Result<RenderedView, String> {
+        let _ = prior;
+        self.render(cam, pose)
+    }
 
     /// The photometric loss between the render at `pose` of the given continuous pixel positions and the
     /// target colours (RGB in [0, 1]), with its gradient with respect to the pose. `None` when the renderer

@@ -184,7 +184,6 @@ pub fn evaluate_run(out: &Path, gt_path: &Path) -> Result<(Map<String, Value>, F
     // mesh, aligned to the GT frame by the Sim(3) of the refined camera centres
     if let (Some(d), Some(gm)) = (stage_dir(out, "tsdf_mesh"), gt.gt_mesh.as_ref()) {
         let mut pred = nevstereo_io::ply::read_mesh(&d.join("mesh.ply"))?;
-        let gmesh = nevstereo_io::ply::read_mesh(gm)?;
         if pred.faces.is_empty() {
             bail!("{}: the fused mesh is empty", d.join("mesh.ply").display());
         }
@@ -193,28 +192,83 @@ pub fn evaluate_run(out: &Path, gt_path: &Path) -> Result<(Map<String, Value>, F
                 *v = s.transform_point(&v.cast::<f64>()).cast::<f32>();
             }
         }
-        let (lo, hi) = gmesh
-            .vertices
-            .iter()
-            .fold((Vector3::repeat(f64::INFINITY), Vector3::repeat(f64::NEG_INFINITY)), |(lo, hi), v| {
-                (lo.inf(&v.cast::<f64>()), hi.sup(&v.cast::<f64>()))
-            });
-        let extent = (hi - lo).norm();
-        let cfg = nevstereo_eval::mesh::MeshConfig {
-            samples: 100_000,
-            thresholds: vec![0.005 * extent, 0.01 * extent],
-            seed: 0,
-        };
-        let mm = nevstereo_eval::mesh::mesh_metrics(&pred, &gmesh, &cfg)?;
-        let mut v = serde_json::to_value(&mm)?;
-        if let Some(o) = v.as_object_mut() {
-            o.insert("extent".into(), json!(extent));
-            o.insert(
-                "f1_at_1pct".into(),
-                json!(mm.f1.get(&nevstereo_eval::mesh::threshold_key(0.01 * extent)).copied()),
-            );
+        // completeness and recall over the GT surface the GT views observe (when the GT has depth)
+        let mut gt_views = vec![];
+        for gi in 0..gt.frames.len() {
+            if let (Some(d), Some(p)) = (nevstereo_io::load_depth_gt(&gt, gi)?, gt.frames[gi].pose) {
+                gt_views.push((gt.pinhole(gi), p, d));
+            }
         }
-        m.insert("mesh".into(), v);
+        let views: Vec<nevstereo_eval::mesh::VisibilityView> = gt_views
+            .iter()
+            .map(|(cam, pose, depth)| nevstereo_eval::mesh::VisibilityView { cam, pose, depth })
+            .collect();
+        let whole = nevstereo_io::ply::read_mesh(gm)?;
+        m.insert("mesh_whole_scene".into(), mesh_product(&pred, &whole, &views, None, "whole GT mesh")?);
+        // The scene's content (the objects without the enclosing floor, walls and ceiling, as the synthetic data
+        // sets write it): the object-centric evaluation of multi-view benchmarks, inside the content's bounding
+        // box; this is the `mesh` product when the GT has it.
+        let content = gm.with_file_name("gt_mesh_content.ply");
+        let primary = if content.is_file() {
+            let c = nevstereo_io::ply::read_mesh(&content)?;
+            let (lo, hi) = bounds(&c);
+            let margin = 0.02 * (hi - lo).norm();
+            let bx = (lo.add_scalar(-margin), hi.add_scalar(margin));
+            mesh_product(&pred, &c, &views, Some(bx), "GT content mesh (objects), inside its bounding box")?
+        } else {
+            m["mesh_whole_scene"].clone()
+        };
+        m.insert("mesh".into(), primary);
     }
     Ok((m, figures))
+}
+
+fn bounds(mesh: &nevstereo_io::Mesh) -> (Vector3<f64>, Vector3<f64>) {
+    mesh.vertices.iter().fold((Vector3::repeat(f64::INFINITY), Vector3::repeat(f64::NEG_INFINITY)), |(lo, hi), v| {
+        (lo.inf(&v.cast::<f64>()), hi.sup(&v.cast::<f64>()))
+    })
+}
+
+/// Mesh metrics of `pred` against `gt` at 0.5% and 1% of the GT's extent (bounding-box diagonal), recall over
+/// the GT surface the `views` observe; with `crop`, only the predicted triangles whose centroid lies in the box.
+fn mesh_product(
+    pred: &nevstereo_io::Mesh,
+    gt: &nevstereo_io::Mesh,
+    views: &[nevstereo_eval::mesh::VisibilityView],
+    crop: Option<(Vector3<f64>, Vector3<f64>)>,
+    what: &str,
+) -> Result<Value> {
+    let (lo, hi) = bounds(gt);
+    let extent = (hi - lo).norm();
+    let mut pred = pred.clone();
+    if let Some((a, b)) = crop {
+        let vs = &pred.vertices;
+        pred.faces.retain(|f| {
+            let c = f.iter().map(|&i| vs[i as usize].cast::<f64>()).sum::<Vector3<f64>>() / 3.0;
+            (0..3).all(|k| c[k] >= a[k] && c[k] <= b[k])
+        });
+        if pred.faces.is_empty() {
+            bail!("the fused mesh has no triangle inside the evaluation box of the {what}");
+        }
+    }
+    let cfg =
+        nevstereo_eval::mesh::MeshConfig { samples: 100_000, thresholds: vec![0.005 * extent, 0.01 * extent], seed: 0 };
+    let (mm, recall_over) = if views.is_empty() {
+        (nevstereo_eval::mesh::mesh_metrics(&pred, gt, &cfg)?, "the whole GT surface")
+    } else {
+        let tol = 0.005 * extent;
+        (nevstereo_eval::mesh::mesh_metrics_visible(&pred, gt, views, tol, &cfg)?, "the GT surface the GT views see")
+    };
+    let mut v = serde_json::to_value(&mm)?;
+    if let Some(o) = v.as_object_mut() {
+        o.insert("extent".into(), json!(extent));
+        o.insert("against".into(), json!(what));
+        o.insert("recall_over".into(), json!(recall_over));
+        o.insert("f1_at_1pct".into(), json!(mm.f1.get(&nevstereo_eval::mesh::threshold_key(0.01 * extent)).copied()));
+        o.insert(
+            "f1_at_0_5pct".into(),
+            json!(mm.f1.get(&nevstereo_eval::mesh::threshold_key(0.005 * extent)).copied()),
+        );
+    }
+    Ok(v)
 }

@@ -6,7 +6,7 @@ use crate::stage::{StageRecord, StageSpec, data_key, run_stage};
 use anyhow::{Context, Result, bail};
 use nalgebra::Vector3;
 use nevstereo_field::{TrainOptions, TrainView, TrainedField};
-use nevstereo_geom::{DepthMap, Image, Pinhole, Pose, ViewRenderer};
+use nevstereo_geom::{DepthMap, DepthPrior, Image, Pinhole, Pose, ViewRenderer};
 use nevstereo_io::{Scene, image_io};
 use nevstereo_stereo::rig::Rotation;
 use nevstereo_stereo::{Matcher, Sgm};
@@ -199,6 +199,7 @@ pub fn render_pairs(
     scene: &Scene,
     renderer: &dyn ViewRenderer,
     cfg: &nevstereo_stereo::rig::PairConfig,
+    priors: Option<&[(DepthMap, Image<f32>)]>,
     dir: &Path,
     notes: &mut Vec<String>,
 ) -> Result<()> {
@@ -220,9 +221,17 @@ pub fn render_pairs(
             let f = &scene.frames[i];
             let others: Vec<Pose> = poses.iter().enumerate().filter(|(j, _)| *j != i).map(|(_, p)| *p).collect();
             let pts = (!seen[i].is_empty()).then_some(seen[i].as_slice());
-            let pair =
-                nevstereo_stereo::rig::synthesize_pair(renderer, &scene.pinhole(i), &poses[i], &others, pts, cfg)
-                    .with_context(|| format!("rendering the stereo pair of {}", f.name))?;
+            let prior = priors.map(|p| DepthPrior { depth: p[i].0.clone(), sigma: p[i].1.clone() });
+            let pair = nevstereo_stereo::rig::synthesize_pair_with_prior(
+                renderer,
+                &scene.pinhole(i),
+                &poses[i],
+                &others,
+                pts,
+                prior.as_ref(),
+                cfg,
+            )
+            .with_context(|| format!("rendering the stereo pair of {}", f.name))?;
             let stem = f.stem();
             image_io::write_rgb_png(&dir.join(format!("{stem}_left.png")), &pair.left.rgb)?;
             image_io::write_rgb_png(&dir.join(format!("{stem}_right.png")), &pair.right)?;
@@ -285,6 +294,33 @@ fn match_pairs(scene: &Scene, pairs_dir: &Path, cfg: &RunConfig, dir: &Path, not
         100.0 * valid as f64 / total.max(1) as f64
     ));
     Ok(())
+}
+
+/// Multi-view confidence of the final depth maps (the voting of Mv-CG, SPEC.md section 7, at its final
+/// thresholds, with the refined poses): `votes / N` per pixel. The TSDF mesh fuses the pixels with at least
+/// `m_vote` votes **[defined here]**: the dense maps stay complete, the mesh is not built from the outliers a
+/// matcher leaves on textureless or occluded pixels.
+fn final_confidence(scene: &Scene, depths: &[DepthMap], cfg: &nevstereo_mvcg::MvcgConfig) -> Vec<Image<f32>> {
+    let cams: Vec<Pinhole> = (0..scene.frames.len()).map(|i| scene.pinhole(i)).collect();
+    let poses = poses_of(scene);
+    let usable: Vec<bool> = depths.iter().map(|d| d.data.iter().any(|&z| DepthMap::valid_depth(z))).collect();
+    let (nb, _) = nevstereo_mvcg::neighbours::select_neighbours(
+        &poses,
+        &usable,
+        scene.points.as_ref(),
+        cfg.num_neighbors,
+        cfg.max_axis_angle_deg,
+        cfg.min_shared_points,
+    );
+    let views: Vec<nevstereo_mvcg::vote::VoteView> = (0..depths.len())
+        .map(|i| nevstereo_mvcg::vote::VoteView { cam: &cams[i], pose: &poses[i], depth: &depths[i] })
+        .collect();
+    let votes = nevstereo_mvcg::vote::vote_all(&views, &nb, cfg.tau_depth_end, cfg.tau_reproj_end);
+    votes
+        .iter()
+        .zip(depths)
+        .map(|(v, d)| nevstereo_mvcg::vote::confidence_map(v, d.width, d.height, cfg.num_neighbors))
+        .collect()
 }
 
 /// Robust scene extent: diagonal of the 2-98 percentile box of back-projected depth points (subsampled).
@@ -435,7 +471,7 @@ pub fn run(input: &Path, out: &Path, cfg: &RunConfig, opts: &RunOptions) -> Resu
 
     // 2a/2b. R1 pairs and stereo
     stop_if!(cx.stage("r1_pairs", json(&cfg.pairs), &["coarse_field"], |dir, notes| {
-        render_pairs(&scene, &coarse, &cfg.pairs, dir, notes)
+        render_pairs(&scene, &coarse, &cfg.pairs, None, dir, notes)
     }));
     let r1_pairs = cx.dir("r1_pairs").to_path_buf();
     stop_if!(cx.stage("r1_stereo", json(&cfg.matcher), &["r1_pairs"], |dir, notes| {
@@ -544,18 +580,60 @@ pub fn run(input: &Path, out: &Path, cfg: &RunConfig, opts: &RunOptions) -> Resu
     let refined = TrainedField::load(&cx.dir("refined_field").join("field"))?;
 
     // 3b/3c. R2 pairs and stereo
-    stop_if!(cx.stage("r2_pairs", json(&cfg.pairs), &["refined_field"], |dir, notes| {
-        render_pairs(&refined_scene, &refined, &cfg.pairs, dir, notes)
-    }));
+    // R2: left views sampled around their d^, right views around d^ forward-warped from the left (section 9)
+    stop_if!(cx.stage(
+        "r2_pairs",
+        json(&(&cfg.pairs, "depth_guided")),
+        &["refined_field", "completion"],
+        |dir, notes| {
+            notes.push("depth-guided: left views use d^, right views d^ forward-warped from the left".into());
+            render_pairs(&refined_scene, &refined, &cfg.pairs, Some(&priors), dir, notes)
+        }
+    ));
     let r2_pairs = cx.dir("r2_pairs").to_path_buf();
-    stop_if!(cx.stage("r2_stereo", json(&cfg.matcher), &["r2_pairs"], |dir, notes| {
-        match_pairs(&refined_scene, &r2_pairs, cfg, dir, notes)
+    let vote_cfg = (cfg.mvcg.num_neighbors, cfg.mvcg.m_vote, cfg.mvcg.tau_depth_end, cfg.mvcg.tau_reproj_end);
+    stop_if!(cx.stage("r2_stereo", json(&(&cfg.matcher, vote_cfg)), &["r2_pairs"], |dir, notes| {
+        match_pairs(&refined_scene, &r2_pairs, cfg, dir, notes)?;
+        let depth = read_depths(dir, &scene)?;
+        let conf = final_confidence(&refined_scene, &depth, &cfg.mvcg);
+        let (mut kept, mut valid) = (0usize, 0usize);
+        let min_conf = cfg.mvcg.m_vote as f32 / cfg.mvcg.num_neighbors.max(1) as f32 - 1e-4;
+        for ((f, c), d) in scene.frames.iter().zip(&conf).zip(&depth) {
+            let stem = f.stem();
+            image_io::write_exr(&dir.join("confidence").join(format!("{stem}.exr")), c)?;
+            image_io::write_preview(&dir.join("confidence").join(format!("{stem}.png")), c, Some(0.0), Some(1.0))?;
+            valid += d.data.iter().filter(|&&z| DepthMap::valid_depth(z)).count();
+            kept += d.data.iter().zip(&c.data).filter(|(z, c)| DepthMap::valid_depth(**z) && **c >= min_conf).count();
+        }
+        notes.push(format!(
+            "multi-view confidence: {:.1}% of the depth pixels have >= {} votes (fused into the mesh)",
+            100.0 * kept as f64 / valid.max(1) as f64,
+            cfg.mvcg.m_vote
+        ));
+        Ok(())
     }));
     let final_depth = read_depths(cx.dir("r2_stereo"), &scene)?;
+    let min_conf = cfg.mvcg.m_vote as f32 / cfg.mvcg.num_neighbors.max(1) as f32 - 1e-4;
+    let confident_depth: Vec<DepthMap> = scene
+        .frames
+        .iter()
+        .zip(&final_depth)
+        .map(|(f, d)| -> Result<DepthMap> {
+            let c =
+                image_io::read_depth(&cx.dir("r2_stereo").join("confidence").join(format!("{}.exr", f.stem())), None)?;
+            if !c.same_size(d) {
+                bail!("{}: confidence map {}x{} but depth {}x{}", f.name, c.width, c.height, d.width, d.height);
+            }
+            Ok(DepthMap {
+                data: d.data.iter().zip(&c.data).map(|(&z, &c)| if c >= min_conf { z } else { 0.0 }).collect(),
+                ..d.clone()
+            })
+        })
+        .collect::<Result<_>>()?;
 
     // 3d. TSDF mesh
     stop_if!(cx.stage("tsdf_mesh", json(&cfg.mesh), &["r2_stereo", "mvcg"], |dir, notes| {
-        let (mut tsdf, extent) = tsdf_config(&cfg.mesh, &refined_scene, &final_depth)?;
+        let (mut tsdf, extent) = tsdf_config(&cfg.mesh, &refined_scene, &confident_depth)?;
         tsdf.color = true;
         let mut vol = nevstereo_fusion::TsdfVolume::new(tsdf.clone())?;
         let cams: Vec<Pinhole> = (0..scene.frames.len()).map(|i| scene.pinhole(i)).collect();
@@ -566,7 +644,7 @@ pub fn run(input: &Path, out: &Path, cfg: &RunConfig, opts: &RunOptions) -> Resu
             .map(|i| nevstereo_fusion::DepthFrame {
                 cam: &cams[i],
                 pose: &poses[i],
-                depth: &final_depth[i],
+                depth: &confident_depth[i],
                 color: Some(&rgbs[i]),
             })
             .collect();
@@ -618,7 +696,7 @@ fn collect_outputs(cx: &Ctx, refined: &Scene) -> Result<()> {
         image_io::write_depth_png16(&out.join("depth").join(format!("{stem}.png")), d)?;
         image_io::write_preview(&out.join("depth").join("preview").join(format!("{stem}.png")), d, None, None)?;
     }
-    copy_dir(&cx.dir("mvcg").join("confidence"), &out.join("confidence"))?;
+    copy_dir(&cx.dir("r2_stereo").join("confidence"), &out.join("confidence"))?;
     let mesh_dir = cx.dir("tsdf_mesh");
     std::fs::copy(mesh_dir.join("mesh.ply"), out.join("mesh.ply"))?;
     std::fs::copy(mesh_dir.join("points.ply"), out.join("points.ply"))?;

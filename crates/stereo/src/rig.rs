@@ -13,7 +13,7 @@
 
 use crate::{Disparity, PixelState, StereoError, disparity_to_depth};
 use nalgebra::{Matrix3, Vector3};
-use nevstereo_geom::{DepthMap, Image, Pinhole, Pose, RenderedView, ViewRenderer};
+use nevstereo_geom::{DepthMap, DepthPrior, Image, Pinhole, Pose, RenderedView, ViewRenderer};
 use serde::{Deserialize, Serialize};
 
 /// Parameters of the pair synthesis.
@@ -105,6 +105,22 @@ impl Rotation {
             Rotation::R180 => (w - 1 - x, h - 1 - y),
             Rotation::R270 => (h - 1 - y, x),
         }
+    }
+    /// Maps a map on the pixel grid of the view into the rotated pair's grid (the inverse of
+    /// [`Rotation::to_view`]).
+    pub fn from_view<T: Copy + Default>(self, img: &Image<T>) -> Image<T> {
+        let (w, h) = (img.width, img.height);
+        let (rw, rh) = if matches!(self, Rotation::R90 | Rotation::R270) { (h, w) } else { (w, h) };
+        let mut out = Image::new(rw, rh, img.channels);
+        let c = img.channels as usize;
+        for y in 0..h {
+            for x in 0..w {
+                let (u, v) = self.map(x, y, w, h);
+                let (s, d) = (img.idx(x, y), out.idx(u, v));
+                out.data[d..d + c].copy_from_slice(&img.data[s..s + c]);
+            }
+        }
+        out
     }
     /// Maps a map of the rotated pair back to the pixel grid of the `w` x `h` view.
     pub fn to_view<T: Copy + Default>(self, img: &Image<T>, w: u32, h: u32) -> Image<T> {
@@ -231,13 +247,68 @@ pub fn synthesize_pair(
     points: Option<&[Vector3<f64>]>,
     cfg: &PairConfig,
 ) -> Result<StereoPair, StereoError> {
+    synthesize_pair_with_prior(renderer, cam, pose, others, points, None, cfg)
+}
+
+/// The depth prior of the right camera of a rectified pair: the left prior forward-warped along the baseline
+/// (a point at depth z moves by `fx * baseline / z` pixels to the left; depth and sigma are unchanged by the
+/// pure sideways shift), z-buffered (the nearest surface wins), holes left without a prior.
+pub fn warp_prior_to_right(left: &DepthPrior, fx: f64, baseline: f64) -> DepthPrior {
+    let (w, h) = (left.depth.width, left.depth.height);
+    let mut depth = DepthMap::new(w, h, 1);
+    let mut sigma = DepthMap::new(w, h, 1);
+    depth.data.fill(f32::NAN);
+    sigma.data.fill(f32::NAN);
+    for y in 0..h {
+        for x in 0..w {
+            let i = left.depth.idx(x, y);
+            let (z, s) = (left.depth.data[i], left.sigma.data[i]);
+            if !(Image::<f32>::valid_depth(z) && s.is_finite() && s > 0.0) {
+                continue;
+            }
+            let xr = (x as f64 + 0.5 - fx * baseline / z as f64).floor();
+            if xr < 0.0 || xr >= w as f64 {
+                continue;
+            }
+            let j = depth.idx(xr as u32, y);
+            if depth.data[j].is_nan() || z < depth.data[j] {
+                depth.data[j] = z;
+                sigma.data[j] = s;
+            }
+        }
+    }
+    DepthPrior { depth, sigma }
+}
+
+/// [`synthesize_pair`] for a depth-guided renderer (R2, SPEC.md section 9): the left view is rendered with
+/// `prior` (d^ and sigma on the view's pixel grid), the right view with the prior forward-warped from the left
+/// ([`warp_prior_to_right`]); pixels without a prior use the renderer's own sampling.
+pub fn synthesize_pair_with_prior(
+    renderer: &dyn ViewRenderer,
+    cam: &Pinhole,
+    pose: &Pose,
+    others: &[Pose],
+    points: Option<&[Vector3<f64>]>,
+    prior: Option<&DepthPrior>,
+    cfg: &PairConfig,
+) -> Result<StereoPair, StereoError> {
+    if let Some(p) = prior
+        && (p.depth.width != cam.width || p.depth.height != cam.height || !p.depth.same_size(&p.sigma))
+    {
+        return Err(StereoError::Config(format!(
+            "depth prior is {}x{} but the camera {}x{}",
+            p.depth.width, p.depth.height, cam.width, cam.height
+        )));
+    }
     if !(cfg.disparity_frac > 0.0 && cfg.disparity_frac < 1.0) {
         return Err(StereoError::Config(format!("disparity_frac {} must be in (0, 1)", cfg.disparity_frac)));
     }
     let rotation = choose_rotation(pose, others, cfg.neighbours, cfg.allow_vertical);
     let rcam = rotation.camera(cam);
     let left_pose = Pose::new(pose.r * rotation.matrix(), pose.t);
-    let left = renderer.render(&rcam, &left_pose).map_err(StereoError::Render)?;
+    let left_prior =
+        prior.map(|p| DepthPrior { depth: rotation.from_view(&p.depth), sigma: rotation.from_view(&p.sigma) });
+    let left = renderer.render_with_prior(&rcam, &left_pose, left_prior.as_ref()).map_err(StereoError::Render)?;
     let render_depths: Vec<f64> =
         left.depth.data.iter().filter(|&&z| Image::<f32>::valid_depth(z)).map(|&z| z as f64).collect();
     let sparse = points.map(|p| point_depths(cam, pose, p)).unwrap_or_default();
@@ -249,7 +320,8 @@ pub fn synthesize_pair(
     // the shift is along the rotated x axis, whose focal length is rcam.fx and image width rcam.width
     let baseline = cfg.disparity_frac * rcam.width as f64 * z_ref / rcam.fx;
     let right_pose = Pose::new(left_pose.r, left_pose.t + left_pose.r * Vector3::new(baseline, 0.0, 0.0));
-    let right = renderer.render(&rcam, &right_pose).map_err(StereoError::Render)?.rgb;
+    let right_prior = left_prior.as_ref().map(|p| warp_prior_to_right(p, rcam.fx, baseline));
+    let right = renderer.render_with_prior(&rcam, &right_pose, right_prior.as_ref()).map_err(StereoError::Render)?.rgb;
     let near_depths = if render_depths.is_empty() { depths } else { render_depths };
     let z_near = percentile(near_depths, cfg.near_percentile).unwrap_or(z_ref).max(1e-9);
     let d_max = (cfg.disparity_margin * rcam.fx * baseline / z_near).ceil() as u32;

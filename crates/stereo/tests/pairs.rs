@@ -113,3 +113,96 @@ fn sgm_depth_from_rendered_pairs_is_accurate_on_textured_surfaces() {
     let p25 = z[((z.len() - 1) as f64 * 0.25).round() as usize] as f64;
     assert!((pair.z_ref - p25).abs() < 1e-6 * p25, "z_ref {} vs {p25}", pair.z_ref);
 }
+
+/// Records the depth priors a pair synthesis passes to the renderer.
+struct Recording<'a> {
+    inner: &'a SynthScene,
+    priors: std::sync::Mutex<Vec<Option<nevstereo_geom::DepthPrior>>>,
+}
+
+impl nevstereo_geom::ViewRenderer for Recording<'_> {
+    fn render(&self, cam: &Pinhole, pose: &Pose) -> Result<nevstereo_geom::RenderedView, String> {
+        self.inner.render(cam, pose)
+    }
+    fn render_with_prior(
+        &self,
+        cam: &Pinhole,
+        pose: &Pose,
+        prior: Option<&nevstereo_geom::DepthPrior>,
+    ) -> Result<nevstereo_geom::RenderedView, String> {
+        self.priors.lock().unwrap().push(prior.cloned());
+        self.inner.render(cam, pose)
+    }
+}
+
+#[test]
+fn r2_priors_follow_the_rotation_and_are_forward_warped_to_the_right_view() {
+    use nevstereo_geom::{DepthPrior, ViewRenderer};
+    let s = scene();
+    let cam = SynthScene::default_camera(160, 120);
+    let p0 = s.trajectory(Trajectory::Orbit, 12, 0)[0];
+    let gt = s.render_depth(&cam, &p0);
+    let sigma = DepthMap { data: gt.data.iter().map(|z| 0.05 * z).collect(), ..gt.clone() };
+    let prior = DepthPrior { depth: gt.clone(), sigma };
+    // neighbours above: the pair is rotated (R270), so the prior must be rotated with it
+    let above: Vec<Pose> = [(-0.3, -0.4), (0.3, -0.5), (-0.2, -0.7), (0.25, -0.6)]
+        .iter()
+        .map(|&(x, y)| Pose::new(p0.r, p0.t + p0.r * Vector3::new(x, y, 0.0)))
+        .collect();
+    let rec = Recording { inner: &s, priors: Default::default() };
+    let pair = nevstereo_stereo::rig::synthesize_pair_with_prior(
+        &rec,
+        &cam,
+        &p0,
+        &above,
+        None,
+        Some(&prior),
+        &PairConfig::default(),
+    )
+    .unwrap();
+    assert_eq!(pair.rotation, Rotation::R270);
+    let priors = rec.priors.into_inner().unwrap();
+    assert_eq!(priors.len(), 2);
+    let (l, r) = (priors[0].as_ref().unwrap(), priors[1].as_ref().unwrap());
+    // left: exactly the GT depth of the rotated left camera (same rays, permuted)
+    let gl = s.render_depth(&pair.camera, &pair.left_pose);
+    let same = l.depth.data.iter().zip(&gl.data).filter(|(a, b)| (*a - *b).abs() <= 1e-4 * b.abs()).count();
+    assert_eq!(same, gl.data.len(), "rotated left prior differs from the rotated GT");
+    assert_eq!(Rotation::R270.to_view(&l.depth, cam.width, cam.height).data, gt.data);
+    // right: the forward warp predicts the right camera's GT depth wherever it leaves no hole
+    let gr = s.render_depth(&pair.camera, &pair.right_pose);
+    let (mut n, mut good, mut holes) = (0usize, 0usize, 0usize);
+    for (p, g) in r.depth.data.iter().zip(&gr.data) {
+        if !Image::<f32>::valid_depth(*g) {
+            continue;
+        }
+        if !Image::<f32>::valid_depth(*p) {
+            holes += 1;
+            continue;
+        }
+        n += 1;
+        if ((p - g) / g).abs() < 0.01 {
+            good += 1;
+        }
+    }
+    let total = n + holes;
+    assert!(good as f64 > 0.95 * n as f64, "warped right prior: {good} of {n} within 1% of GT");
+    // holes: the strip the right camera sees beyond the left image (10% of the width at Z_ref) and disocclusions
+    assert!(holes as f64 <= 0.2 * total as f64, "{holes} holes of {total}");
+    eprintln!("warped right prior: {good} of {n} within 1% of GT, {holes} holes of {total}");
+    // a prior of the wrong size is refused
+    let small = DepthPrior { depth: DepthMap::new(10, 10, 1), sigma: DepthMap::new(10, 10, 1) };
+    assert!(
+        nevstereo_stereo::rig::synthesize_pair_with_prior(
+            &s,
+            &cam,
+            &p0,
+            &above,
+            None,
+            Some(&small),
+            &PairConfig::default()
+        )
+        .is_err()
+    );
+    let _ = s.render(&cam, &p0).unwrap();
+}
