@@ -37,6 +37,11 @@ pub trait Real:
     fn sqrt(self) -> Self;
     /// Largest integer <= x.
     fn floor(self) -> Self;
+    /// Truncation toward zero to `u32` (saturating; equals `floor` for x >= 0). A single conversion
+    /// instruction, unlike `floor`, which is a libm call on the baseline x86-64 target.
+    fn trunc_u32(self) -> u32;
+    /// Conversion from `u32`.
+    fn from_u32(v: u32) -> Self;
     /// |x|.
     fn abs(self) -> Self;
     /// Sine.
@@ -113,6 +118,14 @@ macro_rules! impl_real {
             #[inline(always)]
             fn floor(self) -> Self {
                 <$t>::floor(self)
+            }
+            #[inline(always)]
+            fn trunc_u32(self) -> u32 {
+                self as u32
+            }
+            #[inline(always)]
+            fn from_u32(v: u32) -> Self {
+                v as $t
             }
             #[inline(always)]
             fn abs(self) -> Self {

@@ -93,37 +93,74 @@ struct Cell<R> {
     frac: [R; 3],
 }
 
+/// Per-level constants of the lookup, hoisted out of the point loops.
+#[derive(Clone, Copy)]
+struct LevelConsts<R> {
+    res: u32,
+    resf: R,
+    hashed: bool,
+    mask: u32,
+    stride: u32,
+    primes: [u32; 3],
+}
+
+impl<R: Real> LevelConsts<R> {
+    #[inline(always)]
+    fn new(lvl: &GridLevel, primes: &[u32; 3]) -> Self {
+        Self {
+            res: lvl.res,
+            resf: R::from_u32(lvl.res),
+            hashed: lvl.hashed,
+            mask: (lvl.entries as u64).saturating_sub(1) as u32,
+            stride: lvl.res + 1,
+            primes: *primes,
+        }
+    }
+}
+
 #[inline(always)]
 fn cell<R: Real>(lvl: &GridLevel, primes: &[u32; 3], u: &[R; 3]) -> Cell<R> {
-    let resf = R::from_f64(lvl.res as f64);
+    cell_c(&LevelConsts::new(lvl, primes), u)
+}
+
+/// The cell of `u` at a level. Every returned index is `< entries` of the level: hashed indices are masked
+/// with `entries - 1` (entries is a power of two), dense ones have `p0 <= res - 1` per axis, so the largest is
+/// `res + res * s + res * s^2 = s^3 - 1` with `s = res + 1` and `entries = s^3`.
+#[inline(always)]
+fn cell_c<R: Real>(lc: &LevelConsts<R>, u: &[R; 3]) -> Cell<R> {
     let mut p0 = [0u32; 3];
     let mut frac = [R::ZERO; 3];
     for a in 0..3 {
-        let x = u[a].max(R::ZERO).min(R::ONE) * resf;
-        let f = x.floor();
-        let mut i = f.to_f64() as u32;
-        let mut w = x - f;
-        if i >= lvl.res {
-            i = lvl.res - 1;
+        let x = u[a].max(R::ZERO).min(R::ONE) * lc.resf;
+        // x >= 0, so truncation is the floor (NaN became 0 or 1 in max/min above)
+        let mut i = x.trunc_u32();
+        let mut w = x - R::from_u32(i);
+        if i >= lc.res {
+            i = lc.res - 1;
             w = R::ONE;
         }
         p0[a] = i;
         frac[a] = w;
     }
     let mut idx = [0u32; 8];
-    if lvl.hashed {
-        let mask = (lvl.entries - 1) as u32;
-        let hx = [p0[0].wrapping_mul(primes[0]), (p0[0] + 1).wrapping_mul(primes[0])];
-        let hy = [p0[1].wrapping_mul(primes[1]), (p0[1] + 1).wrapping_mul(primes[1])];
-        let hz = [p0[2].wrapping_mul(primes[2]), (p0[2] + 1).wrapping_mul(primes[2])];
+    if lc.hashed {
+        let p = &lc.primes;
+        // (i + 1) * p = i * p + p in wrapping arithmetic
+        let x0 = p0[0].wrapping_mul(p[0]);
+        let y0 = p0[1].wrapping_mul(p[1]);
+        let z0 = p0[2].wrapping_mul(p[2]);
+        let hx = [x0, x0.wrapping_add(p[0])];
+        let hy = [y0, y0.wrapping_add(p[1])];
+        let hz = [z0, z0.wrapping_add(p[2])];
         for (c, slot) in idx.iter_mut().enumerate() {
-            *slot = (hx[c & 1] ^ hy[(c >> 1) & 1] ^ hz[(c >> 2) & 1]) & mask;
+            *slot = (hx[c & 1] ^ hy[(c >> 1) & 1] ^ hz[(c >> 2) & 1]) & lc.mask;
         }
     } else {
-        let s = lvl.res + 1;
+        let s = lc.stride;
         let base = p0[0] + p0[1] * s + p0[2] * s * s;
+        let off = [0, 1, s, s + 1, s * s, s * s + 1, s * s + s, s * s + s + 1];
         for (c, slot) in idx.iter_mut().enumerate() {
-            *slot = base + (c as u32 & 1) + ((c as u32 >> 1) & 1) * s + ((c as u32 >> 2) & 1) * s * s;
+            *slot = base + off[c];
         }
     }
     Cell { idx, frac }
@@ -131,14 +168,10 @@ fn cell<R: Real>(lvl: &GridLevel, primes: &[u32; 3], u: &[R; 3]) -> Cell<R> {
 
 #[inline(always)]
 fn corner_weights<R: Real>(f: &[R; 3]) -> [R; 8] {
-    let wx = [R::ONE - f[0], f[0]];
-    let wy = [R::ONE - f[1], f[1]];
-    let wz = [R::ONE - f[2], f[2]];
-    let mut w = [R::ZERO; 8];
-    for (c, slot) in w.iter_mut().enumerate() {
-        *slot = wx[c & 1] * wy[(c >> 1) & 1] * wz[(c >> 2) & 1];
-    }
-    w
+    let (x1, y1, z1) = (f[0], f[1], f[2]);
+    let (x0, y0, z0) = (R::ONE - x1, R::ONE - y1, R::ONE - z1);
+    let xy = [x0 * y0, x1 * y0, x0 * y1, x1 * y1];
+    [xy[0] * z0, xy[1] * z0, xy[2] * z0, xy[3] * z0, xy[0] * z1, xy[1] * z1, xy[2] * z1, xy[3] * z1]
 }
 
 fn fwd_level<R: Real, const F: usize>(
@@ -153,19 +186,25 @@ fn fwd_level<R: Real, const F: usize>(
     out: &mut [R],
 ) {
     let tab = &table[lvl.offset..lvl.offset + lvl.entries * F];
+    let lc = LevelConsts::<R>::new(lvl, primes);
     let inv_g = R::ONE / R::from_f64(group as f64);
     let rows = pts.len() / group;
+    assert!(out.len() >= rows * F);
+    if let Some(a) = aw {
+        assert!(a.len() >= pts.len() * nl);
+    }
     for r in 0..rows {
         let mut acc = [R::ZERO; F];
         for g in 0..group {
             let pi = r * group + g;
-            let c = cell(lvl, primes, &pts[pi]);
+            let c = cell_c(&lc, &pts[pi]);
             let w = corner_weights(&c.frac);
             let mut f = [R::ZERO; F];
             for k in 0..8 {
-                let e = &tab[c.idx[k] as usize * F..c.idx[k] as usize * F + F];
+                let base = c.idx[k] as usize * F;
                 for j in 0..F {
-                    f[j] += w[k] * e[j];
+                    // SAFETY: idx < entries (see `cell_c`) and tab.len() == entries * F, so base + j < tab.len().
+                    f[j] += w[k] * unsafe { *tab.get_unchecked(base + j) };
                 }
             }
             let s = match aw {
@@ -263,6 +302,8 @@ fn bwd_level<R: Real, const F: usize>(
     parts: &[EncodeBatch<'_, R>],
     grad: &mut [R],
 ) {
+    let lc = LevelConsts::<R>::new(lvl, primes);
+    assert!(grad.len() >= lvl.entries * F);
     for part in parts {
         let inv_g = R::ONE / R::from_f64(part.group as f64);
         let rows = part.pts.len() / part.group;
@@ -278,13 +319,14 @@ fn bwd_level<R: Real, const F: usize>(
                     Some(a) => a[pi * nl + li] * inv_g,
                     None => inv_g,
                 };
-                let c = cell(lvl, primes, &part.pts[pi]);
+                let c = cell_c(&lc, &part.pts[pi]);
                 let w = corner_weights(&c.frac);
                 for k in 0..8 {
                     let wk = w[k] * s;
-                    let e = &mut grad[c.idx[k] as usize * F..c.idx[k] as usize * F + F];
+                    let base = c.idx[k] as usize * F;
                     for j in 0..F {
-                        e[j] += wk * go[j];
+                        // SAFETY: idx < entries (see `cell_c`) and grad.len() >= entries * F (asserted above).
+                        unsafe { *grad.get_unchecked_mut(base + j) += wk * go[j] };
                     }
                 }
             }
