@@ -38,6 +38,11 @@ pub struct TrainArgs {
     /// Continue from the checkpoint in `--out` if there is one.
     #[arg(long)]
     pub resume: bool,
+    /// At every periodic validation (`val_every`), also render and score the whole held-out views (PSNR,
+    /// depth AbsRel) and record them with the training time so far (`eval_curve` in metrics.json; the
+    /// evaluation time is not counted as training time).
+    #[arg(long)]
+    pub eval_curve: bool,
     /// Print the metrics as one JSON object on the last line.
     #[arg(long)]
     pub json: bool,
@@ -230,13 +235,34 @@ pub fn split(scene: &Scene, holdout: Option<usize>) -> (Vec<usize>, Vec<usize>) 
     }
 }
 
-struct Recorder {
+/// One point of the quality-versus-time curve (`--eval-curve`).
+#[derive(serde::Serialize)]
+struct CurvePoint {
+    iter: u64,
+    train_seconds: f64,
+    val_psnr: Option<f64>,
+    val_depth_absrel: Option<f64>,
+}
+
+struct Recorder<'a> {
     curve: Vec<StepInfo>,
     val: Vec<(u64, f64)>,
     ckpt: PathBuf,
+    /// Held-out views scored at every validation (`--eval-curve`), else `None`.
+    eval_views: Option<&'a [LoadedView]>,
+    eval_curve: Vec<CurvePoint>,
+    start: std::time::Instant,
+    /// Seconds spent in the curve's evaluations (subtracted from the training time).
+    eval_s: f64,
 }
 
-impl Callbacks for Recorder {
+impl Recorder<'_> {
+    fn train_seconds(&self) -> f64 {
+        self.start.elapsed().as_secs_f64() - self.eval_s
+    }
+}
+
+impl Callbacks for Recorder<'_> {
     fn on_step(&mut self, info: &StepInfo) {
         if info.iter.is_multiple_of(10) || info.iter == 1 {
             self.curve.push(info.clone());
@@ -244,6 +270,29 @@ impl Callbacks for Recorder {
     }
     fn on_validation(&mut self, iter: u64, psnr: f64) {
         self.val.push((iter, psnr));
+    }
+    fn on_validation_field(&mut self, iter: u64, field: &TrainedField) {
+        let Some(views) = self.eval_views else { return };
+        let train_seconds = self.train_seconds();
+        let t0 = std::time::Instant::now();
+        match evaluate(field, views, None) {
+            Ok(m) => {
+                let p = CurvePoint {
+                    iter,
+                    train_seconds,
+                    val_psnr: mean(m.iter().map(|v| v.psnr)),
+                    val_depth_absrel: mean(m.iter().filter_map(|v| v.depth_absrel)),
+                };
+                tracing::info!(
+                    "iter {iter} ({train_seconds:.1} s): held-out PSNR {:?}, depth AbsRel {:?}",
+                    p.val_psnr,
+                    p.val_depth_absrel
+                );
+                self.eval_curve.push(p);
+            }
+            Err(e) => tracing::warn!("eval curve at iter {iter}: {e:#}"),
+        }
+        self.eval_s += t0.elapsed().as_secs_f64();
     }
     fn on_checkpoint(&mut self, field: &TrainedField) -> Result<(), String> {
         field.save(&self.ckpt).map_err(|e| e.to_string())
@@ -279,10 +328,17 @@ pub fn run(args: TrainArgs, quiet: bool) -> Result<()> {
     };
     let tv: Vec<TrainView> = train_v.iter().map(|v| v.view.clone()).collect();
     let vv: Vec<TrainView> = val_v.iter().map(|v| v.view.clone()).collect();
-    let mut rec = Recorder { curve: vec![], val: vec![], ckpt: ckpt.clone() };
-    let t0 = std::time::Instant::now();
+    let mut rec = Recorder {
+        curve: vec![],
+        val: vec![],
+        ckpt: ckpt.clone(),
+        eval_views: args.eval_curve.then_some(&val_v[..]),
+        eval_curve: vec![],
+        start: std::time::Instant::now(),
+        eval_s: 0.0,
+    };
     let field = nevstereo_field::train(&tv, &vv, &cfg, TrainOptions { progress: !quiet, resume }, &mut rec)?;
-    let train_s = t0.elapsed().as_secs_f64();
+    let train_s = rec.train_seconds();
     let prev = args.out.join("previews");
     let tm = evaluate(&field, &train_v[..train_v.len().min(3)], Some(&prev))?;
     let vm = evaluate(&field, &val_v, Some(&prev))?;
@@ -302,6 +358,7 @@ pub fn run(args: TrainArgs, quiet: bool) -> Result<()> {
         "per_view_val": vm,
         "per_view_train": tm,
         "validation_curve": rec.val,
+        "eval_curve": rec.eval_curve,
         "loss_curve": rec.curve,
         "config": cfg,
     });

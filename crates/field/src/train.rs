@@ -46,6 +46,9 @@ pub trait Callbacks {
     fn on_step(&mut self, _info: &StepInfo) {}
     /// After a periodic validation (PSNR on held-out rays).
     fn on_validation(&mut self, _iter: u64, _psnr: f64) {}
+    /// Right after [`Callbacks::on_validation`], with the field as it is (e.g. to render and score whole
+    /// held-out views for a quality-versus-time curve).
+    fn on_validation_field(&mut self, _iter: u64, _field: &TrainedField) {}
     /// At every `checkpoint_every` iterations and at the end; an error stops training.
     fn on_checkpoint(&mut self, _field: &TrainedField) -> Result<(), String> {
         Ok(())
@@ -254,6 +257,7 @@ pub fn train(
                 cfg,
             );
             cb.on_validation(field.step, p);
+            cb.on_validation_field(field.step, &field);
             if let Some(b) = &bar {
                 b.println(format!("iter {}: validation PSNR {:.2} dB", field.step, p));
             }
