@@ -117,17 +117,12 @@ pub struct LoadedView {
 /// Loads the frames `idx` of a posed scene (images checked against their cameras), downscaled to `max_width`.
 pub fn load_views(scene: &Scene, idx: &[usize], max_width: Option<u32>) -> Result<Vec<LoadedView>> {
     let mut out = vec![];
+    // one undistortion map per distorted camera (built on first use)
+    let mut maps: Vec<Option<nevstereo_geom::undistort::UndistortMap>> = vec![None; scene.cameras.len()];
     for &i in idx {
         let f = &scene.frames[i];
         let pose = f.pose.with_context(|| format!("frame {} has no pose (run SfM first)", f.name))?;
         let cam_full = scene.cameras[f.camera].clone();
-        if !cam_full.is_pinhole() {
-            tracing::warn!(
-                "frame {}: camera model {} distortion ignored (not undistorted)",
-                f.name,
-                cam_full.model.name()
-            );
-        }
         let mut cam = cam_full.pinhole();
         let mut rgb =
             nevstereo_io::image_io::read_rgb(&f.image).with_context(|| format!("reading {}", f.image.display()))?;
@@ -148,6 +143,26 @@ pub fn load_views(scene: &Scene, idx: &[usize], max_width: Option<u32>) -> Resul
             ),
             None => None,
         };
+        if !cam_full.is_pinhole() {
+            // undistort to the pinhole camera of the valid area (as COLMAP's image_undistorter); the pose is
+            // unchanged
+            let map = maps[f.camera].get_or_insert_with(|| {
+                tracing::info!(
+                    "camera {} ({}): images undistorted to a pinhole camera",
+                    f.camera,
+                    cam_full.model.name()
+                );
+                nevstereo_geom::undistort::UndistortMap::new(&cam_full)
+            });
+            rgb = map.apply(&rgb).with_context(|| format!("undistorting {}", f.image.display()))?;
+            cam = map.pinhole;
+            if depth_gt.take().is_some() {
+                tracing::warn!(
+                    "frame {}: GT depth of a distorted camera is not undistorted; depth metrics skipped",
+                    f.name
+                );
+            }
+        }
         if let Some(mw) = max_width
             && cam.width > mw
         {

@@ -122,3 +122,67 @@ fn run_on_an_empty_folder_is_a_clear_error() {
     let e = String::from_utf8_lossy(&o.stderr);
     assert!(e.contains("empty") && (e.contains("no images") || e.contains("no ")), "{e}");
 }
+
+/// Bad input: a folder of photos where one file is not a decodable image: the error names the file.
+#[test]
+fn run_with_an_unreadable_image_names_it() {
+    let tmp = tempfile::tempdir().unwrap();
+    let photos = tmp.path().join("photos");
+    std::fs::create_dir_all(&photos).unwrap();
+    for k in 0..3 {
+        let img = image::RgbImage::from_fn(40, 30, |x, y| image::Rgb([(x * 6) as u8, (y * 8) as u8, (k * 80) as u8]));
+        img.save(photos.join(format!("ok_{k}.png"))).unwrap();
+    }
+    std::fs::write(photos.join("broken.png"), b"\x89PNG\r\n\x1a\n this is not a PNG body").unwrap();
+    let o = bin().args(["run", "--preset", "test", "--out"]).arg(tmp.path().join("o")).arg(&photos).output().unwrap();
+    assert!(!o.status.success());
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(e.contains("broken.png"), "the error does not name the broken file: {e}");
+}
+
+/// Bad input: the disk fills up during a stage (simulated with a file-size limit: a write beyond it fails with
+/// EFBIG instead of killing the process). The error says what failed, the finished stages are kept, nothing
+/// half-written is taken for a finished stage, and a rerun with space resumes after the last finished stage.
+#[cfg(unix)]
+#[test]
+fn a_disk_full_during_a_stage_loses_no_finished_stage_and_the_rerun_resumes() {
+    let tmp = tempfile::tempdir().unwrap();
+    let data = tmp.path().join("data");
+    ok(bin()
+        .args(["synth", "--scene", "tabletop", "--views", "8", "--width", "48", "--height", "36", "--seed", "5"])
+        .arg("--out")
+        .arg(&data));
+    // the run does not need the GT mesh (a few MB, larger than the limit below)
+    std::fs::remove_file(data.join("gt_mesh.ply")).unwrap();
+    let out = tmp.path().join("o");
+    // 1.25 MiB per file: the ingested images, depth and sparse model (0.8 MB) fit, the coarse field's checkpoint
+    // (2 MB) does not
+    let o = Command::new("sh")
+        .arg("-c")
+        .arg("trap '' XFSZ; ulimit -f 2560; exec \"$0\" \"$@\"")
+        .arg(env!("CARGO_BIN_EXE_nevstereo"))
+        .args(["--quiet", "run", "--preset", "test", "--until", "coarse_field", "--set", "field.iters=20", "--out"])
+        .arg(&out)
+        .arg(&data)
+        .output()
+        .unwrap();
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success(), "the run should fail when a write fails");
+    assert!(e.contains("stage 'coarse_field' failed") && e.to_lowercase().contains("too large"), "unclear error: {e}");
+    let ingest_manifest = out.join("00_ingest/manifest.json");
+    assert!(ingest_manifest.exists(), "the finished ingest stage was lost");
+    let before = std::fs::read(&ingest_manifest).unwrap();
+    assert!(!out.join("02_coarse_field/manifest.json").exists(), "a failed stage looks finished");
+    // with space again: ingest (and sfm) reused, the coarse field runs
+    let j = last_json(&ok(bin()
+        .args(["run", "--preset", "test", "--until", "coarse_field", "--set", "field.iters=20", "--json", "--out"])
+        .arg(&out)
+        .arg(&data)));
+    let st = j["stages"].as_array().unwrap();
+    assert_eq!(st[0]["name"], "ingest");
+    assert_eq!(st[0]["skipped"], true, "{j}");
+    assert_eq!(st[2]["name"], "coarse_field");
+    assert_eq!(st[2]["skipped"], false, "{j}");
+    assert_eq!(std::fs::read(&ingest_manifest).unwrap(), before);
+    assert!(out.join("02_coarse_field/manifest.json").exists());
+}

@@ -24,8 +24,10 @@ use std::path::PathBuf;
 /// Errors of the I/O layer; every variant names the file it concerns.
 #[derive(Debug, thiserror::Error)]
 pub enum IoError {
-    #[error("{path}: {source}")]
-    Io { path: PathBuf, source: std::io::Error },
+    /// The OS error is part of the message and deliberately not a `#[source]`: an error chain (`{:#}`) would
+    /// print it twice.
+    #[error("{path}: {err}")]
+    Io { path: PathBuf, err: std::io::Error },
     #[error("{path}: {msg}")]
     Format { path: PathBuf, msg: String },
     #[error("{path}: unexpected end of file while reading {what}")]
@@ -42,7 +44,7 @@ pub enum IoError {
 
 impl IoError {
     pub fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
-        IoError::Io { path: path.into(), source }
+        IoError::Io { path: path.into(), err: source }
     }
     pub fn format(path: impl Into<PathBuf>, msg: impl Into<String>) -> Self {
         IoError::Format { path: path.into(), msg: msg.into() }

@@ -88,14 +88,6 @@ pub fn ingest_scene(input: &Path, out: &Path, max_width: u32) -> Result<(Scene, 
             cams[f.camera] = Some(nc);
         }
     }
-    let distorted = cams.iter().flatten().filter(|c| !c.is_pinhole()).count();
-    if distorted > 0 && scene.has_poses() {
-        let msg = format!(
-            "{distorted} camera(s) have lens distortion; it is dropped (pinhole part kept) because the given poses are used as they are"
-        );
-        tracing::warn!("{msg}");
-        notes.push(msg);
-    }
     scene.cameras = cams.into_iter().enumerate().map(|(k, c)| c.unwrap_or_else(|| scene.cameras[k].clone())).collect();
     if let Some(pts) = &mut scene.points {
         for p in &mut pts.points {
@@ -126,6 +118,11 @@ pub fn ingest_scene(input: &Path, out: &Path, max_width: u32) -> Result<(Scene, 
     if depth_frames > 0 {
         notes.push(format!("GT depth for {depth_frames} frames"));
     }
+    // lens distortion of a posed data set: the images are undistorted to pinhole cameras here (the poses are
+    // unchanged); without poses SfM estimates and removes the distortion itself
+    if scene.has_poses() {
+        undistort_scene(&mut scene, out, &ing, &mut notes)?;
+    }
     if let Some(m) = scene.gt_mesh.take() {
         let dst = out.join("gt_mesh.ply");
         std::fs::copy(&m, &dst).with_context(|| format!("copying the GT mesh {}", m.display()))?;
@@ -137,6 +134,92 @@ pub fn ingest_scene(input: &Path, out: &Path, max_width: u32) -> Result<(Scene, 
         notes.push("no poses: SfM is needed".into());
     }
     Ok((scene, notes))
+}
+
+/// Undistorts the ingested images of every distorted camera of `scene` (in `out/images`) to the pinhole camera of
+/// the valid area and replaces the camera; sparse-point observations move with the pixels. GT depth of a distorted
+/// camera is resampled with the same map (nearest sample, no mixing across depth edges).
+fn undistort_scene(
+    scene: &mut Scene,
+    out: &Path,
+    ing: &[crate::ingest::Ingested],
+    notes: &mut Vec<String>,
+) -> Result<()> {
+    use nevstereo_geom::undistort::UndistortMap;
+    use rayon::prelude::*;
+    let distorted: Vec<usize> = (0..scene.cameras.len()).filter(|&k| !scene.cameras[k].is_pinhole()).collect();
+    if distorted.is_empty() {
+        return Ok(());
+    }
+    let mut undistorted_frames = 0;
+    for &k in &distorted {
+        let src = scene.cameras[k].clone();
+        let map = UndistortMap::new(&src);
+        let frames: Vec<usize> = (0..scene.frames.len()).filter(|&i| scene.frames[i].camera == k).collect();
+        frames.par_iter().try_for_each(|&i| -> Result<()> {
+            let path = out.join("images").join(&ing[i].name);
+            let img = image_io::read_rgb(&path).with_context(|| format!("reading {}", path.display()))?;
+            let und = map.apply(&img).with_context(|| format!("undistorting {}", path.display()))?;
+            write_rgb_keep_format(&path, &und)
+        })?;
+        undistorted_frames += frames.len();
+        if let Some(pts) = &mut scene.points {
+            let pin = map.pinhole;
+            for p in &mut pts.points {
+                for (fi, xy) in &mut p.track {
+                    if scene.frames[*fi].camera == k {
+                        let r = src.unproject(&nevstereo_geom::Vector2::new(xy[0], xy[1]));
+                        *xy = [pin.fx * r.x + pin.cx, pin.fy * r.y + pin.cy];
+                    }
+                }
+            }
+        }
+        for &i in &frames {
+            if let Some(d) = &scene.frames[i].depth_gt {
+                let dm = image_io::read_depth(&d.path, Some(d.scale))
+                    .with_context(|| format!("reading GT depth {}", d.path.display()))?;
+                if (dm.width, dm.height) == (src.width, src.height) {
+                    let mut o = Image::new(dm.width, dm.height, 1);
+                    for (j, m) in map.map.iter().enumerate() {
+                        o.data[j] = if m[0].is_nan() {
+                            f32::NAN
+                        } else {
+                            let x = (m[0] as u32).min(dm.width - 1);
+                            let y = (m[1] as u32).min(dm.height - 1);
+                            dm.get(x, y, 0)
+                        };
+                    }
+                    let p = out.join("depth").join(format!("undistorted_{}.exr", scene.frames[i].stem()));
+                    image_io::write_depth_exr(&p, &o)?;
+                    scene.frames[i].depth_gt = Some(nevstereo_io::DepthRef { path: p, scale: 1.0 });
+                }
+            }
+        }
+        let msg = format!(
+            "camera {k} ({}): {} image(s) undistorted to a pinhole camera (fx {:.1} -> {:.1})",
+            src.model.name(),
+            frames.len(),
+            src.focal_principal().0,
+            map.pinhole.fx
+        );
+        tracing::info!("{msg}");
+        notes.push(msg);
+        scene.cameras[k] = Camera::from_pinhole(&map.pinhole);
+    }
+    tracing::debug!("{undistorted_frames} frames undistorted");
+    Ok(())
+}
+
+/// Writes an RGB image (values in [0, 1]) atomically, encoded as its file extension says (PNG if unknown).
+fn write_rgb_keep_format(path: &Path, img: &Image<f32>) -> Result<()> {
+    let buf: Vec<u8> = img.data.iter().map(|v| (v.clamp(0.0, 1.0) * 255.0 + 0.5) as u8).collect();
+    let rgb = image::RgbImage::from_raw(img.width, img.height, buf).context("image buffer size")?;
+    let fmt = image::ImageFormat::from_path(path).unwrap_or(image::ImageFormat::Png);
+    let mut enc = std::io::Cursor::new(Vec::new());
+    image::DynamicImage::ImageRgb8(rgb)
+        .write_to(&mut enc, fmt)
+        .with_context(|| format!("encoding {}", path.display()))?;
+    Ok(nevstereo_io::write_atomic(path, enc.get_ref())?)
 }
 
 #[cfg(test)]
@@ -153,13 +236,17 @@ mod tests {
         assert_eq!(back.frames.len(), orig.frames.len());
         let c = &back.cameras[back.frames[0].camera];
         assert_eq!(c.width, 320);
+        // the SIMPLE_RADIAL camera (k1 = -0.034) is undistorted to a pinhole camera of the valid area: the focal
+        // length stays within a few percent of the scaled one
+        assert!(!orig.cameras[0].is_pinhole() && c.is_pinhole());
         let s = 320.0 / orig.cameras[0].width as f64;
-        assert!((c.params[0] - orig.cameras[0].params[0] * s).abs() < 1e-9);
+        let rel = c.params[0] / (orig.cameras[0].params[0] * s) - 1.0;
+        assert!(rel.abs() < 0.05, "focal changed by {rel}");
         for (a, b) in back.frames.iter().zip(&orig.frames) {
             let (pa, pb) = (a.pose.unwrap(), b.pose.unwrap());
             assert!((pa.t - pb.t).norm() < 1e-9 && (pa.r - pb.r).norm() < 1e-9);
         }
-        // scaled tracks still reproject: median error below 0.5 px at the new size
+        // scaled and undistorted tracks reproject through the pinhole camera: median error below 0.5 px
         let pts = scene.points.as_ref().unwrap();
         let mut errs = vec![];
         for p in pts.points.iter().take(2000) {
@@ -172,6 +259,9 @@ mod tests {
             }
         }
         errs.sort_by(f64::total_cmp);
-        assert!(errs[errs.len() / 2] < 0.5, "median reprojection {}", errs[errs.len() / 2]);
+        let (med, p90) = (errs[errs.len() / 2], errs[errs.len() * 9 / 10]);
+        eprintln!("reprojection median {med:.3} px, p90 {p90:.3} px over {} observations", errs.len());
+        // the dropped distortion would move border points by about 2 px at this size
+        assert!(med < 0.5 && p90 < 0.8, "median reprojection {med}, p90 {p90}");
     }
 }

@@ -31,7 +31,11 @@ impl Report {
                 "{:<16} {:>10.1}  {}\n",
                 st.name,
                 st.seconds,
-                if st.skipped { "(reused)" } else { "" }
+                match (st.not_needed, st.skipped) {
+                    (true, _) => "(not needed)",
+                    (false, true) => "(reused)",
+                    _ => "",
+                }
             ));
         }
         s.push_str(&format!("{:<16} {:>10.1}\n", "total", self.stages.iter().map(|s| s.seconds).sum::<f64>()));
@@ -65,7 +69,11 @@ impl Report {
                 "<tr><td>{}</td><td>{:.1}</td><td>{}</td><td style=\"text-align:left\">{}</td></tr>",
                 esc(&st.name),
                 st.seconds,
-                if st.skipped { "yes" } else { "" },
+                match (st.not_needed, st.skipped) {
+                    (true, _) => "not needed",
+                    (false, true) => "yes",
+                    _ => "",
+                },
                 esc(&st.notes.join("; "))
             ));
         }
@@ -121,7 +129,14 @@ mod tests {
     fn report_json_has_the_stage_list_and_html_escapes() {
         let dir = tempfile::tempdir().unwrap();
         let mut r = Report { preset: "test".into(), input: "<x>".into(), ..Default::default() };
-        r.stages.push(StageRecord { name: "sfm".into(), seconds: 1.5, skipped: true, notes: vec![] });
+        r.stages.push(StageRecord { name: "sfm".into(), seconds: 0.0, skipped: true, not_needed: true, notes: vec![] });
+        r.stages.push(StageRecord {
+            name: "coarse_field".into(),
+            seconds: 1.5,
+            skipped: true,
+            not_needed: false,
+            notes: vec![],
+        });
         r.metrics.insert("final_depth".into(), serde_json::json!({"absrel": 0.01}));
         r.write(dir.path()).unwrap();
         let j: serde_json::Value =
@@ -131,6 +146,8 @@ mod tests {
         assert_eq!(j["metrics"]["final_depth"]["absrel"], 0.01);
         let html = std::fs::read_to_string(dir.path().join("report.html")).unwrap();
         assert!(html.contains("&lt;x&gt;") && html.contains("absrel"));
-        assert!(r.timing_table().contains("(reused)"));
+        let t = r.timing_table();
+        assert!(t.lines().any(|l| l.starts_with("sfm") && l.ends_with("(not needed)")), "{t}");
+        assert!(t.lines().any(|l| l.starts_with("coarse_field") && l.ends_with("(reused)")), "{t}");
     }
 }

@@ -459,6 +459,7 @@ pub fn run(input: &Path, out: &Path, cfg: &RunConfig, opts: &RunOptions) -> Resu
         && has_poses
     {
         r.skipped = true;
+        r.not_needed = true;
     }
     let scene_dir = if has_poses { ingest_dir.clone() } else { cx.dir("sfm").to_path_buf() };
     let scene = load_scene(&scene_dir)?;

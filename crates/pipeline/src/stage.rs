@@ -90,14 +90,17 @@ pub struct StageRecord {
     pub name: String,
     /// Seconds of the stage's work (from its manifest when it was skipped).
     pub seconds: f64,
-    /// True when a finished stage with the same key was reused.
+    /// True when a finished stage with the same key was reused, or when the stage had nothing to do.
     pub skipped: bool,
+    /// True when the stage had nothing to do for this data set (SfM of a posed data set).
+    #[serde(default)]
+    pub not_needed: bool,
     pub notes: Vec<String>,
 }
 
 /// Errors of a stage, with the stage's name.
 #[derive(Debug, thiserror::Error)]
-#[error("stage '{stage}' failed: {source:#}")]
+#[error("stage '{stage}' failed")]
 pub struct StageError {
     pub stage: String,
     pub source: anyhow::Error,
@@ -148,7 +151,13 @@ pub fn run_stage(
         tracing::info!("stage {}: finished earlier with the same inputs and config, skipped", spec.name);
         return Ok((
             dir,
-            StageRecord { name: spec.name.to_string(), seconds: m.seconds, skipped: true, notes: m.notes },
+            StageRecord {
+                name: spec.name.to_string(),
+                seconds: m.seconds,
+                skipped: true,
+                not_needed: false,
+                notes: m.notes,
+            },
             key,
         ));
     }
@@ -188,7 +197,7 @@ pub fn run_stage(
     std::fs::rename(&partial, &final_dir)
         .map_err(|e| err(anyhow::anyhow!("cannot finish {}: {e}", final_dir.display())))?;
     tracing::info!("stage {}: done in {:.1} s", spec.name, seconds);
-    Ok((final_dir, StageRecord { name: spec.name.to_string(), seconds, skipped: false, notes }, key))
+    Ok((final_dir, StageRecord { name: spec.name.to_string(), seconds, skipped: false, not_needed: false, notes }, key))
 }
 
 #[cfg(test)]
@@ -231,7 +240,9 @@ mod tests {
         let spec = StageSpec { index: 2, name: "b", config: serde_json::json!(1), inputs: BTreeMap::new() };
         run_stage(dir.path(), &spec, false, |p, _| Ok(std::fs::write(p.join("o"), "ok")?)).unwrap();
         let e = run_stage(dir.path(), &spec, true, |_, _| anyhow::bail!("disk full (simulated)")).unwrap_err();
-        assert!(e.to_string().contains("stage 'b' failed") && e.to_string().contains("disk full"));
+        let msg = format!("{:#}", anyhow::Error::new(e));
+        assert!(msg.starts_with("stage 'b' failed: ") && msg.contains("disk full"), "{msg}");
+        assert_eq!(msg.matches("disk full").count(), 1, "the cause is printed twice: {msg}");
         assert_eq!(std::fs::read_to_string(dir.path().join("02_b/o")).unwrap(), "ok");
     }
 }
