@@ -56,27 +56,40 @@ fn matched_poses(run_scene: &Scene, gt: &Scene) -> (Vec<Pose>, Vec<Pose>) {
     (a, b)
 }
 
-fn nvs_product(dir: &Path, gt: &Scene) -> Result<Option<Value>> {
+/// Held-out NVS of the renders in `dir` against the GT images; where a GT image's size differs from the render
+/// (a run at a downscaled working size), against the run's own ingested copy of that photo (downscaled and
+/// undistorted by the ingest, never used for training), and the reference is reported.
+fn nvs_product(dir: &Path, gt: &Scene, run_scene: &Scene) -> Result<Option<Value>> {
     if !dir.is_dir() {
         return Ok(None);
     }
-    let (mut psnr, mut ssim, mut n) = (0.0, 0.0, 0usize);
+    let (mut psnr, mut ssim, mut n, mut n_run) = (0.0, 0.0, 0usize, 0usize);
     for gi in 0..gt.frames.len() {
         let p = dir.join(format!("{}.png", gt.frames[gi].stem()));
         if !p.is_file() {
             continue;
         }
         let pred = image_io::read_rgb(&p)?;
-        let g = nevstereo_io::load_rgb(gt, gi)?;
+        let mut g = nevstereo_io::load_rgb(gt, gi)?;
         if !g.same_size(&pred) {
-            continue;
+            let Some(ri) = run_scene.frame_index(&gt.frames[gi].name) else { continue };
+            g = nevstereo_io::load_rgb(run_scene, ri)?;
+            if !g.same_size(&pred) {
+                continue;
+            }
+            n_run += 1;
         }
         let m = nevstereo_eval::nvs::nvs_metrics(&pred, &g)?;
         psnr += m.psnr;
         ssim += m.ssim;
         n += 1;
     }
-    Ok((n > 0).then(|| json!({"psnr": psnr / n as f64, "ssim": ssim / n as f64, "n_views": n})))
+    let reference = match n_run {
+        0 => "gt images",
+        k if k == n => "the run's ingested input images (the GT images are at another size)",
+        _ => "gt images, and the run's ingested input images where the sizes differ",
+    };
+    Ok((n > 0).then(|| json!({"psnr": psnr / n as f64, "ssim": ssim / n as f64, "n_views": n, "reference": reference})))
 }
 
 /// Evaluates the run folder `out` against the data set `gt_path`; returns the metrics keyed by product and
@@ -176,7 +189,7 @@ pub fn evaluate_run(out: &Path, gt_path: &Path) -> Result<(Map<String, Value>, F
     }
     for (key, stage) in [("coarse_nvs", "coarse_field"), ("refined_nvs", "refined_field")] {
         if let Some(d) = stage_dir(out, stage)
-            && let Some(v) = nvs_product(&d.join("val"), &gt)?
+            && let Some(v) = nvs_product(&d.join("val"), &gt, &scene)?
         {
             m.insert(key.into(), v);
         }

@@ -342,39 +342,6 @@ pub fn synthesize_pair_with_prior(
     })
 }
 
-/// The pairs of the given frames of a scene (every frame needs a pose): the other frames vote for the side, and
-/// the sparse points whose track contains the frame give `Z_ref` (the renderer's depth when there are none).
-/// Frames are processed in parallel; the result keeps the order of `frames`.
-pub fn synthesize_scene_pairs(
-    renderer: &dyn ViewRenderer,
-    scene: &nevstereo_io::Scene,
-    frames: &[usize],
-    cfg: &PairConfig,
-) -> Result<Vec<StereoPair>, StereoError> {
-    use rayon::prelude::*;
-    let poses: Vec<Pose> = scene
-        .frames
-        .iter()
-        .map(|f| f.pose.ok_or_else(|| StereoError::Config(format!("frame {} has no pose", f.name))))
-        .collect::<Result<_, _>>()?;
-    frames
-        .par_iter()
-        .map(|&i| {
-            if i >= scene.frames.len() {
-                return Err(StereoError::Config(format!("frame index {i} out of range")));
-            }
-            let others: Vec<Pose> = poses.iter().enumerate().filter(|(j, _)| *j != i).map(|(_, p)| *p).collect();
-            let pts: Vec<Vector3<f64>> = scene
-                .points
-                .as_ref()
-                .map(|sp| sp.points.iter().filter(|p| p.track.iter().any(|t| t.0 == i)).map(|p| p.xyz).collect())
-                .unwrap_or_default();
-            let cam = scene.pinhole(i);
-            synthesize_pair(renderer, &cam, &poses[i], &others, Some(&pts), cfg)
-        })
-        .collect()
-}
-
 /// Count of valid (matched) pixels of a disparity in the view's grid; a helper for reports.
 pub fn valid_count(state: &Image<u8>) -> usize {
     state.data.iter().filter(|&&s| s == PixelState::Valid as u8).count()
