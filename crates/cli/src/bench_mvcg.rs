@@ -37,7 +37,8 @@ pub fn run(a: BenchMvcgArgs) -> Result<()> {
     let mut runs = serde_json::Map::new();
     let modes: &[bool] = if a.photometric { &[false, true] } else { &[false] };
     for &photo in modes {
-        let rend: Option<&dyn nevstereo_geom::ViewRenderer> = if photo { Some(&case.room) } else { None };
+        let exact = nevstereo_mvcg::synthetic::ExactPhotometric(&case.scene);
+        let rend: Option<&dyn nevstereo_geom::ViewRenderer> = if photo { Some(&exact) } else { None };
         let out = nevstereo_mvcg::run(&case.views, None, rend, &cfg).context("Mv-CG")?;
         let f = evaluate_case(&case, &out).context("evaluating")?;
         let key = if photo { "photometric_on" } else { "photometric_off" };

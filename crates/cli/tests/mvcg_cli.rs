@@ -11,7 +11,7 @@ fn mvcg_command_writes_a_data_set() {
     let data = tmp.path().join("data");
     let depth = tmp.path().join("depth");
     let out = tmp.path().join("out");
-    let case = make_case(&SynthCaseConfig { num_views: 12, width: 48, height: 36, ..Default::default() });
+    let case = make_case(&SynthCaseConfig { num_views: 12, width: 48, height: 36, images: true, ..Default::default() });
     let mut scene = Scene {
         format: "test".into(),
         root: data.clone(),

@@ -24,6 +24,13 @@ pub struct MvcgConfig {
     pub tau_reproj_start: f64,
     /// Forward-backward reprojection threshold at the end (paper: 1.0 px).
     pub tau_reproj_end: f64,
+    /// The dense BA (L_geo) samples pixels kept at `max(tau_depth, ba_tau_depth)` (and the reprojection analogue)
+    /// [defined here: 0.05, the coarse threshold]. Sampling the BA only among pixels that agree at the fine,
+    /// annealed thresholds under the *current* poses biases the BA towards the current poses (the noise of the kept
+    /// pixels compensates the pose error); the annealed thresholds still drive the filter and the vote term.
+    pub ba_tau_depth: f64,
+    /// Reprojection threshold (pixels) of the BA's sample mask, see [`MvcgConfig::ba_tau_depth`] [defined here: 2.0].
+    pub ba_tau_reproj: f64,
     /// Weight of the confidence-weighted vote term (paper: 0.1).
     pub lambda_vote: f64,
     /// Weight of the field's photometric term (paper: 0.01).
@@ -35,11 +42,16 @@ pub struct MvcgConfig {
     pub coupling_interval: usize,
     /// Total number of optimisation steps (each one damped Gauss-Newton step) [defined here: 1000].
     pub total_steps: usize,
-    /// Kept pixels sampled per view and step for the geometric and vote terms [defined here].
+    /// Pixels sampled per view for the geometric and for the vote term, redrawn at every coupling interval
+    /// [defined here: 1024; with 256 the sampling noise of the solution is about as large as the 1-degree input
+    /// error along the directions depth determines weakly].
     pub samples_per_view: usize,
     /// Huber threshold of the geometric residual (point-to-plane distance relative to depth) [defined here].
     pub huber_geo: f64,
-    /// Huber threshold of the vote residual (relative depth change) [defined here].
+    /// Huber threshold of the vote residual (relative depth change) [defined here: 0.001, nearly L1: views whose
+    /// depth needs no correction stay at the identity while a warped view's correction of a few percent is pulled
+    /// back by a small constant force only; with 0.01 the vote term holds warped views' corrections near the
+    /// identity and the BA moves their poses instead].
     pub huber_vote: f64,
     /// A geometric correspondence is used only when its relative depth disagreement is below
     /// `gate_factor * tau_depth` (current annealed value) [defined here].
@@ -50,9 +62,16 @@ pub struct MvcgConfig {
     /// A geometric correspondence needs its target pixel to be kept by the vote too (else any valid depth,
     /// gated and robust) [defined here].
     pub geo_target_kept: bool,
-    /// Weight of a weak prior of the poses towards the initial poses (regularises the directions that depth does
-    /// not determine, e.g. sliding along planes) [defined here].
+    /// Weight of a prior of the poses towards the initial poses [defined here: 0, off: it pulls towards the noisy
+    /// input; the scale gauge and the gauge view fix the gauge].
     pub pose_prior: f64,
+    /// Weight of the scale gauge: the mean affine depth scale of the refinable views is held at 1 (depth-only BA
+    /// cannot see a common scale of all depths and baselines; without it the scale drifts) [defined here].
+    pub scale_gauge: f64,
+    /// Reset the depth corrections to the identity when the poses are released after the warm-up: corrections
+    /// fitted to the unrefined poses absorb the pose errors (on depth alone a small rotation is nearly a tilt of
+    /// the depth, i.e. a grid ramp) and hold the poses there [defined here: true].
+    pub reset_corrections_after_warmup: bool,
     /// Columns of the bilinear depth-correction control grid (0 disables the grid; else >= 2) [defined here: 4].
     pub grid_w: usize,
     /// Rows of the bilinear depth-correction control grid (0 disables the grid; else >= 2) [defined here: 3].
@@ -63,14 +82,15 @@ pub struct MvcgConfig {
     pub normal_radius: usize,
     /// A normal needs at least this fraction of kept pixels in its smoothing window [defined here].
     pub normal_min_fraction: f64,
-    /// Trust region: largest rotation update of a view per step (degrees) [defined here].
+    /// Trust region: largest rotation update of a view per step (degrees) [defined here: 2, above the input noise,
+    /// so that a Gauss-Newton step is not truncated].
     pub max_step_rot_deg: f64,
     /// Trust region: largest camera-centre update per step, relative to the median depth [defined here].
     pub max_step_trans_rel: f64,
-    /// Initial Levenberg-Marquardt damping (relative to the diagonal) [defined here].
+    /// Initial Levenberg-Marquardt damping (relative to the diagonal) [defined here: 1e-3].
     pub lm_lambda_init: f64,
-    /// Smallest Levenberg-Marquardt damping: keeps the directions that depth alone does not determine (sliding
-    /// along planes) from random-walking on the per-step pixel samples [defined here].
+    /// Smallest Levenberg-Marquardt damping [defined here: 0, plain Gauss-Newton once steps are accepted; a floor
+    /// such as 0.05 turns the weakly determined directions into a slow first-order descent].
     pub lm_lambda_min: f64,
     /// Pixels per view sampled for the photometric term [defined here].
     pub nerf_pixels_per_view: usize,
@@ -91,27 +111,31 @@ impl Default for MvcgConfig {
             tau_depth_end: 0.01,
             tau_reproj_start: 2.0,
             tau_reproj_end: 1.0,
+            ba_tau_depth: 0.05,
+            ba_tau_reproj: 2.0,
             lambda_vote: 0.1,
             lambda_nerf: 0.01,
             warmup_steps: 500,
             coupling_interval: 100,
             total_steps: 1000,
-            samples_per_view: 256,
+            samples_per_view: 1024,
             huber_geo: 0.01,
-            huber_vote: 0.01,
+            huber_vote: 0.001,
             gate_factor: 3.0,
             geo_interp_tol: 0.1,
             geo_target_kept: true,
-            pose_prior: 1e-3,
+            pose_prior: 0.0,
+            scale_gauge: 1.0,
+            reset_corrections_after_warmup: true,
             grid_w: 4,
             grid_h: 3,
             grid_reg: 1e-3,
             normal_radius: 3,
             normal_min_fraction: 0.2,
-            max_step_rot_deg: 0.2,
-            max_step_trans_rel: 0.005,
-            lm_lambda_init: 0.1,
-            lm_lambda_min: 0.05,
+            max_step_rot_deg: 2.0,
+            max_step_trans_rel: 0.05,
+            lm_lambda_init: 1e-3,
+            lm_lambda_min: 0.0,
             nerf_pixels_per_view: 256,
             gauge_view: None,
             seed: 0,
@@ -144,6 +168,8 @@ impl MvcgConfig {
             ("tau_depth_end", self.tau_depth_end),
             ("tau_reproj_start", self.tau_reproj_start),
             ("tau_reproj_end", self.tau_reproj_end),
+            ("ba_tau_depth", self.ba_tau_depth),
+            ("ba_tau_reproj", self.ba_tau_reproj),
             ("huber_geo", self.huber_geo),
             ("huber_vote", self.huber_vote),
             ("gate_factor", self.gate_factor),
@@ -162,6 +188,7 @@ impl MvcgConfig {
             ("lambda_nerf", self.lambda_nerf),
             ("grid_reg", self.grid_reg),
             ("pose_prior", self.pose_prior),
+            ("scale_gauge", self.scale_gauge),
             ("lm_lambda_init", self.lm_lambda_init),
             ("lm_lambda_min", self.lm_lambda_min),
         ] {

@@ -10,7 +10,8 @@
 //!    photometric term through [`nevstereo_geom::ViewRenderer::photometric_pose_gradient`] ([`optimize`]).
 //!
 //! Thresholds anneal coarse to fine and votes are recomputed at every coupling interval.
-//! [`synthetic`] builds scenes with exact ground truth for tests and benchmarks.
+//! [`synthetic`] builds the test and benchmark cases on `nevstereo_synth`'s exact-GT room (with the stereo-like
+//! depth corruption that is specific to Mv-CG).
 
 pub mod config;
 pub mod correction;

@@ -126,6 +126,9 @@ struct VoteState {
     votes: Vec<Vec<u8>>,
     kept: Vec<Vec<u32>>,
     mask: Vec<Vec<bool>>,
+    /// Pixels the dense BA samples (kept at the BA thresholds, see [`MvcgConfig::ba_tau_depth`]).
+    ba_kept: Vec<Vec<u32>>,
+    ba_mask: Vec<Vec<bool>>,
     normals: Vec<Vec<[f32; 3]>>,
     kept_fraction: f64,
 }
@@ -253,6 +256,11 @@ pub fn run(
             vs = revote(&prob, &poses, &corr, (tau_d, tau_r));
         }
         let poses_free = step >= cfg.warmup_steps;
+        if step == cfg.warmup_steps && step > 0 && cfg.reset_corrections_after_warmup {
+            // the warm-up's corrections were fitted to the unrefined poses and absorb their errors (pose and depth
+            // correction are nearly degenerate on depth alone); they are refitted jointly with the poses
+            corr.iter_mut().for_each(|c| *c = DepthCorrection::identity(cfg.grid_w, cfg.grid_h));
+        }
         let coupled = photometric && poses_free && (step - cfg.warmup_steps).is_multiple_of(cfg.coupling_interval);
         // correspondences and vote samples for this step
         let samples: Vec<(Vec<GeoCorr>, Vec<VoteSample>)> =
@@ -312,7 +320,19 @@ pub fn run(
                 }
             }
         }
-        let mut loss = lg / ng + cfg.lambda_vote * lv / nv + loss_reg + loss_prior;
+        let loss_scale = scale_gauge(&prob, &corr);
+        if cfg.scale_gauge > 0.0 {
+            let refin: Vec<usize> = (0..v).filter(|&i| prob.refinable[i]).collect();
+            let nr = refin.len().max(1) as f64;
+            let m = refin.iter().map(|&i| corr[i].a - 1.0).sum::<f64>() / nr;
+            for &i in &refin {
+                g[i * bsz + 6] += 2.0 * cfg.scale_gauge * m / nr;
+                for &j in &refin {
+                    h[(i * bsz + 6, j * bsz + 6)] += 2.0 * cfg.scale_gauge / (nr * nr);
+                }
+            }
+        }
+        let mut loss = lg / ng + cfg.lambda_vote * lv / nv + loss_reg + loss_prior + loss_scale;
         // photometric coupling
         let mut loss_nerf = None;
         let mut nerf_pix: Vec<Option<NerfSamples>> = vec![None; v];
@@ -407,7 +427,8 @@ pub fn run(
                     cand_corr[i].add(&d[6..]);
                 }
                 let mut lc = evaluate(&prob, &cand_poses, &cand_corr, &samples, ng, nv)
-                    + pose_prior(&cand_poses, &init_poses, cfg).0;
+                    + pose_prior(&cand_poses, &init_poses, cfg).0
+                    + scale_gauge(&prob, &cand_corr);
                 if coupled {
                     let rend = renderer.expect("photometric implies a renderer");
                     let ids: Vec<usize> = (0..v).filter(|&i| nerf_pix[i].is_some()).collect();
@@ -599,35 +620,50 @@ fn choose_gauges(nbrs: &[Vec<usize>], refinable: &[bool], preferred: Option<usiz
     Ok(gauge)
 }
 
-/// Votes, kept masks and normals with the current poses and corrections.
+/// Votes, kept masks and normals with the current poses and corrections: the filter at the annealed thresholds
+/// `(tau_d, tau_r)`, the dense BA's sample mask at `max(annealed, ba)` thresholds.
 fn revote(prob: &Problem, poses: &[Pose], corr: &[DepthCorrection], (tau_d, tau_r): (f64, f64)) -> VoteState {
+    let cfg = prob.cfg;
     let corrected: Vec<DepthMap> = prob.raw.par_iter().zip(corr).map(|(d, c)| c.apply_map(d)).collect();
     let vv: Vec<VoteView> =
         (0..prob.raw.len()).map(|i| VoteView { cam: &prob.cams[i], pose: &poses[i], depth: &corrected[i] }).collect();
-    let mut votes = vote_all(&vv, &prob.nbrs, tau_d, tau_r);
-    let m = prob.cfg.m_vote as u8;
-    for (i, vt) in votes.iter_mut().enumerate() {
-        if !prob.refinable[i] {
-            vt.iter_mut().for_each(|x| *x = 0);
+    let m = cfg.m_vote as u8;
+    let masks = |tau_d: f64, tau_r: f64| {
+        let mut votes = vote_all(&vv, &prob.nbrs, tau_d, tau_r);
+        for (i, vt) in votes.iter_mut().enumerate() {
+            if !prob.refinable[i] {
+                vt.iter_mut().for_each(|x| *x = 0);
+            }
         }
-    }
-    let mask: Vec<Vec<bool>> = votes.iter().map(|vt| vt.iter().map(|&x| x >= m).collect()).collect();
-    let kept: Vec<Vec<u32>> =
-        mask.iter().map(|mk| mk.iter().enumerate().filter(|x| *x.1).map(|x| x.0 as u32).collect()).collect();
+        let mask: Vec<Vec<bool>> = votes.iter().map(|vt| vt.iter().map(|&x| x >= m).collect()).collect();
+        let kept: Vec<Vec<u32>> =
+            mask.iter().map(|mk| mk.iter().enumerate().filter(|x| *x.1).map(|x| x.0 as u32).collect()).collect();
+        (votes, mask, kept)
+    };
+    let (votes, mask, kept) = masks(tau_d, tau_r);
+    let (bd, br) = (tau_d.max(cfg.ba_tau_depth), tau_r.max(cfg.ba_tau_reproj));
+    let (ba_mask, ba_kept) = if bd == tau_d && br == tau_r {
+        (mask.clone(), kept.clone())
+    } else {
+        let (_, m2, k2) = masks(bd, br);
+        (m2, k2)
+    };
     let normals: Vec<Vec<[f32; 3]>> = (0..prob.raw.len())
         .into_par_iter()
         .map(|i| {
-            normals_from_depth(
-                &prob.cams[i],
-                &corrected[i],
-                &mask[i],
-                prob.cfg.normal_radius,
-                prob.cfg.normal_min_fraction,
-            )
+            normals_from_depth(&prob.cams[i], &corrected[i], &ba_mask[i], cfg.normal_radius, cfg.normal_min_fraction)
         })
         .collect();
     let nk: usize = kept.iter().map(|k| k.len()).sum();
-    VoteState { votes, kept, mask, normals, kept_fraction: nk as f64 / prob.total_valid.max(1) as f64 }
+    VoteState {
+        votes,
+        kept,
+        mask,
+        ba_kept,
+        ba_mask,
+        normals,
+        kept_fraction: nk as f64 / prob.total_valid.max(1) as f64,
+    }
 }
 
 /// Camera-frame unit normals (facing the camera) from the box-smoothed kept depth; NaN where unknown.
@@ -712,10 +748,12 @@ fn build_samples(
     tau_d: f64,
 ) -> (Vec<GeoCorr>, Vec<VoteSample>) {
     let kept = &vs.kept[i];
-    if !prob.refinable[i] || kept.is_empty() {
+    let ba_kept = &vs.ba_kept[i];
+    if !prob.refinable[i] || ba_kept.is_empty() {
         return (vec![], vec![]);
     }
     let cfg = prob.cfg;
+    let gate = cfg.gate_factor * tau_d.max(cfg.ba_tau_depth);
     // the same pixels for a whole coupling interval (votes, kept masks and normals change only between intervals):
     // within an interval the damped Gauss-Newton steps then minimise one deterministic objective instead of
     // random-walking on per-step samples along the directions that depth determines weakly
@@ -724,8 +762,18 @@ fn build_samples(
     let (w, h) = (cam.width, cam.height);
     let mut geo = Vec::with_capacity(cfg.samples_per_view * prob.nbrs[i].len());
     let mut vsm = Vec::with_capacity(cfg.samples_per_view);
+    // vote term: kept pixels (annealed thresholds) and their confidence
+    if !kept.is_empty() {
+        for _ in 0..cfg.samples_per_view {
+            let pix = kept[rng.random_range(0..kept.len())] as usize;
+            let p = ((pix % w as usize) as f64 + 0.5, (pix / w as usize) as f64 + 0.5);
+            let d = prob.raw[i].data[pix] as f64;
+            let wt = corr[i].weights(p.0, p.1, w, h);
+            vsm.push(VoteSample { d, w: wt, conf: vs.votes[i][pix] as f64 / cfg.num_neighbors as f64 });
+        }
+    }
     for _ in 0..cfg.samples_per_view {
-        let pix = kept[rng.random_range(0..kept.len())] as usize;
+        let pix = ba_kept[rng.random_range(0..ba_kept.len())] as usize;
         let p = ((pix % w as usize) as f64 + 0.5, (pix / w as usize) as f64 + 0.5);
         let d_i = prob.raw[i].data[pix] as f64;
         let w_i = corr[i].weights(p.0, p.1, w, h);
@@ -733,7 +781,6 @@ fn build_samples(
         if di2 <= 0.0 {
             continue;
         }
-        vsm.push(VoteSample { d: d_i, w: w_i, conf: vs.votes[i][pix] as f64 / cfg.num_neighbors as f64 });
         let x = poses[i].transform_point(&cam.unproject(p.0, p.1, di2));
         for (slot, &j) in prob.nbrs[i].iter().enumerate() {
             let cj = &prob.cams[j];
@@ -743,7 +790,7 @@ fn build_samples(
                 continue;
             }
             let qi = (q.y as usize) * cj.width as usize + q.x as usize;
-            if cfg.geo_target_kept && !vs.mask[j][qi] {
+            if cfg.geo_target_kept && !vs.ba_mask[j][qi] {
                 continue;
             }
             let nc = vs.normals[j][qi];
@@ -753,7 +800,7 @@ fn build_samples(
             let Some(d_j) = sample_depth_bilinear(&prob.raw[j], q.x, q.y, cfg.geo_interp_tol) else { continue };
             let w_j = corr[j].weights(q.x, q.y, cj.width, cj.height);
             let dj2 = corr[j].scale_at(&w_j) * d_j + corr[j].b;
-            if dj2 <= 0.0 || (xj.z - dj2).abs() > cfg.gate_factor * tau_d * dj2 {
+            if dj2 <= 0.0 || (xj.z - dj2).abs() > gate * dj2 {
                 continue;
             }
             geo.push(GeoCorr {
@@ -912,6 +959,17 @@ fn median_depth(raw: &[DepthMap]) -> f64 {
     let k = d.len() / 2;
     d.select_nth_unstable_by(k, f32::total_cmp);
     d[k] as f64
+}
+
+/// The scale gauge `scale_gauge * (mean_i (a_i - 1))^2` over the refinable views: depth-only BA cannot see a
+/// common scale of all depths and camera baselines, so its mean is held at 1 (each view's own scale stays free).
+fn scale_gauge(prob: &Problem, corr: &[DepthCorrection]) -> f64 {
+    if prob.cfg.scale_gauge == 0.0 {
+        return 0.0;
+    }
+    let refin: Vec<usize> = (0..corr.len()).filter(|&i| prob.refinable[i]).collect();
+    let m = refin.iter().map(|&i| corr[i].a - 1.0).sum::<f64>() / refin.len().max(1) as f64;
+    prob.cfg.scale_gauge * m * m
 }
 
 /// `(loss, weight)` of the weak prior `weight * sum |log(T_i T0_i^-1)|^2` (`weight = pose_prior / V`) that keeps the

@@ -1,10 +1,9 @@
-//! Mv-CG on the analytic synthetic room (exact GT), small size for CI.
+//! Mv-CG on the project's synthetic room (exact GT, `nevstereo_synth`), small size for CI.
 
 use nevstereo_geom::{DepthMap, Vector3};
-use nevstereo_mvcg::synthetic::{
-    SynthCaseConfig, evaluate_case, look_dir, make_case, make_case_with_poses, ring_poses,
-};
+use nevstereo_mvcg::synthetic::{SynthCaseConfig, evaluate_case, make_case, make_case_with_poses};
 use nevstereo_mvcg::{MvcgConfig, run};
+use nevstereo_synth::{SceneKind, SynthScene, Trajectory, look_at};
 
 fn small(noise: bool) -> SynthCaseConfig {
     let mut c = SynthCaseConfig { num_views: 24, width: 80, height: 60, ..Default::default() };
@@ -28,38 +27,57 @@ fn filtering_removes_outliers_and_noise() {
     assert!(f.kept_outlier < 0.02, "kept {} of the outliers", f.kept_outlier);
     assert!(f.kept_non_outlier > 0.1, "kept only {} of the good pixels", f.kept_non_outlier);
     assert!(!out.photometric && out.photometric_note.contains("off"));
-    // regression guard only: on noisy depth the poses are not improved to the 0.3x yet (measured
-    // ATE 0.84x, rotation 1.08x at this size); they must at least not get clearly worse
-    assert!(f.ate_out <= f.ate_in, "ATE {} -> {}", f.ate_in, f.ate_out);
-    assert!(f.rot_out_deg <= 1.15 * f.rot_in_deg, "rotation {} -> {}", f.rot_in_deg, f.rot_out_deg);
+    // regression guard only: at this small size (24 views, 80x60, 50 free steps) noisy depth determines the poses
+    // weakly (measured ATE 0.56x, rotation 0.92x; the 48-view 160x120 benchmark meets the 0.3x, see
+    // BENCHMARKS.md); they must at least not get worse
+    assert!(f.ate_out <= 0.8 * f.ate_in, "ATE {} -> {}", f.ate_in, f.ate_out);
+    assert!(f.rot_out_deg <= f.rot_in_deg, "rotation {} -> {}", f.rot_in_deg, f.rot_out_deg);
     assert_eq!(out.log.len(), 100);
 }
 
-/// Exact depth, perturbed poses, no pose prior: the dense BA alone makes relative rotations and ATE better
-/// (measured 0.55x and 0.57x at this size and schedule; the 0.3x target is not reached yet).
+/// Exact depth (no noise, no outliers, no warps), poses perturbed by 1 degree / 1% of the extent: the dense
+/// depth-consistency BA alone (no bilinear correction grid: with exact depth there is nothing to correct, and the
+/// grid would absorb part of the pose error, see `MvcgConfig::reset_corrections_after_warmup`) brings the poses
+/// to a small fraction of the input error. Measured at this size and schedule: ATE 0.039x, rotation 0.062x.
 #[test]
-fn poses_improve_on_exact_depth() {
+fn poses_converge_on_exact_depth() {
     let case = make_case(&small(false));
-    let cfg = MvcgConfig { pose_prior: 0.0, ..MvcgConfig::default().scaled_schedule(10) };
+    let cfg = MvcgConfig { grid_w: 0, grid_h: 0, ..MvcgConfig::default().scaled_schedule(5) };
     let out = run(&case.views, None, None, &cfg).unwrap();
     let f = evaluate_case(&case, &out).unwrap();
     eprintln!("{f:?}");
+    assert!(f.ate_out <= 0.05 * f.ate_in, "ATE {} -> {}", f.ate_in, f.ate_out);
+    assert!(f.rot_out_deg <= 0.1 * f.rot_in_deg, "rotation {} -> {}", f.rot_in_deg, f.rot_out_deg);
     assert!(
-        f.rel_rot_out_deg <= 0.7 * f.rel_rot_in_deg,
+        f.rel_rot_out_deg <= 0.1 * f.rel_rot_in_deg,
         "relative rotation {} -> {}",
         f.rel_rot_in_deg,
         f.rel_rot_out_deg
     );
-    assert!(f.ate_out < 0.8 * f.ate_in, "ATE {} -> {}", f.ate_in, f.ate_out);
-    assert!(f.kept_non_outlier > 0.5, "kept {}", f.kept_non_outlier);
+    assert!(f.absrel_out < 1e-3, "AbsRel of the kept exact depth {}", f.absrel_out);
+    assert!(f.kept_non_outlier > 0.8, "kept {}", f.kept_non_outlier);
+}
+
+/// The same with the default correction grid on: the poses still improve several-fold (measured ATE 0.073x,
+/// rotation 0.136x at this size and schedule).
+#[test]
+fn poses_improve_on_exact_depth_with_grid() {
+    let case = make_case(&small(false));
+    let out = run(&case.views, None, None, &MvcgConfig::default().scaled_schedule(5)).unwrap();
+    let f = evaluate_case(&case, &out).unwrap();
+    eprintln!("{f:?}");
+    assert!(f.ate_out <= 0.15 * f.ate_in, "ATE {} -> {}", f.ate_in, f.ate_out);
+    assert!(f.rot_out_deg <= 0.25 * f.rot_in_deg, "rotation {} -> {}", f.rot_in_deg, f.rot_out_deg);
 }
 
 /// Bad input: a view without valid depth, a view without neighbour, NaN pixels: handled, flagged, reported.
 #[test]
 fn bad_input_is_flagged_and_survives() {
-    let mut poses = ring_poses(12);
-    // a view looking straight down at the floor: no other optical axis within 60 degrees
-    poses.push(look_dir(Vector3::new(0.0, 0.0, 0.0), Vector3::new(0.05, 1.0, 0.0)));
+    let scene = SynthScene::new(SceneKind::Room, 1);
+    let mut poses = scene.trajectory(Trajectory::Orbit, 12, 1);
+    // a view looking straight up at the ceiling: no other optical axis within 60 degrees
+    let eye = scene.target() + Vector3::new(0.0, 0.0, 0.3);
+    poses.push(look_at(&eye, &(eye + Vector3::new(0.05, 0.0, 1.0)), &Vector3::new(0.0, 1.0, 0.0)));
     let mut case = make_case_with_poses(&small(true), poses);
     case.views[3].depth.data.iter_mut().for_each(|d| *d = f32::NAN);
     for k in (0..case.views[5].depth.data.len()).step_by(7) {
