@@ -49,6 +49,13 @@ pub struct DemoArgs {
     /// Override one value: `--set field.iters=2000` (repeatable).
     #[arg(long = "set")]
     pub sets: Vec<String>,
+    /// RMS rotation noise of the demo scene's input poses, degrees (default: the order of an SfM
+    /// reconstruction's error, about a pixel at the demo's size).
+    #[arg(long, default_value_t = nevstereo_pipeline::demo::DEMO_POSE_NOISE_DEG)]
+    pub pose_noise_deg: f64,
+    /// RMS translation noise of the demo scene's input poses, as a fraction of the spread of the camera centres.
+    #[arg(long, default_value_t = nevstereo_pipeline::demo::DEMO_POSE_NOISE_REL)]
+    pub pose_noise_rel: f64,
     /// Print the report as one JSON line.
     #[arg(long)]
     pub json: bool,
@@ -87,7 +94,7 @@ pub fn demo(a: DemoArgs, quiet: bool) -> Result<()> {
     }
     let cfg = resolve(&a.preset, None, &a.sets)?;
     let opts = RunOptions { progress: !quiet && !a.json, ..Default::default() };
-    let r = demo::demo(&a.out, &cfg, &opts)?;
+    let r = demo::demo(&a.out, &cfg, &opts, (a.pose_noise_deg, a.pose_noise_rel))?;
     print_report(&r, false)?;
     let rows = demo::summary(&r);
     eprintln!("{:<42} {:<28} claim", "the paper's claim on the demo scene", "measured");

@@ -7,8 +7,16 @@ use nevstereo_synth::dataset::{DatasetConfig, write_dataset};
 use nevstereo_synth::{SceneKind, Trajectory};
 use std::path::Path;
 
-/// The demo scene of a preset: tabletop, orbit, 1 degree / 1% pose noise, every 8th view held out.
-pub fn demo_dataset(preset: &str) -> DatasetConfig {
+/// RMS rotation noise of the demo's input poses (degrees) [defined here: 0.3, about one pixel at 160 px and 60
+/// degrees field of view, the order of an SfM reconstruction's error; the Mv-CG benchmark uses 1 degree].
+pub const DEMO_POSE_NOISE_DEG: f64 = 0.3;
+/// RMS translation noise of the demo's input poses, as a fraction of the spread of the camera centres
+/// [defined here: 0.003].
+pub const DEMO_POSE_NOISE_REL: f64 = 0.003;
+
+/// The demo scene of a preset: tabletop, orbit, every 8th view held out, poses perturbed by
+/// `(degrees, fraction of the camera spread)` RMS.
+pub fn demo_dataset(preset: &str, (noise_deg, noise_rel): (f64, f64)) -> DatasetConfig {
     let (views, width, height) = match preset {
         "test" => (12, 64, 48),
         _ => (32, 160, 120),
@@ -21,17 +29,22 @@ pub fn demo_dataset(preset: &str) -> DatasetConfig {
         trajectory: Trajectory::Orbit,
         seed: 7,
         holdout: 8,
-        pose_noise_deg: 1.0,
-        pose_noise_rel: 0.01,
+        pose_noise_deg: noise_deg,
+        pose_noise_rel: noise_rel,
         ..Default::default()
     }
 }
 
 /// Generates the demo data set into `out/data` (unless it is there already), runs the pipeline on its
 /// perturbed copy `out/data/noisy` into `out/run`, and evaluates it against `out/data`.
-pub fn demo(out: &Path, cfg: &crate::config::RunConfig, opts: &crate::run::RunOptions) -> Result<Report> {
+pub fn demo(
+    out: &Path,
+    cfg: &crate::config::RunConfig,
+    opts: &crate::run::RunOptions,
+    pose_noise: (f64, f64),
+) -> Result<Report> {
     let data = out.join("data");
-    let dcfg = demo_dataset(&cfg.preset);
+    let dcfg = demo_dataset(&cfg.preset, pose_noise);
     let marker = data.join("demo_dataset.json");
     let same = std::fs::read(&marker).ok().and_then(|b| serde_json::from_slice::<DatasetConfig>(&b).ok())
         == Some(dcfg.clone());
