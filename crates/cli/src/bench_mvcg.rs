@@ -54,6 +54,7 @@ pub fn run(a: BenchMvcgArgs) -> Result<()> {
                 "absrel_ratio": f.absrel_out / f.absrel_in,
                 "seconds": out.seconds,
                 "seconds_per_step": out.seconds_per_step,
+                "reverted_intervals": out.reverted_intervals,
                 "steps": out.log.len(),
                 "photometric": out.photometric,
             }),

@@ -96,6 +96,7 @@ pub fn run(a: MvcgArgs) -> Result<()> {
             "steps": out.log.len(),
             "seconds": out.seconds,
             "seconds_per_step": out.seconds_per_step,
+            "reverted_intervals": out.reverted_intervals,
             "final_loss": last.map(|l| l.loss),
             "missing_depth": missing,
             "flagged_views": flagged.iter().map(|(n, f)| serde_json::json!({"name": n, "flags": f})).collect::<Vec<_>>(),

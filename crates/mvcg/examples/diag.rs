@@ -21,9 +21,11 @@ fn main() {
     if every > 0 {
         for l in out.log.iter().step_by(every) {
             eprintln!(
-                "step {:4} free {} L {:.3e} Lc {:.3e} acc {} lam {:.2e} ng {} kept {:.3} rot {:.4} tr {:.5}",
+                "step {:4} free {} rev {} chk {:?} L {:.3e} Lc {:.3e} acc {} lam {:.2e} ng {} kept {:.3} rot {:.4} tr {:.5}",
                 l.step,
                 l.poses_free,
+                l.interval_reverted,
+                l.kept_fraction_interval_start.zip(l.kept_fraction_checked),
                 l.loss,
                 l.loss_candidate,
                 l.accepted,
@@ -53,4 +55,5 @@ fn main() {
         f.kept_outlier,
         out.seconds_per_step
     );
+    println!("reverted intervals {}", out.reverted_intervals);
 }

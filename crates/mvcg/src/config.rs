@@ -72,6 +72,15 @@ pub struct MvcgConfig {
     /// fitted to the unrefined poses absorb the pose errors (on depth alone a small rotation is nearly a tilt of
     /// the depth, i.e. a grid ramp) and hold the poses there [defined here: true].
     pub reset_corrections_after_warmup: bool,
+    /// At every vote after the warm-up, the poses and corrections of the ending interval are kept only when they
+    /// keep at least as many pixels (multi-view consistency at the current thresholds) as the state at the start
+    /// of the interval; else the interval is reverted (logged as `interval_reverted`). Depth-only BA on poor depth
+    /// (e.g. 13% AbsRel stereo at 64x48) is nearly flat in the poses and would otherwise let them wander by
+    /// degrees; the vote is the method's own, ground-truth-free measure of consistency [defined here: true].
+    pub revert_inconsistent_intervals: bool,
+    /// An interval is reverted only when its start state keeps more than this fraction of the valid pixels above
+    /// the current state (converged poses fluctuate by a few tenths of a percent) [defined here: 0.005].
+    pub revert_margin: f64,
     /// Columns of the bilinear depth-correction control grid (0 disables the grid; else >= 2) [defined here: 4].
     pub grid_w: usize,
     /// Rows of the bilinear depth-correction control grid (0 disables the grid; else >= 2) [defined here: 3].
@@ -127,6 +136,8 @@ impl Default for MvcgConfig {
             pose_prior: 0.0,
             scale_gauge: 1.0,
             reset_corrections_after_warmup: true,
+            revert_inconsistent_intervals: true,
+            revert_margin: 0.005,
             grid_w: 4,
             grid_h: 3,
             grid_reg: 1e-3,
@@ -189,6 +200,7 @@ impl MvcgConfig {
             ("grid_reg", self.grid_reg),
             ("pose_prior", self.pose_prior),
             ("scale_gauge", self.scale_gauge),
+            ("revert_margin", self.revert_margin),
             ("lm_lambda_init", self.lm_lambda_init),
             ("lm_lambda_min", self.lm_lambda_min),
         ] {

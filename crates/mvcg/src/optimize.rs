@@ -29,6 +29,17 @@ pub struct StepLog {
     pub coupled: bool,
     /// Whether votes were recomputed before this step.
     pub revoted: bool,
+    /// Whether the poses and corrections of the interval that ended before this step were reverted because they
+    /// kept fewer pixels than the interval's start (see [`MvcgConfig::revert_inconsistent_intervals`]).
+    #[serde(default)]
+    pub interval_reverted: bool,
+    /// Kept fraction of the ended interval's start state at this step's thresholds (compared with
+    /// `kept_fraction_checked`, the ended interval's own), when the check ran.
+    #[serde(default)]
+    pub kept_fraction_interval_start: Option<f64>,
+    /// Kept fraction of the ended interval's final state at this step's thresholds, when the check ran.
+    #[serde(default)]
+    pub kept_fraction_checked: Option<f64>,
     /// Geometric loss (mean Huber) at the start of the step.
     pub loss_geo: f64,
     /// Vote loss (mean confidence-weighted Huber) at the start of the step.
@@ -117,6 +128,8 @@ pub struct MvcgOutput {
     pub seconds: f64,
     /// Mean wall time of an optimisation step (seconds, voting included).
     pub seconds_per_step: f64,
+    /// Intervals (after the warm-up) whose pose and correction updates were reverted as less consistent.
+    pub reverted_intervals: usize,
 }
 
 /// Pixels and target colours of one view for the photometric term.
@@ -248,18 +261,37 @@ pub fn run(
     let mut log = Vec::with_capacity(cfg.total_steps);
     let mut vs = revote(&prob, &poses, &corr, cfg.thresholds_at(0));
     let mut step_time = 0.0;
+    // the state at the start of the current interval of free poses, for the consistency check
+    let mut snapshot: Option<(Vec<Pose>, Vec<DepthCorrection>)> = None;
+    let mut reverted_intervals = 0usize;
     for step in 0..cfg.total_steps {
         let ts = Instant::now();
         let (tau_d, tau_r) = cfg.thresholds_at(step);
         let revoted = step > 0 && step.is_multiple_of(cfg.coupling_interval);
+        let mut interval_reverted = false;
+        let mut checked = None;
         if revoted {
             vs = revote(&prob, &poses, &corr, (tau_d, tau_r));
+            if let Some((p0, c0)) = snapshot.take() {
+                let (old, revert) = check_interval(&prob, &vs, &p0, &c0, (tau_d, tau_r));
+                checked = Some((old.kept_fraction, vs.kept_fraction));
+                if revert {
+                    poses = p0;
+                    corr = c0;
+                    vs = old;
+                    interval_reverted = true;
+                    reverted_intervals += 1;
+                }
+            }
         }
         let poses_free = step >= cfg.warmup_steps;
         if step == cfg.warmup_steps && step > 0 && cfg.reset_corrections_after_warmup {
             // the warm-up's corrections were fitted to the unrefined poses and absorb their errors (pose and depth
             // correction are nearly degenerate on depth alone); they are refitted jointly with the poses
             corr.iter_mut().for_each(|c| *c = DepthCorrection::identity(cfg.grid_w, cfg.grid_h));
+        }
+        if poses_free && cfg.revert_inconsistent_intervals && snapshot.is_none() {
+            snapshot = Some((poses.clone(), corr.clone()));
         }
         let coupled = photometric && poses_free && (step - cfg.warmup_steps).is_multiple_of(cfg.coupling_interval);
         // correspondences and vote samples for this step
@@ -481,6 +513,9 @@ pub fn run(
             poses_free,
             coupled,
             revoted,
+            interval_reverted,
+            kept_fraction_interval_start: checked.map(|c| c.0),
+            kept_fraction_checked: checked.map(|c| c.1),
             loss_geo: lg / ng,
             loss_vote: lv / nv,
             loss_nerf,
@@ -499,8 +534,28 @@ pub fn run(
             ms,
         });
     }
-    // final vote at the end thresholds
-    let vs = revote(&prob, &poses, &corr, (cfg.tau_depth_end, cfg.tau_reproj_end));
+    // final vote at the end thresholds (the last interval checked like the others)
+    let end = (cfg.tau_depth_end, cfg.tau_reproj_end);
+    let mut vs = revote(&prob, &poses, &corr, end);
+    if let Some((p0, c0)) = snapshot.take() {
+        let (old, revert) = check_interval(&prob, &vs, &p0, &c0, end);
+        if let Some(l) = log.last_mut() {
+            l.kept_fraction_interval_start = Some(old.kept_fraction);
+            l.kept_fraction_checked = Some(vs.kept_fraction);
+            l.interval_reverted = revert;
+        }
+        if revert {
+            poses = p0;
+            corr = c0;
+            vs = old;
+            reverted_intervals += 1;
+        }
+    }
+    if reverted_intervals > 0 {
+        tracing::warn!(
+            "Mv-CG: {reverted_intervals} interval(s) of pose updates reverted: they lowered the multi-view consistency"
+        );
+    }
     let mut depth = Vec::with_capacity(v);
     let mut confidence = Vec::with_capacity(v);
     let mut reports = Vec::with_capacity(v);
@@ -554,7 +609,23 @@ pub fn run(
         kept_fraction: vs.kept_fraction,
         seconds: t0.elapsed().as_secs_f64(),
         seconds_per_step: step_time / steps / 1e3,
+        reverted_intervals,
     })
+}
+
+/// The consistency check of an ended interval: the votes of its start state `(p0, c0)` at the thresholds `th`, and
+/// whether the interval is to be reverted (the start state keeps more than `revert_margin` more of the valid pixels
+/// than the current state, whose votes are `vs`).
+fn check_interval(
+    prob: &Problem,
+    vs: &VoteState,
+    p0: &[Pose],
+    c0: &[DepthCorrection],
+    th: (f64, f64),
+) -> (VoteState, bool) {
+    let old = revote(prob, p0, c0, th);
+    let revert = old.kept_fraction > vs.kept_fraction + prob.cfg.revert_margin;
+    (old, revert)
 }
 
 /// One gauge per connected component of the (undirected) neighbour graph of the refinable views:

@@ -59,6 +59,7 @@ pub fn write_outputs(out_dir: &Path, scene: &Scene, out: &MvcgOutput, cfg: &Mvcg
         "kept_fraction": out.kept_fraction,
         "seconds": out.seconds,
         "seconds_per_step": out.seconds_per_step,
+        "reverted_intervals": out.reverted_intervals,
         "config": cfg,
         "views": out.views,
     });

@@ -56,6 +56,17 @@ fn poses_converge_on_exact_depth() {
     );
     assert!(f.absrel_out < 1e-3, "AbsRel of the kept exact depth {}", f.absrel_out);
     assert!(f.kept_non_outlier > 0.8, "kept {}", f.kept_non_outlier);
+    // the interval consistency check ran at every vote after the warm-up and its decisions follow its rule
+    let checks: Vec<_> = out.log.iter().filter(|l| l.kept_fraction_checked.is_some()).collect();
+    assert_eq!(checks.len(), (cfg.total_steps - cfg.warmup_steps) / cfg.coupling_interval);
+    for l in &checks {
+        let (start, now) = (l.kept_fraction_interval_start.unwrap(), l.kept_fraction_checked.unwrap());
+        assert_eq!(l.interval_reverted, start > now + cfg.revert_margin, "step {}: {start} vs {now}", l.step);
+    }
+    assert_eq!(out.reverted_intervals, checks.iter().filter(|l| l.interval_reverted).count());
+    // the first free interval raises the consistency a lot (the poses improve)
+    let first = checks[0];
+    assert!(first.kept_fraction_checked.unwrap() > first.kept_fraction_interval_start.unwrap() + 0.1);
 }
 
 /// The same with the default correction grid on: the poses still improve several-fold (measured ATE 0.073x,
