@@ -31,7 +31,14 @@ pub struct BenchMvcgArgs {
 
 /// Runs `nevstereo bench mvcg`.
 pub fn run(a: BenchMvcgArgs) -> Result<()> {
-    let sc = SynthCaseConfig { num_views: a.views, width: a.width, height: a.height, ..Default::default() };
+    // the photometric run needs the images (rendered at the true poses); the depth-only run ignores them
+    let sc = SynthCaseConfig {
+        num_views: a.views,
+        width: a.width,
+        height: a.height,
+        images: a.photometric,
+        ..Default::default()
+    };
     let case = make_case(&sc);
     let cfg = MvcgConfig::default().scaled_schedule(a.schedule_div);
     let mut runs = serde_json::Map::new();
@@ -57,6 +64,7 @@ pub fn run(a: BenchMvcgArgs) -> Result<()> {
                 "reverted_intervals": out.reverted_intervals,
                 "steps": out.log.len(),
                 "photometric": out.photometric,
+                "photometric_note": out.photometric_note,
             }),
         );
     }

@@ -51,7 +51,8 @@ pub struct MvcgConfig {
     /// Huber threshold of the vote residual (relative depth change) [defined here: 0.001, nearly L1: views whose
     /// depth needs no correction stay at the identity while a warped view's correction of a few percent is pulled
     /// back by a small constant force only; with 0.01 the vote term holds warped views' corrections near the
-    /// identity and the BA moves their poses instead].
+    /// identity and the BA moves their poses instead; the `test` and `cpu` presets use 0.01: on the pipeline's
+    /// coarse stereo depth the nearly free corrections move the kept depth away from the truth].
     pub huber_vote: f64,
     /// A geometric correspondence is used only when its relative depth disagreement is below
     /// `gate_factor * tau_depth` (current annealed value) [defined here].
@@ -63,7 +64,8 @@ pub struct MvcgConfig {
     /// gated and robust) [defined here].
     pub geo_target_kept: bool,
     /// Weight of a prior of the poses towards the initial poses [defined here: 0, off: it pulls towards the noisy
-    /// input; the scale gauge and the gauge view fix the gauge].
+    /// input; the scale gauge and the gauge view fix the gauge. The `test` and `cpu` presets use 1.0: on the
+    /// pipeline's coarse stereo depth, depth-only BA is nearly flat in the poses and lets them wander by degrees].
     pub pose_prior: f64,
     /// Weight of the scale gauge: the mean affine depth scale of the refinable views is held at 1 (depth-only BA
     /// cannot see a common scale of all depths and baselines; without it the scale drifts) [defined here].
