@@ -24,6 +24,14 @@ pub struct BenchMvcgArgs {
     /// pose gradients).
     #[arg(long)]
     pub photometric: bool,
+    /// With `--photometric`: the photometric term renders through a radiance field trained with this preset
+    /// (`cpu`, `test`, ...) on the case's images at the perturbed input poses, as in the pipeline, instead of the
+    /// exact ray tracer.
+    #[arg(long)]
+    pub field_preset: Option<String>,
+    /// Override one value of the field preset, `--field-set iters=1500` (repeatable).
+    #[arg(long = "field-set")]
+    pub field_sets: Vec<String>,
     /// Print only the JSON line.
     #[arg(long)]
     pub json: bool,
@@ -41,11 +49,46 @@ pub fn run(a: BenchMvcgArgs) -> Result<()> {
     };
     let case = make_case(&sc);
     let cfg = MvcgConfig::default().scaled_schedule(a.schedule_div);
+    let mut field_info = serde_json::Value::Null;
+    let field = match (&a.field_preset, a.photometric) {
+        (Some(p), true) => {
+            let sets: Vec<String> = a.field_sets.iter().map(|s| format!("field.{s}")).collect();
+            let fcfg = nevstereo_pipeline::resolve(p, None, &sets)?.field;
+            let views: Vec<nevstereo_field::TrainView> = case
+                .views
+                .iter()
+                .map(|v| nevstereo_field::TrainView {
+                    cam: v.camera,
+                    pose: v.pose,
+                    rgb: v.image.clone().expect("the case has images when photometric"),
+                    depth_prior: None,
+                })
+                .collect();
+            let t = std::time::Instant::now();
+            let f = nevstereo_field::train(
+                &views,
+                &[],
+                &fcfg,
+                nevstereo_field::TrainOptions { progress: !a.json, resume: None },
+                &mut nevstereo_field::NoCallbacks,
+            )
+            .context("training the field on the perturbed poses")?;
+            field_info =
+                serde_json::json!({"preset": p, "iters": fcfg.iters, "train_seconds": t.elapsed().as_secs_f64()});
+            Some(f)
+        }
+        (Some(_), false) => anyhow::bail!("--field-preset needs --photometric"),
+        _ => None,
+    };
     let mut runs = serde_json::Map::new();
     let modes: &[bool] = if a.photometric { &[false, true] } else { &[false] };
     for &photo in modes {
         let exact = nevstereo_mvcg::synthetic::ExactPhotometric(&case.scene);
-        let rend: Option<&dyn nevstereo_geom::ViewRenderer> = if photo { Some(&exact) } else { None };
+        let rend: Option<&dyn nevstereo_geom::ViewRenderer> = match (photo, &field) {
+            (false, _) => None,
+            (true, Some(f)) => Some(f),
+            (true, None) => Some(&exact),
+        };
         let out = nevstereo_mvcg::run(&case.views, None, rend, &cfg).context("Mv-CG")?;
         let f = evaluate_case(&case, &out).context("evaluating")?;
         let key = if photo { "photometric_on" } else { "photometric_off" };
@@ -76,6 +119,8 @@ pub fn run(a: BenchMvcgArgs) -> Result<()> {
         "threads": rayon::current_num_threads(),
         "schedule": {"warmup_steps": cfg.warmup_steps, "coupling_interval": cfg.coupling_interval, "total_steps": cfg.total_steps},
         "peer": "none (no Mv-CG peer in PEERS.md)",
+        "photometric_renderer": if field.is_some() { "radiance field trained on the perturbed poses" } else if a.photometric { "exact ray tracer" } else { "none" },
+        "field": field_info,
         "runs": runs,
     });
     println!("{j}");
