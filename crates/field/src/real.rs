@@ -91,7 +91,7 @@ fn check_extent(rows: usize, cols: usize, rs: usize, cs: usize, len: usize, what
 }
 
 macro_rules! impl_real {
-    ($t:ty, $gemm:ident, $erf:path) => {
+    ($t:ty, $gemm:ident, $erf:path, $fast:path) => {
         impl Real for $t {
             const ZERO: Self = 0.0;
             const ONE: Self = 1.0;
@@ -185,6 +185,9 @@ macro_rules! impl_real {
                 if m == 0 || n == 0 {
                     return;
                 }
+                if alpha == Self::ONE && $fast(m, k, n, a, rsa, csa, b, rsb, csb, beta, c, rsc, csc) {
+                    return;
+                }
                 // SAFETY: the three extent checks above guarantee that every element matrixmultiply reads
                 // (A, B) or writes (C) lies inside the given slices; C is borrowed mutably and so cannot alias
                 // A or B. Strides fit in isize because they index inside existing slices.
@@ -211,5 +214,25 @@ macro_rules! impl_real {
     };
 }
 
-impl_real!(f32, sgemm, libm::erff);
-impl_real!(f64, dgemm, libm::erf);
+impl_real!(f32, sgemm, libm::erff, crate::backend::cpu::sgemm::sgemm);
+impl_real!(f64, dgemm, libm::erf, no_fast_gemm);
+
+/// f64 (the finite-difference tests) always uses matrixmultiply.
+#[allow(clippy::too_many_arguments)]
+fn no_fast_gemm(
+    _m: usize,
+    _k: usize,
+    _n: usize,
+    _a: &[f64],
+    _rsa: usize,
+    _csa: usize,
+    _b: &[f64],
+    _rsb: usize,
+    _csb: usize,
+    _beta: f64,
+    _c: &mut [f64],
+    _rsc: usize,
+    _csc: usize,
+) -> bool {
+    false
+}

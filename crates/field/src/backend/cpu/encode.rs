@@ -193,11 +193,24 @@ fn fwd_level<R: Real, const F: usize>(
     if let Some(a) = aw {
         assert!(a.len() >= pts.len() * nl);
     }
+    let npts = rows * group;
+    // Software pipeline: the cell of point pi + AHEAD is computed (and its corners prefetched) while point pi
+    // is gathered, so the table's cache misses overlap instead of stalling one after another.
+    let mut ring = [Cell { idx: [0u32; 8], frac: [R::ZERO; 3] }; AHEAD];
+    for (q, slot) in ring.iter_mut().enumerate().take(npts) {
+        *slot = cell_c(&lc, &pts[q]);
+        prefetch_cell(tab, &slot.idx, F);
+    }
     for r in 0..rows {
         let mut acc = [R::ZERO; F];
         for g in 0..group {
             let pi = r * group + g;
-            let c = cell_c(&lc, &pts[pi]);
+            let c = ring[pi % AHEAD];
+            if pi + AHEAD < npts {
+                let nc = cell_c(&lc, &pts[pi + AHEAD]);
+                prefetch_cell(tab, &nc.idx, F);
+                ring[pi % AHEAD] = nc;
+            }
             let w = corner_weights(&c.frac);
             let mut f = [R::ZERO; F];
             for k in 0..8 {
@@ -217,6 +230,23 @@ fn fwd_level<R: Real, const F: usize>(
         }
         out[r * F..r * F + F].copy_from_slice(&acc);
     }
+}
+
+/// Points looked ahead by the gather / scatter pipelines.
+const AHEAD: usize = 16;
+
+/// Prefetches the 8 corner entries of a cell (a hint: it never faults and never changes results).
+#[inline(always)]
+fn prefetch_cell<R>(tab: &[R], idx: &[u32; 8], f: usize) {
+    #[cfg(target_arch = "x86_64")]
+    for &i in idx {
+        let p = tab.as_ptr().wrapping_add(i as usize * f) as *const i8;
+        // SAFETY: a prefetch is only a hint to the cache; it does not access memory architecturally and cannot
+        // fault, whatever the address (here always inside `tab`, as idx < entries).
+        unsafe { std::arch::x86_64::_mm_prefetch::<{ std::arch::x86_64::_MM_HINT_T0 }>(p) };
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = (tab, idx, f);
 }
 
 fn fwd_level_dispatch<R: Real>(
@@ -307,19 +337,32 @@ fn bwd_level<R: Real, const F: usize>(
     for part in parts {
         let inv_g = R::ONE / R::from_f64(part.group as f64);
         let rows = part.pts.len() / part.group;
+        let npts = part.pts.len();
         let gl = &part.gout[li * rows * F..(li + 1) * rows * F];
+        // as in the forward: cells computed AHEAD points early, their corners prefetched
+        let mut ring = [Cell { idx: [0u32; 8], frac: [R::ZERO; 3] }; AHEAD];
+        for (q, slot) in ring.iter_mut().enumerate().take(npts) {
+            *slot = cell_c(&lc, &part.pts[q]);
+            prefetch_cell(grad, &slot.idx, F);
+        }
         for r in 0..rows {
             let go = &gl[r * F..r * F + F];
-            if go.iter().all(|v| *v == R::ZERO) {
-                continue;
-            }
+            let skip = go.iter().all(|v| *v == R::ZERO);
             for g in 0..part.group {
                 let pi = r * part.group + g;
+                let c = ring[pi % AHEAD];
+                if pi + AHEAD < npts {
+                    let nc = cell_c(&lc, &part.pts[pi + AHEAD]);
+                    prefetch_cell(grad, &nc.idx, F);
+                    ring[pi % AHEAD] = nc;
+                }
+                if skip {
+                    continue;
+                }
                 let s = match part.aw {
                     Some(a) => a[pi * nl + li] * inv_g,
                     None => inv_g,
                 };
-                let c = cell_c(&lc, &part.pts[pi]);
                 let w = corner_weights(&c.frac);
                 for k in 0..8 {
                     let wk = w[k] * s;

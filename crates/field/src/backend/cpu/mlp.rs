@@ -154,9 +154,8 @@ pub fn mlp_backward<R: Real>(
             R::gemm(rows, o, i, R::ONE, g, o, 1, w, 1, o, R::ZERO, gin, i, 1);
             // ReLU mask of the input (the previous layer's post-activation output)
             for (gv, av) in gin.iter_mut().zip(input) {
-                if *av <= R::ZERO {
-                    *gv = R::ZERO;
-                }
+                // a select, not a branch, so it vectorises
+                *gv = if *av > R::ZERO { *gv } else { R::ZERO };
             }
             cur_is_a = !cur_is_a;
         } else if let Some((gxs, cols)) = gx.take() {

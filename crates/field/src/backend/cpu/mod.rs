@@ -9,3 +9,4 @@ pub mod losses;
 pub mod mip;
 pub mod mlp;
 pub mod resample;
+pub mod sgemm;
