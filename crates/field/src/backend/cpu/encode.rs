@@ -239,7 +239,12 @@ const AHEAD: usize = 16;
 #[inline(always)]
 fn prefetch_cell<R>(tab: &[R], idx: &[u32; 8], f: usize) {
     #[cfg(target_arch = "x86_64")]
-    for &i in idx {
+    for (c, &i) in idx.iter().enumerate() {
+        // the x-neighbour (odd corner) usually shares the even corner's cache line: skip it then
+        let line = |j: u32| (j as usize * f * std::mem::size_of::<R>()) >> 6;
+        if c & 1 == 1 && line(i) == line(idx[c - 1]) {
+            continue;
+        }
         let p = tab.as_ptr().wrapping_add(i as usize * f) as *const i8;
         // SAFETY: a prefetch is only a hint to the cache; it does not access memory architecturally and cannot
         // fault, whatever the address (here always inside `tab`, as idx < entries).

@@ -463,4 +463,44 @@ mod tests {
             assert!(computed >= 30, "only {computed} forms computed by the SIMD path");
         }
     }
+
+    /// The AVX2 and every AVX-512 blocking directly (the dispatcher picks only one of them on a given CPU).
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn every_kernel_matches_reference() {
+        if !has_avx2_fma() {
+            return;
+        }
+        let mut rng = ChaCha8Rng::seed_from_u64(9);
+        let avx512 = is_x86_feature_detected!("avx512f");
+        for &(m, k, n) in &[(37, 32, 64), (13, 64, 16), (25, 17, 40), (7, 300, 3)] {
+            let a: Vec<f32> = (0..m * k).map(|_| rng.random_range(-1.0..1.0)).collect();
+            let b: Vec<f32> = (0..k * n).map(|_| rng.random_range(-1.0..1.0)).collect();
+            let c0: Vec<f32> = (0..m * n).map(|_| rng.random_range(-1.0..1.0)).collect();
+            let want: Vec<f64> = (0..m * n)
+                .map(|e| {
+                    let (i, j) = (e / n, e % n);
+                    c0[e] as f64 + (0..k).map(|p| a[i * k + p] as f64 * b[p * n + j] as f64).sum::<f64>()
+                })
+                .collect();
+            for kind in 0..4 {
+                if kind > 0 && !avx512 {
+                    continue;
+                }
+                let mut c = c0.clone();
+                let (ap, bp, cp) = (a.as_ptr(), b.as_ptr(), c.as_mut_ptr());
+                // SAFETY: the features were detected above; A is m x k, B k x n, C m x n, all row-major.
+                unsafe {
+                    match kind {
+                        0 => avx2::kernel(m, k, n, ap, k, 1, bp, n, true, cp, n),
+                        1 => avx512::kernel::<1, 12>(m, k, n, ap, k, 1, bp, n, true, cp, n),
+                        2 => avx512::kernel::<2, 12>(m, k, n, ap, k, 1, bp, n, true, cp, n),
+                        _ => avx512::kernel::<4, 6>(m, k, n, ap, k, 1, bp, n, true, cp, n),
+                    }
+                }
+                let worst = c.iter().zip(&want).map(|(x, y)| (*x as f64 - y).abs()).fold(0.0, f64::max);
+                assert!(worst < 1e-4, "kernel {kind}, m {m} k {k} n {n}: error {worst}");
+            }
+        }
+    }
 }
