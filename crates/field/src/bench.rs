@@ -117,6 +117,9 @@ pub fn bench_preset(
     let mut params = model.init_params(cfg.seed);
     let n = model.n_params;
     let (mut grad, mut m, mut v) = (vec![0.0f32; n], vec![0.0f32; n], vec![0.0f32; n]);
+    for buf in [&mut params, &mut grad, &mut m, &mut v] {
+        crate::backend::cpu::pages::advise_huge(buf);
+    }
     let segs = model.segments();
     let hyper = AdamHyper { beta1: cfg.beta1, beta2: cfg.beta2, eps: cfg.adam_eps };
     let mut ws = Workspace::new(&model, batch);

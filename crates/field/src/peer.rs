@@ -5,8 +5,9 @@
 
 use crate::backend::cpu::adam::{AdamHyper, Segment, adam_step};
 use crate::backend::cpu::composite::{composite_backward, composite_forward};
-use crate::backend::cpu::encode::{EncodeBatch, GridLayout, INSTANT_NGP_PRIMES, encode_backward, encode_forward_par};
+use crate::backend::cpu::encode::{EncodeBatch, GridLayout, INSTANT_NGP_PRIMES, encode_backward, encode_forward};
 use crate::backend::cpu::mlp::{MlpLayout, mlp_backward, mlp_forward};
+use crate::backend::cpu::pages::advise_huge;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
@@ -63,6 +64,7 @@ struct Chunk {
     grad_mlp: Vec<f32>,
     loss: f64,
     t: [f64; 4],
+    t_enc: f64,
 }
 
 /// The canonical trainer: parameters, Adam state and all per-step buffers.
@@ -138,16 +140,21 @@ impl PeerTrainer {
                 grad_mlp: vec![0.0; dmlp.params + cmlp.params],
                 loss: 0.0,
                 t: [0.0; 4],
+                t_enc: 0.0,
             })
             .collect();
         let total = cfg.rays * cfg.samples;
+        let (mut grad, mut m, mut v) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
+        for buf in [&mut params, &mut grad, &mut m, &mut v] {
+            advise_huge(buf);
+        }
         Self {
             grid,
             dmlp,
             cmlp,
-            grad: vec![0.0; n],
-            m: vec![0.0; n],
-            v: vec![0.0; n],
+            grad,
+            m,
+            v,
             params,
             step: 0,
             pts: vec![[0.0; 3]; total],
@@ -198,29 +205,31 @@ impl PeerTrainer {
         let t0 = std::time::Instant::now();
         let nf = grid.features;
         let nlev = grid.num_levels();
-        self.pts.par_chunks_mut(rows).enumerate().for_each(|(ci, pts)| {
-            let r0 = ci * RAYS_PER_CHUNK;
-            // sample points (midpoints, as the peer), mapped to the unit cube and clipped
-            for r in 0..RAYS_PER_CHUNK {
-                let (oo, dd) = (o[r0 + r], d[r0 + r]);
-                for k in 0..s {
-                    let t = 0.5 + (k as f32 + 0.5) * delta;
-                    let p = &mut pts[r * s + k];
-                    for a in 0..3 {
-                        p[a] = ((oo[a] + dd[a] * t) * 0.25 + 0.5).clamp(0.0, 1.0 - 1e-6);
-                    }
-                }
-            }
-        });
-        encode_forward_par(grid, gparams, &self.pts, 1, None, &mut self.feat, rows);
-        let t_enc = std::time::Instant::now();
+        // One parallel loop over ray chunks does everything per chunk (sample points, the encoding of all
+        // levels, both MLPs, compositing and the backward to the features): one fork-join per step instead of
+        // one per level, so a descheduled worker delays the step once, not at every level.
         self.chunks
             .par_iter_mut()
-            .zip(self.feat.par_chunks(rows * lf))
+            .zip(self.pts.par_chunks_mut(rows))
+            .zip(self.feat.par_chunks_mut(rows * lf))
             .zip(self.gfeat.par_chunks_mut(rows * lf))
             .enumerate()
-            .for_each(|(ci, ((ch, feat_lm), gfeat))| {
+            .for_each(|(ci, (((ch, pts), feat_lm), gfeat))| {
                 let r0 = ci * RAYS_PER_CHUNK;
+                // sample points (midpoints, as the peer), mapped to the unit cube and clipped
+                for r in 0..RAYS_PER_CHUNK {
+                    let (oo, dd) = (o[r0 + r], d[r0 + r]);
+                    for k in 0..s {
+                        let t = 0.5 + (k as f32 + 0.5) * delta;
+                        let p = &mut pts[r * s + k];
+                        for a in 0..3 {
+                            p[a] = ((oo[a] + dd[a] * t) * 0.25 + 0.5).clamp(0.0, 1.0 - 1e-6);
+                        }
+                    }
+                }
+                let ce = std::time::Instant::now();
+                encode_forward(grid, gparams, pts, 1, None, feat_lm);
+                ch.t_enc = ce.elapsed().as_secs_f64();
                 let c0 = std::time::Instant::now();
                 // level-major chunk block -> row-major MLP input
                 for l in 0..nlev {
@@ -334,7 +343,7 @@ impl PeerTrainer {
                     tt[k] += c.t[k];
                 }
             }
-            eprintln!("encode forward (wall) {:.3}", (t_enc - t0).as_secs_f64());
+            eprintln!("encode forward (thread-seconds) {:.3}", self.chunks.iter().map(|c| c.t_enc).sum::<f64>());
             eprintln!(
                 "chunk phases (thread-seconds): gather {:.3} mlp_fwd {:.3} composite {:.3} mlp_bwd {:.3}",
                 tt[0], tt[1], tt[2], tt[3]

@@ -196,6 +196,10 @@ pub fn train(
     let n = model.n_params;
     let mut grad = vec![0.0f32; n];
     let (mut m, mut v) = field.adam.take().unwrap_or_else(|| (vec![0.0; n], vec![0.0; n]));
+    // a hint (values unchanged): 2 MiB pages for the randomly accessed tables and their state
+    for buf in [&mut field.params, &mut grad, &mut m, &mut v] {
+        crate::backend::cpu::pages::advise_huge(buf);
+    }
     let segments = model.segments();
     let hyper = AdamHyper { beta1: cfg.beta1, beta2: cfg.beta2, eps: cfg.adam_eps };
     let mut cum = vec![0usize];

@@ -8,5 +8,6 @@ pub mod encode;
 pub mod losses;
 pub mod mip;
 pub mod mlp;
+pub mod pages;
 pub mod resample;
 pub mod sgemm;
