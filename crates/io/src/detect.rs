@@ -124,6 +124,8 @@ fn read_any(path: &Path) -> Result<(Scene, Vec<PathBuf>)> {
         formats::read_image_folder(dir)?
     };
     s.root = dir.to_path_buf();
+    // a photo folder may carry a held-out split (the pipeline's ingest writes one)
+    s.split = formats::read_split(dir)?;
     attach_depth_dirs(&mut s);
     Ok((s, vec![]))
 }

@@ -765,11 +765,17 @@ pub fn read_synth(dir: &Path) -> Result<Scene> {
     attach_depth(&mut scene, &dir.join("depth"), 1e-3);
     let mesh = dir.join("gt_mesh.ply");
     scene.gt_mesh = mesh.is_file().then_some(mesh);
-    let sp = dir.join("split.json");
-    if sp.is_file() {
-        let split: Split =
-            serde_json::from_str(&read_text(&sp)?).map_err(|e| IoError::format(&sp, format!("invalid split: {e}")))?;
-        scene.split = Some(split);
-    }
+    scene.split = read_split(dir)?;
     Ok(scene)
+}
+
+/// The `split.json` of a folder (`{"train": [names], "val": [names]}`), if there is one.
+pub fn read_split(dir: &Path) -> Result<Option<Split>> {
+    let sp = dir.join("split.json");
+    if !sp.is_file() {
+        return Ok(None);
+    }
+    let split: Split =
+        serde_json::from_str(&read_text(&sp)?).map_err(|e| IoError::format(&sp, format!("invalid split: {e}")))?;
+    Ok(Some(split))
 }

@@ -317,3 +317,23 @@ fn image_folder_with_depth_folder() {
     assert_eq!(load_depth_gt(&s, 1).unwrap().unwrap().get(0, 0, 0), 3.0);
     assert!(!s.has_poses());
 }
+
+#[test]
+fn photo_folder_reads_its_held_out_split() {
+    let tmp = tempfile::tempdir().unwrap();
+    let root = tmp.path();
+    for n in ["a.jpg", "b.jpg", "c.jpg"] {
+        write_jpg(&root.join("images").join(n), 32, 24);
+    }
+    let s = read_scene(root).unwrap();
+    assert_eq!(s.format, "images");
+    assert!(s.split.is_none());
+    std::fs::write(root.join("split.json"), r#"{"train": ["a.jpg", "c.jpg"], "val": ["b.jpg"]}"#).unwrap();
+    let s = read_scene(root).unwrap();
+    let sp = s.split.expect("split.json of a photo folder is read");
+    assert_eq!(sp.val, vec!["b.jpg".to_string()]);
+    assert_eq!(sp.train.len(), 2);
+    std::fs::write(root.join("split.json"), "{not json").unwrap();
+    let e = read_scene(root).unwrap_err().to_string();
+    assert!(e.contains("split.json") && e.contains("invalid split"), "{e}");
+}

@@ -420,7 +420,7 @@ pub fn run(input: &Path, out: &Path, cfg: &RunConfig, opts: &RunOptions) -> Resu
     stop_if!(cx.stage("ingest", json(&cfg.ingest), &["input"], |dir, notes| {
         let (mut scene, n) = crate::data::ingest_scene(input, dir, cfg.ingest.max_width)?;
         notes.extend(n);
-        if scene.split.is_none() && holdout > 0 && scene.frames.len() > 2 * holdout {
+        if scene.split.is_none() && holdout > 0 && scene.frames.len() >= 2 * holdout {
             let val: Vec<String> = scene.frames.iter().step_by(holdout).map(|f| f.name.clone()).collect();
             let train = scene.frames.iter().map(|f| f.name.clone()).filter(|n| !val.contains(n)).collect();
             scene.split = Some(nevstereo_io::Split { train, val });
