@@ -210,16 +210,11 @@ fn undistort_scene(
     Ok(())
 }
 
-/// Writes an RGB image (values in [0, 1]) atomically, encoded as its file extension says (PNG if unknown).
+/// Writes an RGB image (values in [0, 1]) atomically, encoded as its file extension says.
 fn write_rgb_keep_format(path: &Path, img: &Image<f32>) -> Result<()> {
     let buf: Vec<u8> = img.data.iter().map(|v| (v.clamp(0.0, 1.0) * 255.0 + 0.5) as u8).collect();
     let rgb = image::RgbImage::from_raw(img.width, img.height, buf).context("image buffer size")?;
-    let fmt = image::ImageFormat::from_path(path).unwrap_or(image::ImageFormat::Png);
-    let mut enc = std::io::Cursor::new(Vec::new());
-    image::DynamicImage::ImageRgb8(rgb)
-        .write_to(&mut enc, fmt)
-        .with_context(|| format!("encoding {}", path.display()))?;
-    Ok(nevstereo_io::write_atomic(path, enc.get_ref())?)
+    crate::ingest::write_rgb8_keep_format(path, &rgb)
 }
 
 #[cfg(test)]

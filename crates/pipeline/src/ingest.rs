@@ -38,12 +38,19 @@ pub fn ingest_images(sources: &[PathBuf], out: &Path, max_width: u32) -> Result<
                 (img, 1.0)
             };
             let dst = out.join(&name);
-            let rgb = image::DynamicImage::ImageRgb8(img.into_rgb8());
-            let mut buf = std::io::Cursor::new(Vec::new());
-            let fmt = image::ImageFormat::from_path(&dst).unwrap_or(image::ImageFormat::Png);
-            rgb.write_to(&mut buf, fmt).with_context(|| format!("encoding {}", dst.display()))?;
-            nevstereo_io::write_atomic(&dst, buf.get_ref())?;
+            let rgb = img.into_rgb8();
+            write_rgb8_keep_format(&dst, &rgb)?;
             Ok(Ingested { name, source: src.clone(), width: rgb.width(), height: rgb.height(), scale })
         })
         .collect()
+}
+
+/// Writes an 8-bit RGB image atomically, encoded as its file extension says (PNG if unknown), so that an
+/// ingested `.jpg` stays a JPEG.
+pub fn write_rgb8_keep_format(path: &Path, rgb: &image::RgbImage) -> Result<()> {
+    let fmt = image::ImageFormat::from_path(path).unwrap_or(image::ImageFormat::Png);
+    let mut buf = std::io::Cursor::new(Vec::new());
+    rgb.write_to(&mut buf, fmt).with_context(|| format!("encoding {}", path.display()))?;
+    nevstereo_io::write_atomic(path, buf.get_ref())?;
+    Ok(())
 }
