@@ -122,6 +122,12 @@ pub struct FieldConfig {
     pub checkpoint_every: usize,
     /// NeRF-level samples drawn around a supervisory depth, when one is given (SPEC.md section 9).
     pub depth_guided: bool,
+    /// Share of the training rays with a supervisory depth whose NeRF-level samples are drawn around it; the
+    /// other rays sample the proposals as in the coarse training **[defined here]**. With 1.0 the NeRF network
+    /// never sees a sample in the free space in front of d^ (only d^ +- 3 sigma), its density there is
+    /// unconstrained, and renders without a prior (novel views) show floaters. Rendering with a prior always
+    /// samples around it.
+    pub guided_share: f32,
 }
 
 impl Default for FieldConfig {
@@ -168,6 +174,7 @@ impl Default for FieldConfig {
             val_rays: 0,
             checkpoint_every: 0,
             depth_guided: true,
+            guided_share: 0.5,
         }
     }
 }
@@ -209,6 +216,9 @@ impl FieldConfig {
         }
         if !(self.lr_init > 0.0 && self.lr_final > 0.0) {
             return e("learning rates must be positive".into());
+        }
+        if !(0.0..=1.0).contains(&self.guided_share) {
+            return e(format!("guided_share must be in [0, 1], got {}", self.guided_share));
         }
         Ok(())
     }

@@ -475,7 +475,11 @@ impl Workspace {
                             }
                             let jitter = if train { rng.random_range(0.0f32..1.0) } else { 0.5 };
                             let prior = rays.prior.get(ray).copied().unwrap_or([f32::NAN; 2]);
-                            let guided = k == kn && cfg.depth_guided && prior[0].is_finite() && prior[1] > 0.0;
+                            let guided = k == kn
+                                && cfg.depth_guided
+                                && prior[0].is_finite()
+                                && prior[1] > 0.0
+                                && (!train || cfg.guided_share >= 1.0 || rng.random::<f32>() < cfg.guided_share);
                             if frozen_mode && k == kn {
                                 // keep se / te from the previous pass
                             } else if guided {

@@ -306,7 +306,7 @@ fn training_is_deterministic_for_a_seed() {
 #[test]
 fn depth_guided_samples_follow_the_prior() {
     use nevstereo_field::model::{Model, Rays};
-    let cfg = FieldConfig::preset("test").unwrap();
+    let cfg = FieldConfig { guided_share: 1.0, ..FieldConfig::preset("test").unwrap() };
     let model = Model::new(&cfg);
     let params = model.init_params(0);
     let mut rays = Rays::default();
@@ -322,4 +322,32 @@ fn depth_guided_samples_follow_the_prior() {
     assert!(t.first().unwrap() >= &(0.8 - 0.06 - 1e-4) && t.last().unwrap() <= &(0.8 + 0.06 + 1e-4), "{t:?}");
     let t1 = ws.nerf_intervals(1);
     assert!(t1.last().unwrap() - t1.first().unwrap() > 0.5, "{t1:?}");
+}
+
+/// With `guided_share` < 1, that share of the training rays with a supervisory depth samples around it and the
+/// others follow the proposals (free space in front of d^ is trained too); rendering with a prior always
+/// samples around it.
+#[test]
+fn guided_share_splits_the_training_rays_and_rendering_stays_guided() {
+    use nevstereo_field::model::{Model, Rays};
+    let cfg = FieldConfig { guided_share: 0.5, ..FieldConfig::preset("test").unwrap() };
+    let model = Model::new(&cfg);
+    let params = model.init_params(0);
+    let n = 512;
+    let mut rays = Rays::default();
+    for _ in 0..n {
+        rays.o.push([0.0, 0.0, -1.0]);
+        rays.d.push([0.0, 0.0, 1.0]);
+        rays.radius.push(0.01);
+        rays.prior.push([0.8, 0.02]);
+    }
+    let in_support =
+        |t: &[f32]| t.first().unwrap() >= &(0.8 - 0.06 - 1e-4) && t.last().unwrap() <= &(0.8 + 0.06 + 1e-4);
+    let mut ws = Workspace::new(&model, n);
+    ws.forward(&model, &params, &rays, None, Mode::Train { frac: 0.3, step: 1 });
+    let guided = (0..n).filter(|&r| in_support(&ws.nerf_intervals(r))).count();
+    let share = guided as f64 / n as f64;
+    assert!((0.4..=0.6).contains(&share), "guided share {share}");
+    ws.forward(&model, &params, &rays, None, Mode::Eval);
+    assert!((0..n).all(|r| in_support(&ws.nerf_intervals(r))));
 }

@@ -267,14 +267,25 @@ fn match_pairs(scene: &Scene, pairs_dir: &Path, cfg: &RunConfig, dir: &Path, not
     };
     let mut valid = 0usize;
     let mut total = 0usize;
+    let mut border = 0usize;
     for (i, f) in scene.frames.iter().enumerate() {
         let info = infos.iter().find(|p| p.name == f.name).with_context(|| format!("no stereo pair for {}", f.name))?;
         let stem = f.stem();
         let left = image_io::read_rgb(&pairs_dir.join(format!("{stem}_left.png")))?;
         let right = image_io::read_rgb(&pairs_dir.join(format!("{stem}_right.png")))?;
-        let disp = matcher
+        let mut disp = matcher
             .compute(&left, &right, info.max_disp)
             .with_context(|| format!("matching the pair of {}", f.name))?;
+        // the renderer's depth of the left view says which matches fall outside the right image
+        let fd = pairs_dir.join("field_depth").join(format!("{stem}.exr"));
+        let field_depth = image_io::read_depth_sized(&fd, None, info.view_camera.width, info.view_camera.height)
+            .with_context(|| format!("reading {}", fd.display()))?;
+        border += nevstereo_stereo::invalidate_outside_right(
+            &mut disp,
+            &info.rotation.from_view(&field_depth),
+            info.camera.fx,
+            info.baseline,
+        );
         let depth = info.rotation.to_view(
             &nevstereo_stereo::disparity_to_depth(&disp, info.camera.fx, info.baseline, cfg.matcher.use_filled),
             info.view_camera.width,
@@ -289,18 +300,24 @@ fn match_pairs(scene: &Scene, pairs_dir: &Path, cfg: &RunConfig, dir: &Path, not
         write_depth_set(dir, &f.name, &depth, true)?;
     }
     notes.push(format!(
-        "matcher {}, {:.1}% of pixels with depth",
+        "matcher {}, {:.1}% of pixels with depth ({:.1}% dropped: their match lies outside the right image)",
         matcher.name(),
-        100.0 * valid as f64 / total.max(1) as f64
+        100.0 * valid as f64 / total.max(1) as f64,
+        100.0 * border as f64 / total.max(1) as f64
     ));
     Ok(())
 }
 
-/// Multi-view confidence of the final depth maps (the voting of Mv-CG, SPEC.md section 7, at its final
-/// thresholds, with the refined poses): `votes / N` per pixel. The TSDF mesh fuses the pixels with at least
-/// `m_vote` votes **[defined here]**: the dense maps stay complete, the mesh is not built from the outliers a
-/// matcher leaves on textureless or occluded pixels.
-fn final_confidence(scene: &Scene, depths: &[DepthMap], cfg: &nevstereo_mvcg::MvcgConfig) -> Vec<Image<f32>> {
+/// Multi-view confidence of the final depth maps (the voting of Mv-CG, SPEC.md section 7, with the refined
+/// poses and the thresholds of `fc`): `votes / N` per pixel. The TSDF mesh fuses the pixels with at least
+/// `fc.min_votes` votes **[defined here]**: the dense maps stay complete, the mesh is not built from the
+/// outliers a matcher leaves on textureless or occluded pixels.
+fn final_confidence(
+    scene: &Scene,
+    depths: &[DepthMap],
+    cfg: &nevstereo_mvcg::MvcgConfig,
+    fc: &crate::config::FinalConfidenceConfig,
+) -> Vec<Image<f32>> {
     let cams: Vec<Pinhole> = (0..scene.frames.len()).map(|i| scene.pinhole(i)).collect();
     let poses = poses_of(scene);
     let usable: Vec<bool> = depths.iter().map(|d| d.data.iter().any(|&z| DepthMap::valid_depth(z))).collect();
@@ -315,7 +332,7 @@ fn final_confidence(scene: &Scene, depths: &[DepthMap], cfg: &nevstereo_mvcg::Mv
     let views: Vec<nevstereo_mvcg::vote::VoteView> = (0..depths.len())
         .map(|i| nevstereo_mvcg::vote::VoteView { cam: &cams[i], pose: &poses[i], depth: &depths[i] })
         .collect();
-    let votes = nevstereo_mvcg::vote::vote_all(&views, &nb, cfg.tau_depth_end, cfg.tau_reproj_end);
+    let votes = nevstereo_mvcg::vote::vote_all(&views, &nb, fc.tau_depth, fc.tau_reproj);
     votes
         .iter()
         .zip(depths)
@@ -592,13 +609,13 @@ pub fn run(input: &Path, out: &Path, cfg: &RunConfig, opts: &RunOptions) -> Resu
         }
     ));
     let r2_pairs = cx.dir("r2_pairs").to_path_buf();
-    let vote_cfg = (cfg.mvcg.num_neighbors, cfg.mvcg.m_vote, cfg.mvcg.tau_depth_end, cfg.mvcg.tau_reproj_end);
+    let vote_cfg = (cfg.mvcg.num_neighbors, &cfg.final_confidence);
+    let min_conf = cfg.final_confidence.min_votes as f32 / cfg.mvcg.num_neighbors.max(1) as f32 - 1e-4;
     stop_if!(cx.stage("r2_stereo", json(&(&cfg.matcher, vote_cfg)), &["r2_pairs"], |dir, notes| {
         match_pairs(&refined_scene, &r2_pairs, cfg, dir, notes)?;
         let depth = read_depths(dir, &scene)?;
-        let conf = final_confidence(&refined_scene, &depth, &cfg.mvcg);
+        let conf = final_confidence(&refined_scene, &depth, &cfg.mvcg, &cfg.final_confidence);
         let (mut kept, mut valid) = (0usize, 0usize);
-        let min_conf = cfg.mvcg.m_vote as f32 / cfg.mvcg.num_neighbors.max(1) as f32 - 1e-4;
         for ((f, c), d) in scene.frames.iter().zip(&conf).zip(&depth) {
             let stem = f.stem();
             image_io::write_exr(&dir.join("confidence").join(format!("{stem}.exr")), c)?;
@@ -609,12 +626,11 @@ pub fn run(input: &Path, out: &Path, cfg: &RunConfig, opts: &RunOptions) -> Resu
         notes.push(format!(
             "multi-view confidence: {:.1}% of the depth pixels have >= {} votes (fused into the mesh)",
             100.0 * kept as f64 / valid.max(1) as f64,
-            cfg.mvcg.m_vote
+            cfg.final_confidence.min_votes
         ));
         Ok(())
     }));
     let final_depth = read_depths(cx.dir("r2_stereo"), &scene)?;
-    let min_conf = cfg.mvcg.m_vote as f32 / cfg.mvcg.num_neighbors.max(1) as f32 - 1e-4;
     let confident_depth: Vec<DepthMap> = scene
         .frames
         .iter()
@@ -633,7 +649,7 @@ pub fn run(input: &Path, out: &Path, cfg: &RunConfig, opts: &RunOptions) -> Resu
         .collect::<Result<_>>()?;
 
     // 3d. TSDF mesh
-    stop_if!(cx.stage("tsdf_mesh", json(&cfg.mesh), &["r2_stereo", "mvcg"], |dir, notes| {
+    stop_if!(cx.stage("tsdf_mesh", json(&(&cfg.mesh, &cfg.final_confidence)), &["r2_stereo", "mvcg"], |dir, notes| {
         let (mut tsdf, extent) = tsdf_config(&cfg.mesh, &refined_scene, &confident_depth)?;
         tsdf.color = true;
         let mut vol = nevstereo_fusion::TsdfVolume::new(tsdf.clone())?;

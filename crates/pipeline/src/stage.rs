@@ -54,18 +54,19 @@ pub fn stage_key(name: &str, config: &serde_json::Value, inputs: &BTreeMap<Strin
     hex::encode(h.finalize())
 }
 
-/// A hash that identifies input data on disk: file names, sizes and modification times of every file under
-/// `path` (recursively, sorted), not their contents, so it is cheap on large photo sets.
+/// A hash that identifies input data on disk: file names (relative to `path`, so a data set that is moved
+/// or copied with its times keeps its key), sizes and modification times of every file under `path`
+/// (recursively, sorted), not their contents, so it is cheap on large photo sets.
 pub fn data_key(path: &Path) -> String {
     let mut entries = vec![];
-    fn walk(p: &Path, out: &mut Vec<String>) {
+    fn walk(root: &Path, p: &Path, out: &mut Vec<String>) {
         if let Ok(rd) = std::fs::read_dir(p) {
             let mut v: Vec<_> = rd.flatten().collect();
             v.sort_by_key(|e| e.file_name());
             for e in v {
                 let path = e.path();
                 if path.is_dir() {
-                    walk(&path, out);
+                    walk(root, &path, out);
                 } else if let Ok(m) = e.metadata() {
                     let t = m
                         .modified()
@@ -73,14 +74,16 @@ pub fn data_key(path: &Path) -> String {
                         .and_then(|t| t.duration_since(std::time::UNIX_EPOCH).ok())
                         .map(|d| d.as_nanos())
                         .unwrap_or(0);
-                    out.push(format!("{}|{}|{}", path.display(), m.len(), t));
+                    let rel = path.strip_prefix(root).unwrap_or(&path);
+                    out.push(format!("{}|{}|{}", rel.display(), m.len(), t));
                 }
             }
         } else if let Ok(m) = std::fs::metadata(p) {
-            out.push(format!("{}|{}", p.display(), m.len()));
+            let name = p.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+            out.push(format!("{name}|{}", m.len()));
         }
     }
-    walk(path, &mut entries);
+    walk(path, path, &mut entries);
     sha256_hex(entries.join("\n").as_bytes())
 }
 
@@ -203,6 +206,23 @@ pub fn run_stage(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_moved_data_set_keeps_its_key_and_a_changed_file_changes_it() {
+        let dir = tempfile::tempdir().unwrap();
+        let (a, b) = (dir.path().join("a"), dir.path().join("moved/b"));
+        std::fs::create_dir_all(a.join("images")).unwrap();
+        std::fs::create_dir_all(b.join("images")).unwrap();
+        let t = std::time::SystemTime::UNIX_EPOCH + std::time::Duration::from_secs(1_700_000_000);
+        for root in [&a, &b] {
+            let p = root.join("images/0.png");
+            std::fs::write(&p, b"abc").unwrap();
+            std::fs::File::options().write(true).open(&p).unwrap().set_modified(t).unwrap();
+        }
+        assert_eq!(data_key(&a), data_key(&b));
+        std::fs::write(b.join("images/0.png"), b"abcd").unwrap();
+        assert_ne!(data_key(&a), data_key(&b));
+    }
 
     #[test]
     fn finished_stage_is_skipped_and_a_changed_config_reruns() {

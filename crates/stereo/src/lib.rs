@@ -179,6 +179,37 @@ pub fn disparity_to_depth(disp: &Disparity, fx: f64, baseline: f64, with_filled:
     Image { width: disp.disp.width, height: disp.disp.height, channels: 1, data }
 }
 
+/// Marks as [`PixelState::Invalid`] the left-view pixels whose correspondence, by an expected depth of the
+/// left view (for a rendered pair: the renderer's own depth), lies left of the right image's first column
+/// (`x + 0.5 < f_x b / z`). No matcher can see those matches: near the left border the search range is cut
+/// at `d <= x`, and the best disparity inside it is a small one, that is a far, wrong depth (on the cpu demo
+/// these pixels, 0.5% of all, carried 40% of the stereo depth's mean AbsRel). Pixels without a valid expected
+/// depth are left as they are. Returns how many matched ([`PixelState::Valid`]) pixels were invalidated
+/// (filled ones are invalidated too, and not counted).
+pub fn invalidate_outside_right(disp: &mut Disparity, expected_depth: &Image<f32>, fx: f64, baseline: f64) -> usize {
+    let (w, h) = (disp.width() as usize, disp.height() as usize);
+    if expected_depth.width as usize != w || expected_depth.height as usize != h {
+        return 0;
+    }
+    let fb = fx * baseline.abs();
+    let mut n = 0;
+    for y in 0..h {
+        for x in 0..w {
+            let i = y * w + x;
+            let z = expected_depth.data[i];
+            if !Image::<f32>::valid_depth(z) || disp.state.data[i] == PixelState::Invalid as u8 {
+                continue;
+            }
+            if (x as f64 + 0.5) < fb / z as f64 {
+                n += usize::from(disp.state.data[i] == PixelState::Valid as u8);
+                disp.state.data[i] = PixelState::Invalid as u8;
+                disp.disp.data[i] = f32::NAN;
+            }
+        }
+    }
+    n
+}
+
 /// Grey values in 0..255 (Rec. 601 luma for RGB) of an image in [0, 1].
 pub fn to_gray255(im: &Image<f32>) -> Vec<f32> {
     match im.channels {
@@ -194,6 +225,26 @@ pub fn to_gray255(im: &Image<f32>) -> Vec<f32> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn correspondences_left_of_the_right_image_are_invalid() {
+        // 8 x 1, every pixel valid with disparity 1; expected depth f b / z = 3 px everywhere but at x = 1
+        let mut d = Disparity::invalid(8, 1);
+        d.disp.data.fill(1.0);
+        d.state.data.fill(PixelState::Valid as u8);
+        let mut z = Image::filled(8, 1, 1, 2.0f32); // f = 6, b = 1: 3 px
+        z.data[1] = 0.0; // no expected depth: left alone
+        d.state.data[0] = PixelState::Filled as u8; // invalidated, not counted
+        let n = invalidate_outside_right(&mut d, &z, 6.0, 1.0);
+        // x + 0.5 < 3 for x = 0, 1, 2; x = 1 has no expected depth, x = 0 was filled
+        assert_eq!(n, 1);
+        assert_eq!(d.state_at(0), PixelState::Invalid);
+        assert_eq!(d.state_at(1), PixelState::Valid);
+        assert_eq!(d.state_at(2), PixelState::Invalid);
+        assert!(d.disp.data[2].is_nan());
+        assert_eq!(d.state_at(3), PixelState::Valid);
+        assert_eq!(d.state_at(7), PixelState::Valid);
+    }
 
     #[test]
     fn depth_from_disparity_keeps_invalid() {
