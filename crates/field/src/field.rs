@@ -29,6 +29,9 @@ pub enum FieldError {
         /// What is wrong.
         msg: String,
     },
+    /// Writing a checkpoint file failed (the I/O error names the file).
+    #[error("writing the checkpoint: {0}")]
+    CheckpointWrite(nevstereo_io::IoError),
 }
 
 /// The similarity from the input world frame to the field's normalised frame: `x_n = scale * R (x - center)`
@@ -322,7 +325,7 @@ impl TrainedField {
             .collect::<Result<_, FieldError>>()?;
         let st = dir.join("field.safetensors");
         let bytes = safetensors::serialize(views, None).map_err(|e| err(&st, e.to_string()))?;
-        nevstereo_io::write_atomic(&st, &bytes).map_err(|e| err(&st, e.to_string()))?;
+        nevstereo_io::write_atomic(&st, &bytes).map_err(FieldError::CheckpointWrite)?;
         let meta = Meta {
             format: "nevstereo-field".into(),
             version: CHECKPOINT_VERSION,
@@ -333,7 +336,7 @@ impl TrainedField {
         };
         let js = dir.join("field.json");
         let text = serde_json::to_string_pretty(&meta).map_err(|e| err(&js, e.to_string()))?;
-        nevstereo_io::write_atomic(&js, text.as_bytes()).map_err(|e| err(&js, e.to_string()))?;
+        nevstereo_io::write_atomic(&js, text.as_bytes()).map_err(FieldError::CheckpointWrite)?;
         Ok(())
     }
 
