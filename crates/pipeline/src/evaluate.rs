@@ -156,9 +156,10 @@ pub fn evaluate_run(out: &Path, gt_path: &Path) -> Result<(Map<String, Value>, F
             m.insert("sparse_sfm_depth".into(), json!({"absrel": nevstereo_eval::mean(&pf), "n_frames": pf.len()}));
             let mut dist = Map::new();
             for (k, v) in &per_frame {
-                if let Ok(d) = nevstereo_eval::dist::dist_stats(v, &pf) {
-                    dist.insert(k.clone(), serde_json::to_value(d)?);
-                }
+                match nevstereo_eval::dist::dist_stats(v, &pf) {
+                    Ok(d) => dist.insert(k.clone(), serde_json::to_value(d)?),
+                    Err(e) => dist.insert(k.clone(), json!({ "error": e.to_string() })),
+                };
             }
             m.insert("distribution_vs_sparse_sfm".into(), Value::Object(dist));
         }
