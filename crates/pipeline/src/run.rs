@@ -416,8 +416,8 @@ pub fn run(input: &Path, out: &Path, cfg: &RunConfig, opts: &RunOptions) -> Resu
         report.total_seconds = t0.elapsed().as_secs_f64();
         for st in &report.stages {
             for n in &st.notes {
-                if n.starts_with("warning") {
-                    report.warnings.push(format!("{}: {n}", st.name));
+                if let Some(w) = n.strip_prefix("warning") {
+                    report.warnings.push(format!("{}: {}", st.name, w.trim_start_matches(':').trim_start()));
                 }
             }
         }
