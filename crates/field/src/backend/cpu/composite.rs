@@ -13,9 +13,16 @@ pub struct Composited<R> {
     pub acc: R,
     /// Expected distance `sum w t_mid / sum w` (NaN when `sum w` is 0).
     pub expected: R,
-    /// Distance where the accumulated weight crosses 0.5 (linear inside the interval); NaN when it never does.
+    /// Median distance [defined here]: the median of the ray's *normalised* weight distribution, i.e. the
+    /// distance where the accumulated weight crosses half of the ray's total accumulation `acc / 2` (linear
+    /// inside the interval), so a surface seen through a semi-transparent ray (total accumulation below 0.5)
+    /// still gets its depth instead of running to the far bound. NaN (invalid, as `DepthMap::valid_depth`)
+    /// when the accumulation is negligible (`acc <` [`MEDIAN_MIN_ACC`]).
     pub median: R,
 }
+
+/// Total accumulation below which a ray has no median distance (see [`Composited::median`]).
+pub const MEDIAN_MIN_ACC: f64 = 1e-3;
 
 /// Forward. `t` has `n + 1` interval edges (distances), `sigma` n densities, `rgb` n x 3 colours (or `None` for
 /// proposal levels); writes the weights into `w` (n).
@@ -38,12 +45,22 @@ pub fn composite_forward<R: Real>(t: &[R], sigma: &[R], rgb: Option<&[R]>, bg: [
                 out.rgb[k] += wi * c[i * 3 + k];
             }
         }
-        let prev = out.acc;
         out.acc += wi;
         tsum += wi * (t[i] + t[i + 1]) * half;
-        if !out.median.is_finite() && out.acc >= half && wi > R::ZERO {
-            let f = (half - prev) / wi;
-            out.median = t[i] + f * delta;
+    }
+    if out.acc >= R::from_f64(MEDIAN_MIN_ACC) {
+        // the same summation order as `acc`, so the running sum reaches `acc` exactly and the crossing exists
+        let target = half * out.acc;
+        let mut cum = R::ZERO;
+        for i in 0..n {
+            let wi = w[i];
+            let prev = cum;
+            cum += wi;
+            if cum >= target && wi > R::ZERO {
+                let f = ((target - prev) / wi).min(R::ONE).max(R::ZERO);
+                out.median = t[i] + f * (t[i + 1] - t[i]);
+                break;
+            }
         }
     }
     for k in 0..3 {
@@ -160,5 +177,38 @@ mod tests {
         assert!((o.acc - 1.0).abs() < 1e-9);
         assert!(o.median >= t[3] && o.median <= t[4]);
         assert!((o.rgb[1] - c[3 * 3 + 1]).abs() < 1e-9);
+    }
+
+    #[test]
+    fn median_of_a_semi_transparent_ray_is_at_its_surface() {
+        // t = 0.5, 0.7, ..., 1e6 (a far bound like the field's): total accumulation 0.3, all in interval 3
+        let n = 8;
+        let mut t: Vec<f64> = (0..n).map(|i| 0.5 + 0.2 * i as f64).collect();
+        t.push(1e6);
+        let mut s = vec![0.0f64; n];
+        s[3] = -(1.0f64 - 0.3).ln() / (t[4] - t[3]);
+        let mut w = vec![0.0; n];
+        let o = composite_forward(&t, &s, None, [0.0; 3], &mut w);
+        assert!((o.acc - 0.3).abs() < 1e-12, "acc {}", o.acc);
+        assert!(o.median.is_finite() && o.median >= t[3] && o.median <= t[4], "median {}", o.median);
+        // the median of the normalised distribution: half of the interval's weight is reached inside it
+        let lin = t[3] + 0.5 * (t[4] - t[3]); // linear interpolation inside the interval (the definition)
+        assert!((o.median - lin).abs() < 1e-9, "median {} vs {lin}", o.median);
+        // two bumps, weights 0.1 and 0.05 (total 0.15): half of the total (0.075) is reached 3/4 into the first
+        let mut s2 = vec![0.0f64; n];
+        s2[2] = -(0.9f64).ln() / (t[3] - t[2]);
+        s2[5] = -(1.0 - 0.05 / 0.9f64).ln() / (t[6] - t[5]);
+        let o2 = composite_forward(&t, &s2, None, [0.0; 3], &mut w);
+        assert!((w[2] - 0.1).abs() < 1e-12 && (w[5] - 0.05).abs() < 1e-12, "{w:?}");
+        let want = t[2] + 0.75 * (t[3] - t[2]);
+        assert!((o2.median - want).abs() < 1e-9, "median {} vs {want}", o2.median);
+        // negligible accumulation: no median (invalid), the expected distance still defined
+        let mut s3 = vec![0.0f64; n];
+        s3[3] = 1e-5;
+        let o3 = composite_forward(&t, &s3, None, [0.0; 3], &mut w);
+        assert!(o3.acc < MEDIAN_MIN_ACC && o3.median.is_nan(), "acc {} median {}", o3.acc, o3.median);
+        // an empty ray
+        let o4 = composite_forward(&t, &vec![0.0; n], None, [0.0; 3], &mut w);
+        assert!(o4.median.is_nan() && o4.acc == 0.0);
     }
 }
