@@ -42,6 +42,8 @@ impl Default for PeerConfig {
 }
 
 const RAYS_PER_CHUNK: usize = 32;
+/// Chunks per block of the level-by-level encoding (1024 rays, 65536 points).
+const BLOCK_CHUNKS: usize = 32;
 const GEO: usize = 15;
 const DIRENC: usize = 16;
 
@@ -208,17 +210,26 @@ impl PeerTrainer {
         // One parallel loop over ray chunks does everything per chunk (sample points, the encoding of all
         // levels, both MLPs, compositing and the backward to the features): one fork-join per step instead of
         // one per level, so a descheduled worker delays the step once, not at every level.
+        // One parallel loop over blocks of ray chunks does everything (sample points, the encoding of all
+        // levels, both MLPs, compositing and the backward to the features): one fork-join per step instead of
+        // one per level, so a descheduled worker delays the step once, not at every level. Inside a block the
+        // encoding runs level by level over all the block's points, so each level's table is reused from the
+        // cache by BLOCK_CHUNKS chunks instead of being evicted by the other levels after every chunk.
+        let brows = rows * BLOCK_CHUNKS;
         self.chunks
-            .par_iter_mut()
-            .zip(self.pts.par_chunks_mut(rows))
-            .zip(self.feat.par_chunks_mut(rows * lf))
-            .zip(self.gfeat.par_chunks_mut(rows * lf))
+            .par_chunks_mut(BLOCK_CHUNKS)
+            .zip(self.pts.par_chunks_mut(brows))
+            .zip(self.feat.par_chunks_mut(brows * lf))
+            .zip(self.gfeat.par_chunks_mut(brows * lf))
+            .with_max_len(1)
             .enumerate()
-            .for_each(|(ci, (((ch, pts), feat_lm), gfeat))| {
-                let r0 = ci * RAYS_PER_CHUNK;
+            .for_each(|(bi, (((block, pts), feat_lm), gfeat))| {
+                let nb = block.len();
+                let brows = nb * rows;
                 // sample points (midpoints, as the peer), mapped to the unit cube and clipped
-                for r in 0..RAYS_PER_CHUNK {
-                    let (oo, dd) = (o[r0 + r], d[r0 + r]);
+                for r in 0..nb * RAYS_PER_CHUNK {
+                    let (oo, dd) =
+                        (o[bi * BLOCK_CHUNKS * RAYS_PER_CHUNK + r], d[bi * BLOCK_CHUNKS * RAYS_PER_CHUNK + r]);
                     for k in 0..s {
                         let t = 0.5 + (k as f32 + 0.5) * delta;
                         let p = &mut pts[r * s + k];
@@ -229,112 +240,118 @@ impl PeerTrainer {
                 }
                 let ce = std::time::Instant::now();
                 encode_forward(grid, gparams, pts, 1, None, feat_lm);
-                ch.t_enc = ce.elapsed().as_secs_f64();
-                let c0 = std::time::Instant::now();
-                // level-major chunk block -> row-major MLP input
-                for l in 0..nlev {
-                    for i in 0..rows {
-                        for f in 0..nf {
-                            ch.feat[i * lf + l * nf + f] = feat_lm[(l * rows + i) * nf + f];
+                block[0].t_enc = ce.elapsed().as_secs_f64();
+                for (cj, ch) in block.iter_mut().enumerate() {
+                    let ci = bi * BLOCK_CHUNKS + cj;
+                    let r0 = ci * RAYS_PER_CHUNK;
+                    let c0 = std::time::Instant::now();
+                    // level-major block -> row-major MLP input of the chunk
+                    for l in 0..nlev {
+                        let src = &feat_lm[(l * brows + cj * rows) * nf..(l * brows + (cj + 1) * rows) * nf];
+                        for i in 0..rows {
+                            for f in 0..nf {
+                                ch.feat[i * lf + l * nf + f] = src[i * nf + f];
+                            }
                         }
                     }
-                }
-                let c1 = std::time::Instant::now();
-                let od = mlp_forward(dmlp, dparams, &ch.feat, rows, &mut ch.acts_d);
-                let hd = &ch.acts_d[od..od + rows * (1 + GEO)];
-                for r in 0..RAYS_PER_CHUNK {
-                    let mut enc = [0.0f32; DIRENC];
-                    dir_enc16(d[r0 + r], &mut enc);
-                    for k in 0..s {
-                        let i = r * s + k;
-                        ch.sigma[i] = (hd[i * (1 + GEO)] - 1.0).min(40.0).exp();
-                        let x = &mut ch.xc[i * (GEO + DIRENC)..(i + 1) * (GEO + DIRENC)];
-                        x[..GEO].copy_from_slice(&hd[i * (1 + GEO) + 1..(i + 1) * (1 + GEO)]);
-                        x[GEO..].copy_from_slice(&enc);
+                    let c1 = std::time::Instant::now();
+                    let od = mlp_forward(dmlp, dparams, &ch.feat, rows, &mut ch.acts_d);
+                    let hd = &ch.acts_d[od..od + rows * (1 + GEO)];
+                    for r in 0..RAYS_PER_CHUNK {
+                        let mut enc = [0.0f32; DIRENC];
+                        dir_enc16(d[r0 + r], &mut enc);
+                        for k in 0..s {
+                            let i = r * s + k;
+                            ch.sigma[i] = (hd[i * (1 + GEO)] - 1.0).min(40.0).exp();
+                            let x = &mut ch.xc[i * (GEO + DIRENC)..(i + 1) * (GEO + DIRENC)];
+                            x[..GEO].copy_from_slice(&hd[i * (1 + GEO) + 1..(i + 1) * (1 + GEO)]);
+                            x[GEO..].copy_from_slice(&enc);
+                        }
                     }
-                }
-                let oc = mlp_forward(cmlp, cparams, &ch.xc, rows, &mut ch.acts_c);
-                for (c, raw) in ch.rgb.iter_mut().zip(&ch.acts_c[oc..oc + rows * 3]) {
-                    *c = 1.0 / (1.0 + (-raw).exp());
-                }
-                let c2 = std::time::Instant::now();
-                let mut loss = 0.0f64;
-                for r in 0..RAYS_PER_CHUNK {
-                    let sig = &ch.sigma[r * s..(r + 1) * s];
-                    let col = &ch.rgb[r * s * 3..(r + 1) * s * 3];
-                    let out = composite_forward(&tedges, sig, Some(col), [0.0; 3], &mut ch.w);
-                    let tg = target[r0 + r];
-                    let mut g = [0.0f32; 3];
-                    for k in 0..3 {
-                        let e = out.rgb[k] - tg[k];
-                        loss += (e * e) as f64;
-                        g[k] = 2.0 * e * loss_scale;
+                    let oc = mlp_forward(cmlp, cparams, &ch.xc, rows, &mut ch.acts_c);
+                    for (c, raw) in ch.rgb.iter_mut().zip(&ch.acts_c[oc..oc + rows * 3]) {
+                        *c = 1.0 / (1.0 + (-raw).exp());
                     }
-                    composite_backward(
-                        &tedges,
-                        sig,
-                        Some(col),
-                        [0.0; 3],
-                        &ch.w,
-                        g,
-                        None,
-                        &mut ch.g_sigma,
-                        Some(&mut ch.g_c[r * s * 3..(r + 1) * s * 3]),
+                    let c2 = std::time::Instant::now();
+                    let mut loss = 0.0f64;
+                    for r in 0..RAYS_PER_CHUNK {
+                        let sig = &ch.sigma[r * s..(r + 1) * s];
+                        let col = &ch.rgb[r * s * 3..(r + 1) * s * 3];
+                        let out = composite_forward(&tedges, sig, Some(col), [0.0; 3], &mut ch.w);
+                        let tg = target[r0 + r];
+                        let mut g = [0.0f32; 3];
+                        for k in 0..3 {
+                            let e = out.rgb[k] - tg[k];
+                            loss += (e * e) as f64;
+                            g[k] = 2.0 * e * loss_scale;
+                        }
+                        composite_backward(
+                            &tedges,
+                            sig,
+                            Some(col),
+                            [0.0; 3],
+                            &ch.w,
+                            g,
+                            None,
+                            &mut ch.g_sigma,
+                            Some(&mut ch.g_c[r * s * 3..(r + 1) * s * 3]),
+                        );
+                        for k in 0..s {
+                            let i = r * s + k;
+                            // density = exp(raw - 1): d/d raw = density (zero where clamped)
+                            let raw = hd[i * (1 + GEO)] - 1.0;
+                            ch.g_out_d[i * (1 + GEO)] = if raw < 40.0 { ch.g_sigma[k] * ch.sigma[i] } else { 0.0 };
+                        }
+                    }
+                    for ((g, gc), c) in ch.g_out_c.iter_mut().zip(&ch.g_c).zip(&ch.rgb) {
+                        *g = gc * c * (1.0 - c);
+                    }
+                    ch.loss = loss;
+                    let c3 = std::time::Instant::now();
+                    ch.grad_mlp.iter_mut().for_each(|v| *v = 0.0);
+                    let (gd, gc) = ch.grad_mlp.split_at_mut(dmlp.params);
+                    mlp_backward(
+                        cmlp,
+                        cparams,
+                        &ch.xc,
+                        rows,
+                        &ch.acts_c,
+                        &ch.g_out_c,
+                        gc,
+                        Some((&mut ch.g_xc, GEO)),
+                        &mut ch.scratch,
                     );
-                    for k in 0..s {
-                        let i = r * s + k;
-                        // density = exp(raw - 1): d/d raw = density (zero where clamped)
-                        let raw = hd[i * (1 + GEO)] - 1.0;
-                        ch.g_out_d[i * (1 + GEO)] = if raw < 40.0 { ch.g_sigma[k] * ch.sigma[i] } else { 0.0 };
-                    }
-                }
-                for ((g, gc), c) in ch.g_out_c.iter_mut().zip(&ch.g_c).zip(&ch.rgb) {
-                    *g = gc * c * (1.0 - c);
-                }
-                ch.loss = loss;
-                let c3 = std::time::Instant::now();
-                ch.grad_mlp.iter_mut().for_each(|v| *v = 0.0);
-                let (gd, gc) = ch.grad_mlp.split_at_mut(dmlp.params);
-                mlp_backward(
-                    cmlp,
-                    cparams,
-                    &ch.xc,
-                    rows,
-                    &ch.acts_c,
-                    &ch.g_out_c,
-                    gc,
-                    Some((&mut ch.g_xc, GEO)),
-                    &mut ch.scratch,
-                );
-                for i in 0..rows {
-                    ch.g_out_d[i * (1 + GEO) + 1..(i + 1) * (1 + GEO)]
-                        .copy_from_slice(&ch.g_xc[i * GEO..(i + 1) * GEO]);
-                }
-                mlp_backward(
-                    dmlp,
-                    dparams,
-                    &ch.feat,
-                    rows,
-                    &ch.acts_d,
-                    &ch.g_out_d,
-                    gd,
-                    Some((&mut ch.gfeat, lf)),
-                    &mut ch.scratch,
-                );
-                for l in 0..nlev {
                     for i in 0..rows {
-                        for f in 0..nf {
-                            gfeat[(l * rows + i) * nf + f] = ch.gfeat[i * lf + l * nf + f];
+                        ch.g_out_d[i * (1 + GEO) + 1..(i + 1) * (1 + GEO)]
+                            .copy_from_slice(&ch.g_xc[i * GEO..(i + 1) * GEO]);
+                    }
+                    mlp_backward(
+                        dmlp,
+                        dparams,
+                        &ch.feat,
+                        rows,
+                        &ch.acts_d,
+                        &ch.g_out_d,
+                        gd,
+                        Some((&mut ch.gfeat, lf)),
+                        &mut ch.scratch,
+                    );
+                    for l in 0..nlev {
+                        let dst = &mut gfeat[(l * brows + cj * rows) * nf..(l * brows + (cj + 1) * rows) * nf];
+                        for i in 0..rows {
+                            for f in 0..nf {
+                                dst[i * nf + f] = ch.gfeat[i * lf + l * nf + f];
+                            }
                         }
                     }
+                    let c4 = std::time::Instant::now();
+                    ch.t = [
+                        (c1 - c0).as_secs_f64(),
+                        (c2 - c1).as_secs_f64(),
+                        (c3 - c2).as_secs_f64(),
+                        (c4 - c3).as_secs_f64(),
+                    ];
                 }
-                let c4 = std::time::Instant::now();
-                ch.t = [
-                    (c1 - c0).as_secs_f64(),
-                    (c2 - c1).as_secs_f64(),
-                    (c3 - c2).as_secs_f64(),
-                    (c4 - c3).as_secs_f64(),
-                ];
             });
         if std::env::var_os("NEVSTEREO_PEER_PROFILE").is_some() {
             let mut tt = [0.0; 4];
@@ -360,8 +377,8 @@ impl PeerTrainer {
         let t2 = std::time::Instant::now();
         let parts: Vec<EncodeBatch<'_, f32>> = self
             .pts
-            .chunks(rows)
-            .zip(self.gfeat.chunks(rows * lf))
+            .chunks(brows)
+            .zip(self.gfeat.chunks(brows * lf))
             .map(|(p, g)| EncodeBatch { pts: p, group: 1, aw: None, gout: g })
             .collect();
         encode_backward(&self.grid, &parts, &mut self.grad[..self.grid.params]);
