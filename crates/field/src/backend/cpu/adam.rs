@@ -68,23 +68,100 @@ pub fn adam_step(
                 let l2 = l2_of(gi);
                 let seg_end = segments.iter().find(|s| gi >= s.start && gi < s.end).map(|s| s.end).unwrap_or(n);
                 let stop = (seg_end - base).min(p.len());
-                for k in i..stop {
-                    let gk = g[k] + l2 * p[k];
-                    let mk = b1 * m[k] + (1.0 - b1) * gk;
-                    let vk = b2 * v[k] + (1.0 - b2) * gk * gk;
-                    m[k] = mk;
-                    v[k] = vk;
-                    p[k] -= a * mk / (vk.sqrt() + eps);
-                    g[k] = 0.0;
-                }
+                let c = SpanConsts { l2, b1, b2, a, eps };
+                adam_span_dispatch(&mut p[i..stop], &mut g[i..stop], &mut m[i..stop], &mut v[i..stop], &c);
                 i = stop.max(i + 1);
             }
         });
 }
 
+/// The per-step constants of [`adam_span`].
+struct SpanConsts {
+    l2: f32,
+    b1: f32,
+    b2: f32,
+    a: f32,
+    eps: f32,
+}
+
+/// Adam over one contiguous span of one segment (zipped slices, so it vectorises without bounds checks).
+#[inline(always)]
+fn adam_span(p: &mut [f32], g: &mut [f32], m: &mut [f32], v: &mut [f32], c: &SpanConsts) {
+    let SpanConsts { l2, b1, b2, a, eps } = *c;
+    for (((p, g), m), v) in p.iter_mut().zip(g.iter_mut()).zip(m.iter_mut()).zip(v.iter_mut()) {
+        let gk = *g + l2 * *p;
+        let mk = b1 * *m + (1.0 - b1) * gk;
+        let vk = b2 * *v + (1.0 - b2) * gk * gk;
+        *m = mk;
+        *v = vk;
+        *p -= a * mk / (vk.sqrt() + eps);
+        *g = 0.0;
+    }
+}
+
+/// [`adam_span`] on the widest vectors available: the AVX-512 / AVX2 builds do the same IEEE operations
+/// (add, mul, div and sqrt are exact-rounded, no FMA contraction), so the result is the same bit for bit.
+fn adam_span_dispatch(p: &mut [f32], g: &mut [f32], m: &mut [f32], v: &mut [f32], c: &SpanConsts) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if crate::backend::cpu::sgemm::has_avx512() {
+            // SAFETY: AVX-512F was detected at run time.
+            return unsafe { adam_span_avx512(p, g, m, v, c) };
+        }
+        if crate::backend::cpu::sgemm::has_avx2_fma() {
+            // SAFETY: AVX2 was detected at run time.
+            return unsafe { adam_span_avx2(p, g, m, v, c) };
+        }
+    }
+    adam_span(p, g, m, v, c)
+}
+
+/// # Safety
+/// AVX-512F must be available.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn adam_span_avx512(p: &mut [f32], g: &mut [f32], m: &mut [f32], v: &mut [f32], c: &SpanConsts) {
+    adam_span(p, g, m, v, c)
+}
+
+/// # Safety
+/// AVX2 must be available.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn adam_span_avx2(p: &mut [f32], g: &mut [f32], m: &mut [f32], v: &mut [f32], c: &SpanConsts) {
+    adam_span(p, g, m, v, c)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn vector_builds_match_the_generic_build() {
+        let n = 1000;
+        let init = |k: u32| -> Vec<f32> {
+            (0..n).map(|i| ((i as u32 * 2654435761u32 ^ k) % 1000) as f32 * 1e-3 - 0.4).collect()
+        };
+        let c = SpanConsts { l2: 0.1, b1: 0.9, b2: 0.99, a: 1e-2, eps: 1e-15 };
+        let (mut p0, mut g0, mut m0, mut v0) =
+            (init(1), init(2), init(3), init(4).iter().map(|x| x.abs()).collect::<Vec<f32>>());
+        adam_span(&mut p0, &mut g0, &mut m0, &mut v0, &c);
+        let variants: [(bool, unsafe fn(&mut [f32], &mut [f32], &mut [f32], &mut [f32], &SpanConsts)); 2] = [
+            (crate::backend::cpu::sgemm::has_avx512(), adam_span_avx512),
+            (crate::backend::cpu::sgemm::has_avx2_fma(), adam_span_avx2),
+        ];
+        for (ok, f) in variants {
+            if !ok {
+                continue;
+            }
+            let (mut p, mut g, mut m, mut v) =
+                (init(1), init(2), init(3), init(4).iter().map(|x| x.abs()).collect::<Vec<_>>());
+            // SAFETY: the feature was detected (`ok`).
+            unsafe { f(&mut p, &mut g, &mut m, &mut v, &c) };
+            assert!(p == p0 && g == g0 && m == m0 && v == v0);
+        }
+    }
 
     #[test]
     fn matches_textbook_adam_and_minimises_quadratic() {

@@ -174,6 +174,7 @@ fn corner_weights<R: Real>(f: &[R; 3]) -> [R; 8] {
     [xy[0] * z0, xy[1] * z0, xy[2] * z0, xy[3] * z0, xy[0] * z1, xy[1] * z1, xy[2] * z1, xy[3] * z1]
 }
 
+#[inline(always)]
 fn fwd_level<R: Real, const F: usize>(
     lvl: &GridLevel,
     li: usize,
@@ -263,6 +264,43 @@ fn fwd_level_dispatch<R: Real>(
     aw: Option<&[R]>,
     out: &mut [R],
 ) {
+    #[cfg(target_arch = "x86_64")]
+    if crate::backend::cpu::sgemm::has_avx2_fma() {
+        // SAFETY: AVX2, FMA and BMI2 were detected at run time.
+        return unsafe { fwd_level_avx2(layout, li, table, pts, group, aw, out) };
+    }
+    fwd_level_features(layout, li, table, pts, group, aw, out)
+}
+
+/// [`fwd_level_features`] compiled for AVX2 (wider integer and float vectors for the cell and weight
+/// arithmetic; no FMA contraction, so the results are the same bit for bit).
+///
+/// # Safety
+/// AVX2, FMA and BMI2 must be available.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma,bmi1,bmi2,lzcnt,popcnt")]
+unsafe fn fwd_level_avx2<R: Real>(
+    layout: &GridLayout,
+    li: usize,
+    table: &[R],
+    pts: &[[R; 3]],
+    group: usize,
+    aw: Option<&[R]>,
+    out: &mut [R],
+) {
+    fwd_level_features(layout, li, table, pts, group, aw, out)
+}
+
+#[inline(always)]
+fn fwd_level_features<R: Real>(
+    layout: &GridLayout,
+    li: usize,
+    table: &[R],
+    pts: &[[R; 3]],
+    group: usize,
+    aw: Option<&[R]>,
+    out: &mut [R],
+) {
     let nl = layout.num_levels();
     let lvl = &layout.levels[li];
     let p = &layout.primes;
@@ -301,9 +339,12 @@ pub fn encode_forward<R: Real>(
     }
 }
 
-/// Forward over a whole batch, multi-threaded and level-major (one level's table stays hot in cache and
-/// TLB while all points are looked up in it). The batch is cut into chunks of `chunk_rows` rows; the output
-/// of chunk c is the level-major block `out[c * chunk_rows * L * F..]` (as [`encode_forward`] on the chunk).
+/// Forward over a whole batch, multi-threaded and level-major. The batch is cut into chunks of `chunk_rows`
+/// rows; the output of chunk c is the level-major block `out[c * chunk_rows * L * F..]` (as [`encode_forward`]
+/// on the chunk). One parallel region: the chunks are grouped into a few blocks per worker thread and each
+/// block runs level by level over its chunks, so one level's table stays hot in cache and TLB while all the
+/// block's points are looked up in it, without a fork-join per level (a descheduled worker then delays the
+/// batch once, not at every level). The result does not depend on the blocking or the thread count.
 pub fn encode_forward_par<R: Real>(
     layout: &GridLayout,
     table: &[R],
@@ -318,17 +359,25 @@ pub fn encode_forward_par<R: Real>(
     let nl = layout.num_levels();
     let od = layout.out_dim();
     assert!(out.len() >= rows * od && chunk_rows > 0);
-    for li in 0..nl {
-        out[..rows * od].par_chunks_mut(chunk_rows * od).enumerate().for_each(|(ci, o)| {
-            let r0 = ci * chunk_rows;
-            let n = o.len() / od;
-            let p = &pts[r0 * group..(r0 + n) * group];
-            let a = aw.map(|a| &a[r0 * group * nl..(r0 + n) * group * nl]);
-            fwd_level_dispatch(layout, li, table, p, group, a, &mut o[li * n * f..(li + 1) * n * f]);
-        });
-    }
+    let nchunks = rows.div_ceil(chunk_rows);
+    let per_block = nchunks.div_ceil(BLOCKS_PER_THREAD * rayon::current_num_threads()).max(1);
+    out[..rows * od].par_chunks_mut(per_block * chunk_rows * od).enumerate().with_max_len(1).for_each(|(bi, ob)| {
+        for li in 0..nl {
+            for (cj, o) in ob.chunks_mut(chunk_rows * od).enumerate() {
+                let r0 = (bi * per_block + cj) * chunk_rows;
+                let n = o.len() / od;
+                let p = &pts[r0 * group..(r0 + n) * group];
+                let a = aw.map(|a| &a[r0 * group * nl..(r0 + n) * group * nl]);
+                fwd_level_dispatch(layout, li, table, p, group, a, &mut o[li * n * f..(li + 1) * n * f]);
+            }
+        }
+    });
 }
 
+/// Blocks of chunks per worker thread in [`encode_forward_par`] (more than one, so an idle worker can steal).
+const BLOCKS_PER_THREAD: usize = 2;
+
+#[inline(always)]
 fn bwd_level<R: Real, const F: usize>(
     lvl: &GridLevel,
     li: usize,
@@ -414,13 +463,49 @@ pub fn encode_backward<R: Real>(layout: &GridLayout, parts: &[EncodeBatch<'_, R>
     slices.par_iter_mut().with_max_len(1).for_each(|(li, lvl, g)| {
         // The level's slice starts at offset 0 here; shift the level so indices land in it.
         let local = GridLevel { offset: 0, ..(*lvl).clone() };
-        match f {
-            1 => bwd_level::<R, 1>(&local, *li, nl, &layout.primes, parts, g),
-            2 => bwd_level::<R, 2>(&local, *li, nl, &layout.primes, parts, g),
-            4 => bwd_level::<R, 4>(&local, *li, nl, &layout.primes, parts, g),
-            _ => bwd_level::<R, 8>(&local, *li, nl, &layout.primes, parts, g),
+        #[cfg(target_arch = "x86_64")]
+        if crate::backend::cpu::sgemm::has_avx2_fma() {
+            // SAFETY: AVX2, FMA and BMI2 were detected at run time.
+            return unsafe { bwd_level_avx2(&local, *li, nl, &layout.primes, f, parts, g) };
         }
+        bwd_level_features(&local, *li, nl, &layout.primes, f, parts, g)
     });
+}
+
+#[inline(always)]
+fn bwd_level_features<R: Real>(
+    lvl: &GridLevel,
+    li: usize,
+    nl: usize,
+    primes: &[u32; 3],
+    f: usize,
+    parts: &[EncodeBatch<'_, R>],
+    g: &mut [R],
+) {
+    match f {
+        1 => bwd_level::<R, 1>(lvl, li, nl, primes, parts, g),
+        2 => bwd_level::<R, 2>(lvl, li, nl, primes, parts, g),
+        4 => bwd_level::<R, 4>(lvl, li, nl, primes, parts, g),
+        _ => bwd_level::<R, 8>(lvl, li, nl, primes, parts, g),
+    }
+}
+
+/// [`bwd_level_features`] compiled for AVX2 (as [`fwd_level_avx2`]; same results bit for bit).
+///
+/// # Safety
+/// AVX2, FMA and BMI2 must be available.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma,bmi1,bmi2,lzcnt,popcnt")]
+unsafe fn bwd_level_avx2<R: Real>(
+    lvl: &GridLevel,
+    li: usize,
+    nl: usize,
+    primes: &[u32; 3],
+    f: usize,
+    parts: &[EncodeBatch<'_, R>],
+    g: &mut [R],
+) {
+    bwd_level_features(lvl, li, nl, primes, f, parts, g)
 }
 
 /// Backward to the points and weights: `gpts[p] += d loss / d pts[p]`, `gaw[p * L + l] += d loss / d aw`,
@@ -512,10 +597,49 @@ mod tests {
     fn loss(layout: &GridLayout, table: &[f64], pts: &[[f64; 3]], aw: &[f64], gvec: &[f64]) -> f64 {
         let mut out = vec![0.0; 4 * 6];
         encode_forward(layout, table, pts, 3, Some(aw), &mut out);
-        let mut par = vec![0.0; 4 * 6];
-        encode_forward_par(layout, table, pts, 3, Some(aw), &mut par, 4);
-        assert_eq!(out, par);
+        // the parallel forward: every chunk's block as `encode_forward` on the chunk, for several blockings
+        for chunk_rows in [1, 3, 4] {
+            let mut par = vec![0.0; 4 * 6];
+            encode_forward_par(layout, table, pts, 3, Some(aw), &mut par, chunk_rows);
+            let mut want = vec![0.0; 4 * 6];
+            for r0 in (0..4).step_by(chunk_rows) {
+                let n = chunk_rows.min(4 - r0);
+                let (p, a) = (&pts[r0 * 3..(r0 + n) * 3], &aw[r0 * 3 * 3..(r0 + n) * 3 * 3]);
+                encode_forward(layout, table, p, 3, Some(a), &mut want[r0 * 6..(r0 + n) * 6]);
+            }
+            assert_eq!(want, par, "chunk_rows {chunk_rows}");
+        }
         out.iter().zip(gvec).map(|(a, b)| a * b).sum()
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn avx2_builds_match_the_generic_build() {
+        if !crate::backend::cpu::sgemm::has_avx2_fma() {
+            eprintln!("AVX2 not available: nothing to compare");
+            return;
+        }
+        let layout = GridLayout::new(4, 2, 12, 4.0, 256.0, true, ZIPNERF_PRIMES);
+        let mut rng = ChaCha8Rng::seed_from_u64(6);
+        let table: Vec<f32> = (0..layout.params).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let pts: Vec<[f32; 3]> = (0..600).map(|_| [rng.random(), rng.random(), rng.random()]).collect();
+        let aw: Vec<f32> = (0..600 * 4).map(|_| rng.random_range(0.2..1.0)).collect();
+        let gout: Vec<f32> = (0..100 * 8).map(|_| rng.random_range(-1.0..1.0)).collect();
+        for li in 0..4 {
+            let (mut a, mut b) = (vec![0.0f32; 200], vec![0.0f32; 200]);
+            fwd_level_features(&layout, li, &table, &pts, 6, Some(&aw), &mut a);
+            // SAFETY: AVX2 / FMA / BMI were detected above.
+            unsafe { fwd_level_avx2(&layout, li, &table, &pts, 6, Some(&aw), &mut b) };
+            assert!(a == b, "forward level {li}");
+            let parts = [EncodeBatch { pts: &pts, group: 6, aw: Some(&aw), gout: &gout }];
+            let lvl = &layout.levels[li];
+            let local = GridLevel { offset: 0, ..lvl.clone() };
+            let (mut ga, mut gb) = (vec![0.0f32; lvl.entries * 2], vec![0.0f32; lvl.entries * 2]);
+            bwd_level_features(&local, li, 4, &layout.primes, 2, &parts, &mut ga);
+            // SAFETY: as above.
+            unsafe { bwd_level_avx2(&local, li, 4, &layout.primes, 2, &parts, &mut gb) };
+            assert!(ga == gb && ga.iter().any(|v| *v != 0.0), "backward level {li}");
+        }
     }
 
     #[test]

@@ -80,6 +80,27 @@ impl MlpLayout {
 /// Forward for `rows` rows of `x` (rows x in). `acts` receives every layer's output (hidden layers after the
 /// ReLU), layer after layer; the last block (rows x out) is the raw network output. Returns its offset.
 pub fn mlp_forward<R: Real>(mlp: &MlpLayout, params: &[R], x: &[R], rows: usize, acts: &mut [R]) -> usize {
+    #[cfg(target_arch = "x86_64")]
+    if crate::backend::cpu::sgemm::has_avx2_fma() {
+        // SAFETY: AVX2 was detected at run time.
+        return unsafe { mlp_forward_avx2(mlp, params, x, rows, acts) };
+    }
+    mlp_forward_impl(mlp, params, x, rows, acts)
+}
+
+/// [`mlp_forward_impl`] compiled for AVX2 (the ReLU passes on 8-lane vectors; the products run on their own
+/// run-time-selected kernels either way). Same results bit for bit.
+///
+/// # Safety
+/// AVX2 must be available.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn mlp_forward_avx2<R: Real>(mlp: &MlpLayout, params: &[R], x: &[R], rows: usize, acts: &mut [R]) -> usize {
+    mlp_forward_impl(mlp, params, x, rows, acts)
+}
+
+#[inline(always)]
+fn mlp_forward_impl<R: Real>(mlp: &MlpLayout, params: &[R], x: &[R], rows: usize, acts: &mut [R]) -> usize {
     assert_eq!(params.len(), mlp.params);
     let ao = mlp.act_offsets(rows);
     assert!(acts.len() >= ao[mlp.num_layers()]);
@@ -113,6 +134,48 @@ pub fn mlp_forward<R: Real>(mlp: &MlpLayout, params: &[R], x: &[R], rows: usize,
 /// `gx` is given, writes d loss / d x for the first `gx_cols` input columns into `gx` (rows x gx_cols).
 #[allow(clippy::too_many_arguments)]
 pub fn mlp_backward<R: Real>(
+    mlp: &MlpLayout,
+    params: &[R],
+    x: &[R],
+    rows: usize,
+    acts: &[R],
+    gout: &[R],
+    grad: &mut [R],
+    gx: Option<(&mut [R], usize)>,
+    scratch: &mut [R],
+) {
+    #[cfg(target_arch = "x86_64")]
+    if crate::backend::cpu::sgemm::has_avx2_fma() {
+        // SAFETY: AVX2 was detected at run time.
+        return unsafe { mlp_backward_avx2(mlp, params, x, rows, acts, gout, grad, gx, scratch) };
+    }
+    mlp_backward_impl(mlp, params, x, rows, acts, gout, grad, gx, scratch)
+}
+
+/// [`mlp_backward_impl`] compiled for AVX2 (as [`mlp_forward_avx2`]).
+///
+/// # Safety
+/// AVX2 must be available.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn mlp_backward_avx2<R: Real>(
+    mlp: &MlpLayout,
+    params: &[R],
+    x: &[R],
+    rows: usize,
+    acts: &[R],
+    gout: &[R],
+    grad: &mut [R],
+    gx: Option<(&mut [R], usize)>,
+    scratch: &mut [R],
+) {
+    mlp_backward_impl(mlp, params, x, rows, acts, gout, grad, gx, scratch)
+}
+
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn mlp_backward_impl<R: Real>(
     mlp: &MlpLayout,
     params: &[R],
     x: &[R],

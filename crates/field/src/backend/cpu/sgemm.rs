@@ -102,8 +102,9 @@ pub fn sgemm(
     }
 }
 
+/// Whether AVX-512F (with AVX2 / FMA) is available and not disabled with `NEVSTEREO_NO_AVX512`.
 #[cfg(target_arch = "x86_64")]
-fn has_avx512() -> bool {
+pub(crate) fn has_avx512() -> bool {
     use std::sync::OnceLock;
     static HAS: OnceLock<bool> = OnceLock::new();
     *HAS.get_or_init(|| {
@@ -146,14 +147,20 @@ unsafe fn blocked(
     }
 }
 
+/// Whether AVX2 and FMA (and so BMI1/2, which every AVX2 CPU has) are available and not disabled with
+/// `NEVSTEREO_NO_SIMD`.
 #[cfg(target_arch = "x86_64")]
-fn has_avx2_fma() -> bool {
+pub(crate) fn has_avx2_fma() -> bool {
     use std::sync::OnceLock;
     static HAS: OnceLock<bool> = OnceLock::new();
     *HAS.get_or_init(|| {
         std::env::var_os("NEVSTEREO_NO_SIMD").is_none()
             && is_x86_feature_detected!("avx2")
             && is_x86_feature_detected!("fma")
+            && is_x86_feature_detected!("bmi1")
+            && is_x86_feature_detected!("bmi2")
+            && is_x86_feature_detected!("lzcnt")
+            && is_x86_feature_detected!("popcnt")
     })
 }
 
