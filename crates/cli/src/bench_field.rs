@@ -29,9 +29,25 @@ pub struct BenchFieldArgs {
     /// Largest batch timed for a preset (the paper's 65536-ray batch needs many GiB of activations).
     #[arg(long, default_value_t = 4096)]
     pub max_batch: usize,
+    /// Runs of the peer workload, each followed by a JAX run (alternating, so both see the same load); the
+    /// median of each and the median of the per-pair ratios are reported, with every run's figures.
+    #[arg(long, default_value_t = 1)]
+    pub repeats: usize,
     /// Print one JSON object on the last line.
     #[arg(long)]
     pub json: bool,
+}
+
+/// The 1-, 5- and 15-minute load averages (Linux `/proc/loadavg`), or `None` elsewhere.
+fn loadavg() -> Option<[f64; 3]> {
+    let text = std::fs::read_to_string("/proc/loadavg").ok()?;
+    let v: Vec<f64> = text.split_whitespace().take(3).filter_map(|t| t.parse().ok()).collect();
+    (v.len() == 3).then(|| [v[0], v[1], v[2]])
+}
+
+fn median_of(mut v: Vec<f64>) -> f64 {
+    v.sort_by(|a, b| a.total_cmp(b));
+    if v.is_empty() { f64::NAN } else { v[v.len() / 2] }
 }
 
 fn run_jax_peer(args: &BenchFieldArgs, steps: usize) -> Result<Option<serde_json::Value>> {
@@ -79,21 +95,56 @@ pub fn run(args: BenchFieldArgs) -> Result<()> {
         if args.preset == "all" { vec!["peer", "cpu", "paper"] } else { vec![args.preset.as_str()] };
     for p in presets {
         if p == "peer" {
-            let b = bench_peer(&PeerConfig::default(), args.steps);
-            print_bench(&b);
-            let mut entry = serde_json::to_value(&b)?;
-            if let Some(jax) = run_jax_peer(&args, args.steps.max(3))? {
-                let js = jax.get("samples_per_s").and_then(|v| v.as_f64()).unwrap_or(f64::NAN);
+            anyhow::ensure!(args.repeats >= 1, "--repeats must be at least 1");
+            let mut runs = vec![];
+            let mut benches = vec![];
+            for _ in 0..args.repeats {
+                let load = loadavg();
+                let b = bench_peer(&PeerConfig::default(), args.steps);
+                print_bench(&b);
+                let jax = run_jax_peer(&args, args.steps.max(3))?;
+                let js = jax.as_ref().and_then(|j| j.get("samples_per_s")).and_then(|v| v.as_f64());
+                if let (Some(j), Some(js)) = (&jax, js) {
+                    eprintln!(
+                        "     jax: {:.3} s/step, {:.0} samples/s; ratio {:.2}x (load {:?})",
+                        j["median_step_s"].as_f64().unwrap_or(f64::NAN),
+                        js,
+                        b.samples_per_s / js,
+                        load
+                    );
+                }
+                runs.push(serde_json::json!({
+                    "samples_per_s": b.samples_per_s,
+                    "median_step_s": b.median_step_s,
+                    "jax_samples_per_s": js,
+                    "ratio_vs_jax": js.map(|j| b.samples_per_s / j),
+                    "loadavg_before": load,
+                }));
+                benches.push((b, jax));
+            }
+            // the run with the median own throughput carries the detailed figures
+            let mut order: Vec<usize> = (0..benches.len()).collect();
+            order.sort_by(|&a, &b| benches[a].0.samples_per_s.total_cmp(&benches[b].0.samples_per_s));
+            let (b, jax) = &benches[order[order.len() / 2]];
+            let mut entry = serde_json::to_value(b)?;
+            entry["jax_peer"] = jax.clone().unwrap_or(serde_json::Value::Null);
+            if jax.is_some() {
+                let ratios: Vec<f64> = runs.iter().filter_map(|r| r["ratio_vs_jax"].as_f64()).collect();
+                let jaxs: Vec<f64> = runs.iter().filter_map(|r| r["jax_samples_per_s"].as_f64()).collect();
+                entry["ratio_vs_jax"] = serde_json::json!(median_of(ratios));
+                entry["jax_median_samples_per_s"] = serde_json::json!(median_of(jaxs));
+            }
+            entry["median_samples_per_s"] =
+                serde_json::json!(median_of(benches.iter().map(|(b, _)| b.samples_per_s).collect()));
+            entry["runs"] = serde_json::Value::Array(runs);
+            entry["loadavg_after"] = serde_json::json!(loadavg());
+            if args.repeats > 1 {
                 eprintln!(
-                    "     jax: {:.3} s/step, {:.0} samples/s; ratio {:.2}x",
-                    jax["median_step_s"].as_f64().unwrap_or(f64::NAN),
-                    js,
-                    b.samples_per_s / js
+                    "  median of {} runs: {:.0} samples/s, ratio {:.2}x",
+                    args.repeats,
+                    entry["median_samples_per_s"].as_f64().unwrap_or(f64::NAN),
+                    entry["ratio_vs_jax"].as_f64().unwrap_or(f64::NAN)
                 );
-                entry["jax_peer"] = jax;
-                entry["ratio_vs_jax"] = serde_json::json!(b.samples_per_s / js);
-            } else {
-                entry["jax_peer"] = serde_json::Value::Null;
             }
             out.insert("peer".into(), entry);
         } else {
