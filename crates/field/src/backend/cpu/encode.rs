@@ -194,6 +194,15 @@ fn fwd_level<R: Real, const F: usize>(
     if let Some(a) = aw {
         assert!(a.len() >= pts.len() * nl);
     }
+    #[cfg(target_arch = "x86_64")]
+    if let (Some(tab), Some(pts), Some(out)) = (same_type(tab), same_type(pts), same_type_mut(out))
+        && simd512_allowed()
+    {
+        let lc = LevelConsts::<f32>::new(lvl, primes);
+        // SAFETY: AVX-512F was detected; tab is the level's entries * F values, out holds rows * F and aw
+        // pts.len() * nl (asserted above).
+        return unsafe { simd512::fwd::<F>(&lc, li, nl, tab, pts, group, aw.and_then(same_type), out) };
+    }
     let npts = rows * group;
     // Software pipeline: the cell of point pi + AHEAD is computed (and its corners prefetched) while point pi
     // is gathered, so the table's cache misses overlap instead of stalling one after another.
@@ -230,6 +239,45 @@ fn fwd_level<R: Real, const F: usize>(
             }
         }
         out[r * F..r * F + F].copy_from_slice(&acc);
+    }
+}
+
+#[cfg(test)]
+thread_local! {
+    /// Tests switch the AVX-512 loops off on their own thread to compare them with the generic ones.
+    static FORCE_GENERIC: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+}
+
+/// Whether the AVX-512 f32 level loops may run (AVX-512F detected and not disabled).
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+fn simd512_allowed() -> bool {
+    #[cfg(test)]
+    if FORCE_GENERIC.with(|c| c.get()) {
+        return false;
+    }
+    crate::backend::cpu::sgemm::has_avx512()
+}
+
+/// `s` reinterpreted as `&[U]` when `T` and `U` are the same type (the f32 fast paths of generic code).
+#[inline(always)]
+fn same_type<T: 'static, U: 'static>(s: &[T]) -> Option<&[U]> {
+    if std::any::TypeId::of::<T>() == std::any::TypeId::of::<U>() {
+        // SAFETY: T and U are the same type (equal TypeIds), so the slice is reinterpreted as itself.
+        Some(unsafe { std::slice::from_raw_parts(s.as_ptr() as *const U, s.len()) })
+    } else {
+        None
+    }
+}
+
+/// [`same_type`] for a mutable slice.
+#[inline(always)]
+fn same_type_mut<T: 'static, U: 'static>(s: &mut [T]) -> Option<&mut [U]> {
+    if std::any::TypeId::of::<T>() == std::any::TypeId::of::<U>() {
+        // SAFETY: as in `same_type`; the exclusive borrow moves into the result.
+        Some(unsafe { std::slice::from_raw_parts_mut(s.as_mut_ptr() as *mut U, s.len()) })
+    } else {
+        None
     }
 }
 
@@ -388,6 +436,19 @@ fn bwd_level<R: Real, const F: usize>(
 ) {
     let lc = LevelConsts::<R>::new(lvl, primes);
     assert!(grad.len() >= lvl.entries * F);
+    #[cfg(target_arch = "x86_64")]
+    if let Some(g32) = same_type_mut(grad)
+        && simd512_allowed()
+    {
+        let lc = LevelConsts::<f32>::new(lvl, primes);
+        for part in parts {
+            let (Some(pts), Some(gout)) = (same_type(part.pts), same_type(part.gout)) else { unreachable!("R is f32") };
+            let p32 = EncodeBatch { pts, group: part.group, aw: part.aw.and_then(same_type), gout };
+            // SAFETY: AVX-512F was detected; g32 holds the level's entries * F values (asserted above).
+            unsafe { simd512::bwd::<F>(&lc, li, nl, &p32, g32, lvl) };
+        }
+        return;
+    }
     for part in parts {
         let inv_g = R::ONE / R::from_f64(part.group as f64);
         let rows = part.pts.len() / part.group;
@@ -614,31 +675,49 @@ mod tests {
 
     #[cfg(target_arch = "x86_64")]
     #[test]
-    fn avx2_builds_match_the_generic_build() {
+    fn vector_builds_match_the_generic_build() {
         if !crate::backend::cpu::sgemm::has_avx2_fma() {
             eprintln!("AVX2 not available: nothing to compare");
             return;
         }
-        let layout = GridLayout::new(4, 2, 12, 4.0, 256.0, true, ZIPNERF_PRIMES);
+        // two dense and two hashed levels; 601 points (not a multiple of 16) in groups of 1 and of 6 (600)
+        let layout = GridLayout::new(4, 2, 13, 4.0, 256.0, true, ZIPNERF_PRIMES);
+        assert!(!layout.levels[1].hashed && layout.levels[2].hashed);
         let mut rng = ChaCha8Rng::seed_from_u64(6);
         let table: Vec<f32> = (0..layout.params).map(|_| rng.random_range(-1.0..1.0)).collect();
-        let pts: Vec<[f32; 3]> = (0..600).map(|_| [rng.random(), rng.random(), rng.random()]).collect();
-        let aw: Vec<f32> = (0..600 * 4).map(|_| rng.random_range(0.2..1.0)).collect();
-        let gout: Vec<f32> = (0..100 * 8).map(|_| rng.random_range(-1.0..1.0)).collect();
-        for li in 0..4 {
-            let (mut a, mut b) = (vec![0.0f32; 200], vec![0.0f32; 200]);
-            fwd_level_features(&layout, li, &table, &pts, 6, Some(&aw), &mut a);
-            // SAFETY: AVX2 / FMA / BMI were detected above.
-            unsafe { fwd_level_avx2(&layout, li, &table, &pts, 6, Some(&aw), &mut b) };
-            assert!(a == b, "forward level {li}");
-            let parts = [EncodeBatch { pts: &pts, group: 6, aw: Some(&aw), gout: &gout }];
-            let lvl = &layout.levels[li];
-            let local = GridLevel { offset: 0, ..lvl.clone() };
-            let (mut ga, mut gb) = (vec![0.0f32; lvl.entries * 2], vec![0.0f32; lvl.entries * 2]);
-            bwd_level_features(&local, li, 4, &layout.primes, 2, &parts, &mut ga);
-            // SAFETY: as above.
-            unsafe { bwd_level_avx2(&local, li, 4, &layout.primes, 2, &parts, &mut gb) };
-            assert!(ga == gb && ga.iter().any(|v| *v != 0.0), "backward level {li}");
+        let pts: Vec<[f32; 3]> = (0..601).map(|_| [rng.random(), rng.random(), rng.random()]).collect();
+        let aw: Vec<f32> = (0..601 * 4).map(|_| rng.random_range(0.2..1.0)).collect();
+        let gout: Vec<f32> = (0..601 * 8).map(|v| if v % 7 == 0 { 0.0 } else { rng.random_range(-1.0..1.0) }).collect();
+        let simd512 = crate::backend::cpu::sgemm::has_avx512();
+        for (group, np) in [(1usize, 601usize), (6, 600)] {
+            let (pts, aw) = (&pts[..np], &aw[..np * 4]);
+            let rows = np / group;
+            let gout = &gout[..rows * 8];
+            for li in 0..4 {
+                let run = |generic: bool| {
+                    FORCE_GENERIC.with(|c| c.set(generic));
+                    let mut fwd = vec![0.0f32; rows * 2];
+                    let mut fwd2 = vec![0.0f32; rows * 2];
+                    fwd_level_features(&layout, li, &table, pts, group, Some(aw), &mut fwd);
+                    // SAFETY: AVX2 / FMA / BMI were detected above.
+                    unsafe { fwd_level_avx2(&layout, li, &table, pts, group, Some(aw), &mut fwd2) };
+                    assert!(fwd == fwd2, "forward level {li}: generic and AVX2 builds");
+                    let parts = [EncodeBatch { pts, group, aw: Some(aw), gout }];
+                    let lvl = &layout.levels[li];
+                    let local = GridLevel { offset: 0, ..lvl.clone() };
+                    let (mut ga, mut gb) = (vec![0.0f32; lvl.entries * 2], vec![0.0f32; lvl.entries * 2]);
+                    bwd_level_features(&local, li, 4, &layout.primes, 2, &parts, &mut ga);
+                    // SAFETY: as above.
+                    unsafe { bwd_level_avx2(&local, li, 4, &layout.primes, 2, &parts, &mut gb) };
+                    assert!(ga == gb && ga.iter().any(|v| *v != 0.0), "backward level {li}");
+                    FORCE_GENERIC.with(|c| c.set(false));
+                    (fwd, ga)
+                };
+                let generic = run(true);
+                if simd512 {
+                    assert!(run(false) == generic, "AVX-512 loops, level {li}, group {group}");
+                }
+            }
         }
     }
 
@@ -720,6 +799,240 @@ mod tests {
                     (loss(&layout, &table, &pts, &ap, &gvec) - loss(&layout, &table, &pts, &am, &gvec)) / (2.0 * h);
                 assert!((fd - ga[i]).abs() < 1e-7, "aw {i}: fd {fd} an {}", ga[i]);
             }
+        }
+    }
+}
+
+/// AVX-512 versions of the f32 level loops: the cells (corner indexes and trilinear weights) of 16 points at a
+/// time in 16-lane vectors, then the same scalar gather / scatter as the generic loops. Every float operation
+/// is the generic one in the same order (no FMA contraction), so the results are the same bit for bit.
+#[cfg(target_arch = "x86_64")]
+mod simd512 {
+    use super::{AHEAD, EncodeBatch, GridLevel, LevelConsts};
+    use std::arch::x86_64::*;
+
+    const L: usize = 16;
+    const _: () = assert!(AHEAD == L, "the vector pipeline looks one batch of 16 points ahead");
+
+    /// Corner indexes `[corner][lane]` and weights `[corner][lane]` of up to 16 points.
+    #[derive(Clone, Copy)]
+    struct Cells {
+        idx: [[u32; L]; 8],
+        w: [[f32; L]; 8],
+    }
+
+    const EMPTY: Cells = Cells { idx: [[0; L]; 8], w: [[0.0; L]; 8] };
+
+    /// The cells of `pts` (1..=16 points; missing lanes repeat the last point and are never used), as
+    /// `cell_c` and `corner_weights` compute them.
+    ///
+    /// # Safety
+    /// AVX-512F must be available.
+    #[target_feature(enable = "avx512f")]
+    unsafe fn cells(lc: &LevelConsts<f32>, pts: &[[f32; 3]], out: &mut Cells) {
+        let n = pts.len();
+        let mut xs = [[0f32; L]; 3];
+        for q in 0..L {
+            let p = pts[q.min(n - 1)];
+            for a in 0..3 {
+                xs[a][q] = p[a];
+            }
+        }
+        let zero = _mm512_setzero_ps();
+        let one = _mm512_set1_ps(1.0);
+        let resf = _mm512_set1_ps(lc.resf);
+        let resu = _mm512_set1_epi32(lc.res as i32);
+        let resm1 = _mm512_set1_epi32(lc.res as i32 - 1);
+        let mut p0 = [_mm512_setzero_si512(); 3];
+        let mut fr = [zero; 3];
+        for a in 0..3 {
+            // SAFETY: xs[a] holds 16 floats.
+            let u = unsafe { _mm512_loadu_ps(xs[a].as_ptr()) };
+            // max(u, 0) returns 0 for NaN like f32::max; then min(., 1)
+            let x = _mm512_mul_ps(_mm512_min_ps(_mm512_max_ps(u, zero), one), resf);
+            let i = _mm512_cvttps_epu32(x);
+            let w = _mm512_sub_ps(x, _mm512_cvtepu32_ps(i));
+            let over = _mm512_cmpge_epu32_mask(i, resu);
+            p0[a] = _mm512_mask_mov_epi32(i, over, resm1);
+            fr[a] = _mm512_mask_mov_ps(w, over, one);
+        }
+        let mut idx = [_mm512_setzero_si512(); 8];
+        if lc.hashed {
+            let pr = lc.primes;
+            let h = |a: usize| {
+                let p = _mm512_set1_epi32(pr[a] as i32);
+                let v0 = _mm512_mullo_epi32(p0[a], p);
+                [v0, _mm512_add_epi32(v0, p)]
+            };
+            let (hx, hy, hz) = (h(0), h(1), h(2));
+            let mask = _mm512_set1_epi32(lc.mask as i32);
+            for (c, slot) in idx.iter_mut().enumerate() {
+                let v = _mm512_xor_si512(_mm512_xor_si512(hx[c & 1], hy[(c >> 1) & 1]), hz[(c >> 2) & 1]);
+                *slot = _mm512_and_si512(v, mask);
+            }
+        } else {
+            let s = lc.stride;
+            let base = _mm512_add_epi32(
+                _mm512_add_epi32(p0[0], _mm512_mullo_epi32(p0[1], _mm512_set1_epi32(s as i32))),
+                _mm512_mullo_epi32(p0[2], _mm512_set1_epi32((s * s) as i32)),
+            );
+            let off = [0, 1, s, s + 1, s * s, s * s + 1, s * s + s, s * s + s + 1];
+            for (c, slot) in idx.iter_mut().enumerate() {
+                *slot = _mm512_add_epi32(base, _mm512_set1_epi32(off[c] as i32));
+            }
+        }
+        let (x1, y1, z1) = (fr[0], fr[1], fr[2]);
+        let (x0, y0, z0) = (_mm512_sub_ps(one, x1), _mm512_sub_ps(one, y1), _mm512_sub_ps(one, z1));
+        let xy = [_mm512_mul_ps(x0, y0), _mm512_mul_ps(x1, y0), _mm512_mul_ps(x0, y1), _mm512_mul_ps(x1, y1)];
+        for c in 0..8 {
+            let wz = if c < 4 { z0 } else { z1 };
+            // SAFETY: out.idx[c] and out.w[c] hold 16 lanes each.
+            unsafe {
+                _mm512_storeu_si512(out.idx[c].as_mut_ptr() as *mut _, idx[c]);
+                _mm512_storeu_ps(out.w[c].as_mut_ptr(), _mm512_mul_ps(xy[c & 3], wz));
+            }
+        }
+    }
+
+    /// Prefetches the corner entries of `n` lanes (the x-neighbour skipped when it shares the even corner's line).
+    #[inline(always)]
+    fn prefetch(base: *const f32, c: &Cells, n: usize, f: usize) {
+        for q in 0..n {
+            for k in 0..8 {
+                let i = c.idx[k][q] as usize * f;
+                if k & 1 == 1 && (i * 4) >> 6 == (c.idx[k - 1][q] as usize * f * 4) >> 6 {
+                    continue;
+                }
+                // SAFETY: a prefetch is only a hint; it cannot fault, whatever the address (here inside the
+                // table, as every index is < entries).
+                unsafe { _mm_prefetch::<{ _MM_HINT_T0 }>(base.wrapping_add(i) as *const i8) };
+            }
+        }
+    }
+
+    /// The forward loop of `fwd_level` for f32.
+    ///
+    /// # Safety
+    /// AVX-512F must be available; `tab` must be the level's table (`entries * F` values), `out` at least
+    /// `rows * F` long and `aw` (when given) at least `pts.len() * nl`.
+    #[target_feature(enable = "avx512f")]
+    #[allow(clippy::too_many_arguments)]
+    pub(super) unsafe fn fwd<const F: usize>(
+        lc: &LevelConsts<f32>,
+        li: usize,
+        nl: usize,
+        tab: &[f32],
+        pts: &[[f32; 3]],
+        group: usize,
+        aw: Option<&[f32]>,
+        out: &mut [f32],
+    ) {
+        let npts = pts.len();
+        let inv_g = 1.0 / group as f32;
+        let nb = npts.div_ceil(L);
+        let mut cur = EMPTY;
+        let mut next = EMPTY;
+        if nb > 0 {
+            // SAFETY: AVX-512F (the caller).
+            unsafe { cells(lc, &pts[..npts.min(L)], &mut cur) };
+            prefetch(tab.as_ptr(), &cur, npts.min(L), F);
+        }
+        let mut acc = [0.0f32; F];
+        for b in 0..nb {
+            let q0 = b * L;
+            let n = (npts - q0).min(L);
+            if b + 1 < nb {
+                let q1 = q0 + L;
+                let n1 = (npts - q1).min(L);
+                // SAFETY: as above.
+                unsafe { cells(lc, &pts[q1..q1 + n1], &mut next) };
+                prefetch(tab.as_ptr(), &next, n1, F);
+            }
+            for q in 0..n {
+                let pi = q0 + q;
+                let mut f = [0.0f32; F];
+                for k in 0..8 {
+                    let base = cur.idx[k][q] as usize * F;
+                    let w = cur.w[k][q];
+                    for j in 0..F {
+                        // SAFETY: idx < entries (as `cell_c`) and tab.len() == entries * F.
+                        f[j] += w * unsafe { *tab.get_unchecked(base + j) };
+                    }
+                }
+                let s = match aw {
+                    Some(a) => a[pi * nl + li] * inv_g,
+                    None => inv_g,
+                };
+                for j in 0..F {
+                    acc[j] += s * f[j];
+                }
+                if (pi + 1) % group == 0 {
+                    let r = pi / group;
+                    out[r * F..r * F + F].copy_from_slice(&acc);
+                    acc = [0.0; F];
+                }
+            }
+            std::mem::swap(&mut cur, &mut next);
+        }
+    }
+
+    /// The backward loop of `bwd_level` for f32, one part.
+    ///
+    /// # Safety
+    /// AVX-512F must be available; `grad` must hold the level's `entries * F` values.
+    #[target_feature(enable = "avx512f")]
+    pub(super) unsafe fn bwd<const F: usize>(
+        lc: &LevelConsts<f32>,
+        li: usize,
+        nl: usize,
+        part: &EncodeBatch<'_, f32>,
+        grad: &mut [f32],
+        lvl: &GridLevel,
+    ) {
+        assert!(grad.len() >= lvl.entries * F);
+        let inv_g = 1.0 / part.group as f32;
+        let rows = part.pts.len() / part.group;
+        let npts = part.pts.len();
+        let gl = &part.gout[li * rows * F..(li + 1) * rows * F];
+        let nb = npts.div_ceil(L);
+        let mut cur = EMPTY;
+        let mut next = EMPTY;
+        if nb > 0 {
+            // SAFETY: AVX-512F (the caller).
+            unsafe { cells(lc, &part.pts[..npts.min(L)], &mut cur) };
+            prefetch(grad.as_ptr(), &cur, npts.min(L), F);
+        }
+        for b in 0..nb {
+            let q0 = b * L;
+            let n = (npts - q0).min(L);
+            if b + 1 < nb {
+                let q1 = q0 + L;
+                let n1 = (npts - q1).min(L);
+                // SAFETY: as above.
+                unsafe { cells(lc, &part.pts[q1..q1 + n1], &mut next) };
+                prefetch(grad.as_ptr(), &next, n1, F);
+            }
+            for q in 0..n {
+                let pi = q0 + q;
+                let r = pi / part.group;
+                let go = &gl[r * F..r * F + F];
+                if go.iter().all(|v| *v == 0.0) {
+                    continue;
+                }
+                let s = match part.aw {
+                    Some(a) => a[pi * nl + li] * inv_g,
+                    None => inv_g,
+                };
+                for k in 0..8 {
+                    let wk = cur.w[k][q] * s;
+                    let base = cur.idx[k][q] as usize * F;
+                    for j in 0..F {
+                        // SAFETY: idx < entries (as `cell_c`) and grad.len() >= entries * F (asserted above).
+                        unsafe { *grad.get_unchecked_mut(base + j) += wk * go[j] };
+                    }
+                }
+            }
+            std::mem::swap(&mut cur, &mut next);
         }
     }
 }
