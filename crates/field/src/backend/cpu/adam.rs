@@ -141,7 +141,7 @@ mod tests {
     fn vector_builds_match_the_generic_build() {
         let n = 1000;
         let init = |k: u32| -> Vec<f32> {
-            (0..n).map(|i| ((i as u32 * 2654435761u32 ^ k) % 1000) as f32 * 1e-3 - 0.4).collect()
+            (0..n).map(|i| (((i as u32).wrapping_mul(2654435761u32) ^ k) % 1000) as f32 * 1e-3 - 0.4).collect()
         };
         let c = SpanConsts { l2: 0.1, b1: 0.9, b2: 0.99, a: 1e-2, eps: 1e-15 };
         let (mut p0, mut g0, mut m0, mut v0) =

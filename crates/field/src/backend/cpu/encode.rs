@@ -966,7 +966,7 @@ mod simd512 {
                 for j in 0..F {
                     acc[j] += s * f[j];
                 }
-                if (pi + 1) % group == 0 {
+                if (pi + 1).is_multiple_of(group) {
                     let r = pi / group;
                     out[r * F..r * F + F].copy_from_slice(&acc);
                     acc = [0.0; F];
