@@ -8,7 +8,7 @@
 //! allocates nothing and every reduction runs in a fixed order (deterministic for a seed and thread count).
 
 use crate::backend::cpu::adam::Segment;
-use crate::backend::cpu::composite::{Composited, composite_backward, composite_forward};
+use crate::backend::cpu::composite::{Composited, composite_backward, composite_forward, surface_median};
 use crate::backend::cpu::encode::{
     EncodeBatch, GridLayout, INSTANT_NGP_PRIMES, ZIPNERF_PRIMES, encode_backward, encode_backward_points,
     encode_forward_par,
@@ -601,13 +601,15 @@ impl Workspace {
                     for r in 0..RAYS_PER_CHUNK {
                         let ray = ci * RAYS_PER_CHUNK + r;
                         let col = if k == kn { Some(&ch.rgb[r * n * 3..(r + 1) * n * 3]) } else { None };
-                        let o = composite_forward(
-                            &t[r * (n + 1)..(r + 1) * (n + 1)],
+                        let tr = &t[r * (n + 1)..(r + 1) * (n + 1)];
+                        let mut o = composite_forward(
+                            tr,
                             &lc.sigma[r * n..(r + 1) * n],
                             col,
                             bgs[ray],
                             &mut w[r * n..(r + 1) * n],
                         );
+                        o.median = surface_median(o.median, tr, cfg.far as f32);
                         if k == kn && ray < n_rays {
                             res.push((ray, o));
                         }

@@ -24,6 +24,20 @@ pub struct Composited<R> {
 /// Total accumulation below which a ray has no median distance (see [`Composited::median`]).
 pub const MEDIAN_MIN_ACC: f64 = 1e-3;
 
+/// The median distance of [`Composited::median`] as a surface depth [defined here]: invalid (NaN) when it
+/// lies inside the ray's last interval and that interval reaches the far bound (`t[n] >= far (1 - 1e-6)`). Such an
+/// interval stands for everything beyond the last sample up to "infinity" (the contracted background); a
+/// median inside it is an interpolation across that whole span (one edge pixel of a tabletop view had 2.4e5 m
+/// against about 1 m of GT), not a measured surface.
+pub fn surface_median<R: Real>(median: R, t: &[R], far: R) -> R {
+    let n = t.len() - 1;
+    if median.is_finite() && n >= 1 && t[n] >= far * R::from_f64(1.0 - 1e-6) && median > t[n - 1] {
+        R::from_f64(f64::NAN)
+    } else {
+        median
+    }
+}
+
 /// Forward. `t` has `n + 1` interval edges (distances), `sigma` n densities, `rgb` n x 3 colours (or `None` for
 /// proposal levels); writes the weights into `w` (n).
 pub fn composite_forward<R: Real>(t: &[R], sigma: &[R], rgb: Option<&[R]>, bg: [R; 3], w: &mut [R]) -> Composited<R> {
@@ -210,5 +224,16 @@ mod tests {
         // an empty ray
         let o4 = composite_forward(&t, &vec![0.0; n], None, [0.0; 3], &mut w);
         assert!(o4.median.is_nan() && o4.acc == 0.0);
+        // most of the weight in the last interval, which reaches the far bound: no surface depth; a median in
+        // an earlier interval, or a last interval that ends before the far bound, is kept
+        let mut s5 = vec![0.0f64; n];
+        s5[2] = -(0.8f64).ln() / (t[3] - t[2]); // 0.2 at the surface
+        s5[n - 1] = 1e-5; // the rest (0.8 * (1 - exp(-10))) spread over [t[n-1], 1e6]
+        let o5 = composite_forward(&t, &s5, None, [0.0; 3], &mut w);
+        assert!(o5.median > t[n - 1] && o5.median.is_finite(), "median {}", o5.median);
+        assert!(surface_median(o5.median, &t, 1e6).is_nan());
+        assert_eq!(surface_median(o5.median, &t, 2e6), o5.median);
+        assert_eq!(surface_median(o.median, &t, 1e6), o.median);
+        assert!(surface_median(f64::NAN, &t, 1e6).is_nan());
     }
 }
