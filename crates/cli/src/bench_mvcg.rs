@@ -32,6 +32,18 @@ pub struct BenchMvcgArgs {
     /// Override one value of the field preset, `--field-set iters=1500` (repeatable).
     #[arg(long = "field-set")]
     pub field_sets: Vec<String>,
+    /// With `--field-preset`: a folder for the trained field's checkpoint: loaded when it holds one (trained by
+    /// an earlier run of the same case and preset, which the JSON's `field` records), else trained and saved
+    /// there.
+    #[arg(long)]
+    pub field_dir: Option<std::path::PathBuf>,
+    /// With `--photometric`: skip the run with the photometric term off (for exploring the coupled run; the
+    /// comparison needs both).
+    #[arg(long)]
+    pub coupled_only: bool,
+    /// Mv-CG configuration overrides as a JSON object of `MvcgConfig` fields (applied after the schedule).
+    #[arg(long)]
+    pub mvcg_json: Option<String>,
     /// Print only the JSON line.
     #[arg(long)]
     pub json: bool,
@@ -48,7 +60,17 @@ pub fn run(a: BenchMvcgArgs) -> Result<()> {
         ..Default::default()
     };
     let case = make_case(&sc);
-    let cfg = MvcgConfig::default().scaled_schedule(a.schedule_div);
+    let mut cfg = MvcgConfig::default().scaled_schedule(a.schedule_div);
+    if let Some(j) = &a.mvcg_json {
+        let mut v = serde_json::to_value(&cfg)?;
+        let o: serde_json::Map<String, serde_json::Value> =
+            serde_json::from_str(j).context("--mvcg-json is not a JSON object")?;
+        for (k, x) in o {
+            v[k] = x;
+        }
+        cfg = serde_json::from_value(v).context("--mvcg-json: not MvcgConfig fields")?;
+        cfg.validate()?;
+    }
     let mut field_info = serde_json::Value::Null;
     let field = match (&a.field_preset, a.photometric) {
         (Some(p), true) => {
@@ -64,24 +86,44 @@ pub fn run(a: BenchMvcgArgs) -> Result<()> {
                     depth_prior: None,
                 })
                 .collect();
-            let t = std::time::Instant::now();
-            let f = nevstereo_field::train(
-                &views,
-                &[],
-                &fcfg,
-                nevstereo_field::TrainOptions { progress: !a.json, resume: None },
-                &mut nevstereo_field::NoCallbacks,
-            )
-            .context("training the field on the perturbed poses")?;
-            field_info =
-                serde_json::json!({"preset": p, "iters": fcfg.iters, "train_seconds": t.elapsed().as_secs_f64()});
-            Some(f)
+            if let Some(d) = &a.field_dir
+                && d.join("field.json").is_file()
+            {
+                let f = nevstereo_field::TrainedField::load(d)
+                    .with_context(|| format!("loading the cached field {}", d.display()))?;
+                if f.config != fcfg {
+                    anyhow::bail!("{}: the cached field was trained with another field configuration", d.display());
+                }
+                field_info = serde_json::json!({"preset": p, "iters": fcfg.iters, "loaded_from": d});
+                Some(f)
+            } else {
+                let t = std::time::Instant::now();
+                let f = nevstereo_field::train(
+                    &views,
+                    &[],
+                    &fcfg,
+                    nevstereo_field::TrainOptions { progress: !a.json, resume: None },
+                    &mut nevstereo_field::NoCallbacks,
+                )
+                .context("training the field on the perturbed poses")?;
+                field_info =
+                    serde_json::json!({"preset": p, "iters": fcfg.iters, "train_seconds": t.elapsed().as_secs_f64()});
+                if let Some(d) = &a.field_dir {
+                    f.save(d).with_context(|| format!("saving the field to {}", d.display()))?;
+                }
+                Some(f)
+            }
         }
         (Some(_), false) => anyhow::bail!("--field-preset needs --photometric"),
         _ => None,
     };
     let mut runs = serde_json::Map::new();
-    let modes: &[bool] = if a.photometric { &[false, true] } else { &[false] };
+    let modes: &[bool] = match (a.photometric, a.coupled_only) {
+        (true, false) => &[false, true],
+        (true, true) => &[true],
+        (false, false) => &[false],
+        (false, true) => anyhow::bail!("--coupled-only needs --photometric"),
+    };
     for &photo in modes {
         let exact = nevstereo_mvcg::synthetic::ExactPhotometric(&case.scene);
         let rend: Option<&dyn nevstereo_geom::ViewRenderer> = match (photo, &field) {
@@ -117,6 +159,7 @@ pub fn run(a: BenchMvcgArgs) -> Result<()> {
         "width": a.width,
         "height": a.height,
         "threads": rayon::current_num_threads(),
+        "config": cfg,
         "schedule": {"warmup_steps": cfg.warmup_steps, "coupling_interval": cfg.coupling_interval, "total_steps": cfg.total_steps},
         "peer": "none (no Mv-CG peer in PEERS.md)",
         "photometric_renderer": if field.is_some() { "radiance field trained on the perturbed poses" } else if a.photometric { "exact ray tracer" } else { "none" },

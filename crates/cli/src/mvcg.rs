@@ -16,7 +16,8 @@ pub struct MvcgArgs {
     /// Folder with one stereo depth map per frame, named by the frame stem (.exr, .pfm, .npy or 16-bit .png in mm).
     #[arg(long)]
     pub depth: PathBuf,
-    /// Radiance-field checkpoint for the photometric term (off without it).
+    /// Radiance-field checkpoint folder (`field.json` + `field.safetensors`) for the photometric term (off
+    /// without it); the real images of the data set are then read too.
     #[arg(long)]
     pub field: Option<PathBuf>,
     /// Output folder (itself a data set).
@@ -32,13 +33,13 @@ pub struct MvcgArgs {
 
 /// Runs the command.
 pub fn run(a: MvcgArgs) -> Result<()> {
-    if let Some(f) = &a.field {
-        bail!(
-            "--field {}: loading a radiance-field checkpoint is not available in this build yet; run without --field \
-             (the photometric term is then off)",
-            f.display()
-        );
-    }
+    let field = match &a.field {
+        Some(f) => Some(
+            nevstereo_field::TrainedField::load(f)
+                .with_context(|| format!("loading the radiance field {}", f.display()))?,
+        ),
+        None => None,
+    };
     let cfg: MvcgConfig = match &a.config {
         Some(p) => {
             let txt = std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
@@ -72,7 +73,12 @@ pub fn run(a: MvcgArgs) -> Result<()> {
             camera,
             pose: f.pose.context("pose checked above")?,
             depth,
-            image: None,
+            // the real images only for the photometric term
+            image: if field.is_some() {
+                Some(nevstereo_io::load_rgb(&scene, i).with_context(|| format!("reading the image of '{}'", f.name))?)
+            } else {
+                None
+            },
         });
     }
     if missing.len() == views.len() {
@@ -81,7 +87,8 @@ pub fn run(a: MvcgArgs) -> Result<()> {
     for m in &missing {
         tracing::warn!("frame '{m}': no depth map in {}; kept as a view without valid depth", a.depth.display());
     }
-    let out = nevstereo_mvcg::run(&views, scene.points.as_ref(), None, &cfg).context("Mv-CG")?;
+    let rend = field.as_ref().map(|f| f as &dyn nevstereo_geom::ViewRenderer);
+    let out = nevstereo_mvcg::run(&views, scene.points.as_ref(), rend, &cfg).context("Mv-CG")?;
     nevstereo_mvcg::output::write_outputs(&a.out, &scene, &out, &cfg)
         .with_context(|| format!("writing the outputs to {}", a.out.display()))?;
     let flagged: Vec<_> = out.views.iter().filter(|v| !v.flags.is_empty()).map(|v| (&v.name, &v.flags)).collect();

@@ -69,7 +69,7 @@ fn mvcg_command_writes_a_data_set() {
     }
     let log = std::fs::read_to_string(out.join("mvcg_log.jsonl")).unwrap();
     assert_eq!(log.lines().count(), 15);
-    // --field is refused with a clear message while no checkpoint loader exists
+    // a missing field checkpoint is an error that names it
     let o = Command::new(bin)
         .args(["--quiet", "mvcg"])
         .arg(&data)
@@ -81,5 +81,5 @@ fn mvcg_command_writes_a_data_set() {
         .output()
         .unwrap();
     assert!(!o.status.success());
-    assert!(String::from_utf8_lossy(&o.stderr).contains("--field"));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("x.ckpt"));
 }

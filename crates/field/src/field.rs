@@ -4,7 +4,9 @@
 use crate::config::FieldConfig;
 use crate::model::{Mode, Model, Rays, Workspace};
 use nalgebra::{Matrix3, Vector3, Vector6};
-use nevstereo_geom::{DepthMap, DepthPrior, Image, Pinhole, Pose, PoseGradient, RenderedView, ViewRenderer};
+use nevstereo_geom::{
+    DepthMap, DepthPrior, Image, Pinhole, PixelPoseJacobian, Pose, PoseGradient, RenderedView, ViewRenderer,
+};
 use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -300,6 +302,59 @@ impl TrainedField {
         Ok(PoseGradient { loss, grad })
     }
 
+    /// The render of each pixel at `pose` and its colour Jacobian with respect to the left increment
+    /// `exp(xi) * pose` (one backward pass per channel, through ray origins and directions with the sample
+    /// intervals held fixed, as in [`TrainedField::pose_gradient`]: `grad = 2/n sum_p J_p^T (rgb_p - target_p)`).
+    pub fn pose_jacobians(
+        &self,
+        cam: &Pinhole,
+        pose: &Pose,
+        pixels: &[[f64; 2]],
+    ) -> Result<Vec<PixelPoseJacobian>, FieldError> {
+        if pixels.is_empty() {
+            return Err(FieldError::Input("no pixels".into()));
+        }
+        let rays = self.rays(cam, pose, pixels);
+        let r = self.norm.r();
+        let s = self.norm.scale;
+        let mut out = Vec::with_capacity(pixels.len());
+        let mut ws = Workspace::new(&self.model, RENDER_BATCH.min(pixels.len()));
+        for start in (0..pixels.len()).step_by(RENDER_BATCH) {
+            let end = (start + RENDER_BATCH).min(pixels.len());
+            let sub = rays.slice(start, end);
+            let base = out.len();
+            for c in 0..3 {
+                // a fresh forward pass per channel: the backward pass overwrites the workspace's buffers
+                ws.forward(&self.model, &self.params, &sub, None, Mode::Eval);
+                if c == 0 {
+                    for i in 0..end - start {
+                        let q = ws.out.rgb[i];
+                        out.push(PixelPoseJacobian {
+                            rgb: [q[0] as f64, q[1] as f64, q[2] as f64],
+                            jac: [[0.0; 6]; 3],
+                            acc: Some(ws.out.acc[i] as f64),
+                        });
+                    }
+                }
+                let mut g = vec![[0.0f32; 3]; end - start];
+                g.iter_mut().for_each(|x| x[c] = 1.0);
+                let gr = ws.backward_rays(&self.model, &self.params, &sub, &g);
+                for (i, (go, gd)) in gr.iter().enumerate() {
+                    let (_, dw) = cam.ray(pose, pixels[start + i][0], pixels[start + i][1]);
+                    let gow = r.transpose() * Vector3::from(*go) * s;
+                    let gdw = r.transpose() * Vector3::from(*gd);
+                    let gphi = pose.t.cross(&gow) + dw.cross(&gdw);
+                    let row = &mut out[base + i].jac[c];
+                    for k in 0..3 {
+                        row[k] = gow[k];
+                        row[3 + k] = gphi[k];
+                    }
+                }
+            }
+        }
+        Ok(out)
+    }
+
     /// Writes `field.safetensors` and `field.json` into `dir` (atomically).
     pub fn save(&self, dir: &Path) -> Result<(), FieldError> {
         let err = |p: &Path, m: String| FieldError::Checkpoint { path: p.to_path_buf(), msg: m };
@@ -428,5 +483,13 @@ impl ViewRenderer for TrainedField {
         target: &[[f32; 3]],
     ) -> Option<Result<PoseGradient, String>> {
         Some(self.pose_gradient(cam, pose, pixels, target).map_err(|e| e.to_string()))
+    }
+    fn photometric_pose_jacobians(
+        &self,
+        cam: &Pinhole,
+        pose: &Pose,
+        pixels: &[[f64; 2]],
+    ) -> Option<Result<Vec<PixelPoseJacobian>, String>> {
+        Some(self.pose_jacobians(cam, pose, pixels).map_err(|e| e.to_string()))
     }
 }

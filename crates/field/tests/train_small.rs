@@ -191,6 +191,20 @@ fn trains_tiny_scene_pose_gradient_and_checkpoint() {
     let err = (pg.grad - fd).norm() / fd.norm().max(1e-9);
     assert!(fd.norm() > 1e-4 && err < 0.12, "pose gradient relative error {err}");
 
+    // the per-pixel Jacobians (Gauss-Newton photometric term) agree with the loss gradient: 2/n sum J^T r
+    let jac = field.pose_jacobians(&v.cam, &v.pose, &pixels).unwrap();
+    let mut gj = Vector6::zeros();
+    for (pj, t) in jac.iter().zip(&target) {
+        for c in 0..3 {
+            let e = pj.rgb[c] - t[c] as f64;
+            for k in 0..6 {
+                gj[k] += 2.0 * e * pj.jac[c][k] / pixels.len() as f64;
+            }
+        }
+    }
+    let jerr = (gj - pg.grad).norm() / pg.grad.norm().max(1e-12);
+    assert!(jerr < 1e-3, "Jacobian-based gradient {:?} vs pose gradient {:?}", gj.as_slice(), pg.grad.as_slice());
+
     // checkpoint round trip, then a wrong version is refused
     let dir = tempfile::tempdir().unwrap();
     field.save(dir.path()).unwrap();

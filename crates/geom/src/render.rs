@@ -36,6 +36,17 @@ pub struct PoseGradient {
     pub grad: Vector6<f64>,
 }
 
+/// The render of one pixel and its Jacobian with respect to the camera pose, for a Gauss-Newton photometric term.
+#[derive(Clone, Debug)]
+pub struct PixelPoseJacobian {
+    /// Rendered RGB in [0, 1].
+    pub rgb: [f64; 3],
+    /// `d rgb_c / d xi` for the left increment `exp(xi) * pose` (xi = (rho, phi)), one row per channel.
+    pub jac: [[f64; 6]; 3],
+    /// Accumulated opacity in [0, 1], when the renderer has it.
+    pub acc: Option<f64>,
+}
+
 /// Something that renders a pinhole camera at a pose, in the scene's own frame and units.
 pub trait ViewRenderer: Sync {
     /// Renders the full image of `cam` at camera-to-world `pose`.
@@ -64,6 +75,18 @@ pub trait ViewRenderer: Sync {
         _pixels: &[[f64; 2]],
         _target: &[[f32; 3]],
     ) -> Option<Result<PoseGradient, String>> {
+        None
+    }
+
+    /// The render of the given continuous pixel positions at `pose` with each pixel's colour Jacobian with
+    /// respect to the pose (the photometric term's Gauss-Newton linearisation). `None` when the renderer cannot
+    /// differentiate with respect to the pose.
+    fn photometric_pose_jacobians(
+        &self,
+        _cam: &Pinhole,
+        _pose: &Pose,
+        _pixels: &[[f64; 2]],
+    ) -> Option<Result<Vec<PixelPoseJacobian>, String>> {
         None
     }
 }

@@ -33,7 +33,12 @@ pub struct MvcgConfig {
     pub ba_tau_reproj: f64,
     /// Weight of the confidence-weighted vote term (paper: 0.1).
     pub lambda_vote: f64,
-    /// Weight of the field's photometric term (paper: 0.01).
+    /// Weight of the field's photometric term (paper: 0.01). Units [defined here]: `L_nerf` is the mean over the
+    /// coupled views of each view's mean per-pixel Huber loss (threshold [`MvcgConfig::nerf_huber`], i.e.
+    /// `0.5 |rgb - target|^2` below it) of the RGB residual in [0, 1], so a colour error of 0.1 at every pixel
+    /// contributes `lambda_nerf * 0.005`; `L_geo` is the mean per-correspondence Huber loss of the point-to-plane
+    /// distance relative to depth (a 1% residual contributes `5e-5`). Both are means per residual, so their ratio
+    /// does not depend on the number of views, pixels or correspondences.
     pub lambda_nerf: f64,
     /// Steps with poses fixed before pose refinement starts (paper: 500).
     pub warmup_steps: usize,
@@ -63,10 +68,18 @@ pub struct MvcgConfig {
     /// A geometric correspondence needs its target pixel to be kept by the vote too (else any valid depth,
     /// gated and robust) [defined here].
     pub geo_target_kept: bool,
-    /// Weight of a prior of the poses towards the initial poses [defined here: 0, off: it pulls towards the noisy
+    /// Weight of a prior of the poses towards the initial poses, `pose_prior / V * sum_i (|c_i - c0_i|^2 / s^2 +
+    /// |log(R_i R0_i^T)|^2)` with the camera centres c, the median depth s and rotations in radians
+    /// [defined here: 0, off: it pulls towards the noisy
     /// input; the scale gauge and the gauge view fix the gauge. The `test` and `cpu` presets use 1.0: on the
     /// pipeline's coarse stereo depth, depth-only BA is nearly flat in the poses and lets them wander by degrees].
     pub pose_prior: f64,
+    /// The pose prior's centre term is weighted by this factor over its rotation term [defined here: 1.0]. With
+    /// SfM-like noise the centre offset relative to the depth is known better than the rotation (a 0.3-degree,
+    /// 0.3% perturbation at a depth of 0.5: 0.0052 rad against about 0.0017), and the photometric term barely
+    /// separates a small turn from a small sideways move (the image shift is nearly the same; only the parallax
+    /// differs), so a prior that holds the centres harder puts the photometric correction into the rotations.
+    pub pose_prior_centre_factor: f64,
     /// Weight of the scale gauge: the mean affine depth scale of the refinable views is held at 1 (depth-only BA
     /// cannot see a common scale of all depths and baselines; without it the scale drifts) [defined here].
     pub scale_gauge: f64,
@@ -105,6 +118,42 @@ pub struct MvcgConfig {
     pub lm_lambda_min: f64,
     /// Pixels per view sampled for the photometric term [defined here].
     pub nerf_pixels_per_view: usize,
+    /// Huber threshold of the photometric residual (norm of the RGB error, RGB in [0, 1]) [defined here: 0.1]:
+    /// pixels the field does not explain (specularities, floaters, occlusions) pull with a bounded force.
+    pub nerf_huber: f64,
+    /// The photometric pixels are drawn among the pixels whose image gradient magnitude (of the real image's
+    /// luminance) is at or above this quantile of the view's [defined here: 0.5]: the pose signal of a
+    /// photometric residual is the image gradient, flat regions add only noise. 0 draws from all pixels.
+    pub nerf_edge_quantile: f64,
+    /// A photometric pixel is used only where the field's accumulated opacity is at least this [defined here:
+    /// 0.5]: where the field is empty its colour is the background's and carries no pose information.
+    pub nerf_min_acc: f64,
+    /// The photometric term is linearised (rendered, with per-pixel pose Jacobians) at each coupling step, every
+    /// `coupling_interval` steps after the warm-up, and its Gauss-Newton quadratic model
+    /// `L0 + g.e + 0.5 e'He` in the pose offset `e = log(T T_c^-1)` from the coupling pose `T_c` stays in the loss
+    /// until the next coupling [defined here: false, the paper's "coupled every 100 steps": the term acts at the
+    /// coupling step only, and the depth-only steps of the interval undo it wherever the depth determines the
+    /// pose]. The `test` and `cpu` presets hold it: there the depth does not determine the poses (see
+    /// [`MvcgConfig::nerf_geo_guard`]) and the photometric term is the only pose signal.
+    pub nerf_hold_linearisation: bool,
+    /// The first coupling is at the start of this free interval (0: at the end of the warm-up) [defined here: 1]:
+    /// at the end of the warm-up the poses still carry the full input error (e.g. 1 degree, several pixels), far
+    /// outside the basin of a per-pixel photometric linearisation on textured images; after one depth-only interval
+    /// the photometric term starts near it.
+    pub nerf_first_coupling: usize,
+    /// The geometric guard: while the photometric term is active, a step is accepted only when it does not raise
+    /// the depth cost (geometric + vote term on the step's samples) as well as lowering the total loss [defined
+    /// here: true]. A field fitted to perturbed poses has absorbed part of their error and its photometric
+    /// optimum is biased towards them; with the guard the photometric term only chooses among the steps that the
+    /// depth consistency accepts. Off where the depth carries no pose information of its own: in the pipeline
+    /// the R1 depth is stereo on pairs rendered by the same field at the input poses, so the depth cost is
+    /// lowest at the input poses (the `test` and `cpu` presets turn it off).
+    pub nerf_geo_guard: bool,
+    /// Per-view weight of the photometric term by how well the field explains the view [defined here: true]:
+    /// `w_i = min(1, median_j L_j / L_i)` with `L_i` the view's photometric loss at the coupling step. A view whose
+    /// photometric residual is far above the others' (the field did not fit it, or it is far from the pose that
+    /// the field's consistency prefers) is pulled with less weight, since its linearisation is least reliable.
+    pub nerf_view_weighting: bool,
     /// The view whose pose is held fixed as the gauge; `None`: the refinable view with the most neighbour links.
     pub gauge_view: Option<usize>,
     /// Seed of the pixel sampling.
@@ -136,6 +185,7 @@ impl Default for MvcgConfig {
             geo_interp_tol: 0.1,
             geo_target_kept: true,
             pose_prior: 0.0,
+            pose_prior_centre_factor: 1.0,
             scale_gauge: 1.0,
             reset_corrections_after_warmup: true,
             revert_inconsistent_intervals: true,
@@ -150,6 +200,13 @@ impl Default for MvcgConfig {
             lm_lambda_init: 1e-3,
             lm_lambda_min: 0.0,
             nerf_pixels_per_view: 256,
+            nerf_huber: 0.1,
+            nerf_edge_quantile: 0.5,
+            nerf_min_acc: 0.5,
+            nerf_hold_linearisation: false,
+            nerf_first_coupling: 1,
+            nerf_geo_guard: true,
+            nerf_view_weighting: true,
             gauge_view: None,
             seed: 0,
         }
@@ -191,6 +248,7 @@ impl MvcgConfig {
             ("geo_interp_tol", self.geo_interp_tol),
             ("max_step_rot_deg", self.max_step_rot_deg),
             ("max_step_trans_rel", self.max_step_trans_rel),
+            ("nerf_huber", self.nerf_huber),
         ] {
             if !(v.is_finite() && v > 0.0) {
                 return bad(format!("{name} must be finite and > 0, got {v}"));
@@ -201,6 +259,7 @@ impl MvcgConfig {
             ("lambda_nerf", self.lambda_nerf),
             ("grid_reg", self.grid_reg),
             ("pose_prior", self.pose_prior),
+            ("pose_prior_centre_factor", self.pose_prior_centre_factor),
             ("scale_gauge", self.scale_gauge),
             ("revert_margin", self.revert_margin),
             ("lm_lambda_init", self.lm_lambda_init),
@@ -215,6 +274,14 @@ impl MvcgConfig {
         }
         if self.coupling_interval == 0 || self.total_steps == 0 {
             return bad("coupling_interval and total_steps must be >= 1".into());
+        }
+        for (name, v) in [("nerf_edge_quantile", self.nerf_edge_quantile), ("nerf_min_acc", self.nerf_min_acc)] {
+            if !(0.0..1.0).contains(&v) {
+                return bad(format!("{name} must be in [0, 1), got {v}"));
+            }
+        }
+        if self.lambda_nerf > 0.0 && self.nerf_pixels_per_view == 0 {
+            return bad("nerf_pixels_per_view must be >= 1 when lambda_nerf > 0".into());
         }
         if self.samples_per_view == 0 {
             return bad("samples_per_view must be >= 1".into());

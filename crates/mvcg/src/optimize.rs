@@ -9,7 +9,7 @@ use crate::geo::{GeoCorr, SparseRow, ViewState, VoteSample, block_size, geo_line
 use crate::neighbours::{NeighbourSource, select_neighbours};
 use crate::vote::{VoteView, confidence_map, sample_depth_bilinear, vote_all};
 use crate::{MvcgError, ViewInput};
-use nalgebra::{DMatrix, DVector, Vector6};
+use nalgebra::{DMatrix, DVector, Matrix6, Vector6};
 use nevstereo_geom::{ConfidenceMap, DepthMap, Pinhole, Pose, Vector3, ViewRenderer};
 use nevstereo_io::SparsePoints;
 use rand::{Rng, SeedableRng};
@@ -44,8 +44,14 @@ pub struct StepLog {
     pub loss_geo: f64,
     /// Vote loss (mean confidence-weighted Huber) at the start of the step.
     pub loss_vote: f64,
-    /// Photometric loss (mean over the coupled views), when coupled.
+    /// Photometric loss (weighted mean over the coupled views of the held quadratic models), when active.
     pub loss_nerf: Option<f64>,
+    /// Photometric pixels used (over all views) at a coupling step, when relinearised at this step.
+    #[serde(default)]
+    pub nerf_pixels: Option<usize>,
+    /// Candidates of this step rejected by the geometric guard ([`MvcgConfig::nerf_geo_guard`]).
+    #[serde(default)]
+    pub guard_rejections: usize,
     /// Total loss at the start of the step.
     pub loss: f64,
     /// Total loss of the candidate (same samples).
@@ -131,9 +137,6 @@ pub struct MvcgOutput {
     /// Intervals (after the warm-up) whose pose and correction updates were reverted as less consistent.
     pub reverted_intervals: usize,
 }
-
-/// Pixels and target colours of one view for the photometric term.
-type NerfSamples = (Vec<[f64; 2]>, Vec<[f32; 3]>);
 
 struct VoteState {
     votes: Vec<Vec<u8>>,
@@ -264,6 +267,15 @@ pub fn run(
     // the state at the start of the current interval of free poses, for the consistency check
     let mut snapshot: Option<(Vec<Pose>, Vec<DepthCorrection>)> = None;
     let mut reverted_intervals = 0usize;
+    let mut nerf_models: Vec<Option<NerfModel>> = vec![None; v];
+    let nerf_cands: Vec<Vec<u32>> = if photometric {
+        views
+            .par_iter()
+            .map(|x| x.image.as_ref().map(|im| edge_pixels(im, cfg.nerf_edge_quantile)).unwrap_or_default())
+            .collect()
+    } else {
+        vec![vec![]; v]
+    };
     for step in 0..cfg.total_steps {
         let ts = Instant::now();
         let (tau_d, tau_r) = cfg.thresholds_at(step);
@@ -293,7 +305,10 @@ pub fn run(
         if poses_free && cfg.revert_inconsistent_intervals && snapshot.is_none() {
             snapshot = Some((poses.clone(), corr.clone()));
         }
-        let coupled = photometric && poses_free && (step - cfg.warmup_steps).is_multiple_of(cfg.coupling_interval);
+        let coupled = photometric
+            && poses_free
+            && step >= cfg.warmup_steps + cfg.nerf_first_coupling * cfg.coupling_interval
+            && (step - cfg.warmup_steps).is_multiple_of(cfg.coupling_interval);
         // correspondences and vote samples for this step
         let samples: Vec<(Vec<GeoCorr>, Vec<VoteSample>)> =
             (0..v).into_par_iter().map(|i| build_samples(&prob, &vs, &poses, &corr, i, step, tau_d)).collect();
@@ -342,13 +357,17 @@ pub fn run(
                 g[idx] += 2.0 * reg_w * gv;
             }
         }
-        let (loss_prior, prior_w) = pose_prior(&poses, &init_poses, cfg);
+        let (loss_prior, prior_w) = pose_prior(&poses, &init_poses, prob.scale, cfg);
         if poses_free && prior_w > 0.0 {
             for i in 0..v {
-                let xi = poses[i].compose(&init_poses[i].inverse()).log();
-                for k in 0..6 {
-                    h[(i * bsz + k, i * bsz + k)] += 2.0 * prior_w;
-                    g[i * bsz + k] += 2.0 * prior_w * xi[k];
+                let r = prior_residual(&poses[i], &init_poses[i], prob.scale, cfg.pose_prior_centre_factor);
+                let j = prior_jacobian(&poses[i], prob.scale, cfg.pose_prior_centre_factor);
+                let (jr, jj) = (j.transpose() * r, j.transpose() * j);
+                for a in 0..6 {
+                    g[i * bsz + a] += 2.0 * prior_w * jr[a];
+                    for b in 0..6 {
+                        h[(i * bsz + a, i * bsz + b)] += 2.0 * prior_w * jj[(a, b)];
+                    }
                 }
             }
         }
@@ -364,47 +383,42 @@ pub fn run(
                 }
             }
         }
-        let mut loss = lg / ng + cfg.lambda_vote * lv / nv + loss_reg + loss_prior + loss_scale;
-        // photometric coupling
+        // the depth cost (geometric + vote + ridge) on this step's samples, as `evaluate` computes it
+        let depth_cost = lg / ng + cfg.lambda_vote * lv / nv + loss_reg;
+        let mut guard_rejections = 0usize;
+        let mut loss = depth_cost + loss_prior + loss_scale;
+        // photometric coupling: relinearise at the coupling steps, then the held quadratic models
         let mut loss_nerf = None;
-        let mut nerf_pix: Vec<Option<NerfSamples>> = vec![None; v];
+        let mut nerf_pixels = None;
         if coupled {
-            let active: Vec<usize> =
-                (0..v).filter(|&i| prob.refinable[i] && !prob.gauge[i] && views[i].image.is_some()).collect();
-            for &i in &active {
-                nerf_pix[i] = Some(nerf_samples(views, i, step, cfg));
-            }
-            let rend = renderer.expect("photometric implies a renderer");
-            let res: Vec<(usize, Option<Result<nevstereo_geom::PoseGradient, String>>)> = active
-                .par_iter()
-                .map(|&i| {
-                    let (px, tg) = nerf_pix[i].as_ref().expect("sampled above");
-                    (i, rend.photometric_pose_gradient(&prob.cams[i], &poses[i], px, tg))
-                })
-                .collect();
-            let mut grads = Vec::with_capacity(res.len());
-            let mut unsupported = false;
-            for (i, r) in res {
-                match r {
-                    None => unsupported = true,
-                    Some(Err(msg)) => return Err(MvcgError::Renderer { view: views[i].name.clone(), msg }),
-                    Some(Ok(pg)) => grads.push((i, pg)),
+            match linearise_photometric(&prob, views, renderer, &poses, &nerf_cands, step)? {
+                None => {
+                    tracing::warn!("the renderer gives no pose Jacobians; photometric term switched off");
+                    photometric = false;
+                    note = "photometric term off: the renderer cannot differentiate with respect to the pose".into();
+                    nerf_models.iter_mut().for_each(|m| *m = None);
+                }
+                Some((models, used)) => {
+                    nerf_models = models;
+                    nerf_pixels = Some(used);
                 }
             }
-            if unsupported {
-                tracing::warn!("the renderer gives no pose gradients; photometric term switched off");
-                photometric = false;
-                note = "photometric term off: the renderer cannot differentiate with respect to the pose".into();
-            } else if !grads.is_empty() {
-                let wn = cfg.lambda_nerf / grads.len() as f64;
-                let mut sum = 0.0;
-                for (i, pg) in &grads {
-                    sum += pg.loss;
-                    for k in 0..6 {
-                        g[i * bsz + k] += wn * pg.grad[k];
+        }
+        let nerf_active = photometric && poses_free && (coupled || cfg.nerf_hold_linearisation);
+        if nerf_active {
+            let (ln, wn) = nerf_model_loss(&nerf_models, &poses, cfg);
+            if wn > 0.0 {
+                for (i, m) in nerf_models.iter().enumerate() {
+                    let Some(m) = m else { continue };
+                    let e = poses[i].compose(&m.pose.inverse()).log();
+                    let gr = m.g + m.h * e;
+                    for r in 0..6 {
+                        g[i * bsz + r] += wn * m.w * gr[r];
+                        for c in 0..6 {
+                            h[(i * bsz + r, i * bsz + c)] += wn * m.w * m.h[(r, c)];
+                        }
                     }
                 }
-                let ln = sum / grads.len() as f64;
                 loss_nerf = Some(ln);
                 loss += cfg.lambda_nerf * ln;
             }
@@ -458,29 +472,20 @@ pub fn run(
                     }
                     cand_corr[i].add(&d[6..]);
                 }
-                let mut lc = evaluate(&prob, &cand_poses, &cand_corr, &samples, ng, nv)
-                    + pose_prior(&cand_poses, &init_poses, cfg).0
+                let depth_cand = evaluate(&prob, &cand_poses, &cand_corr, &samples, ng, nv);
+                let mut lc = depth_cand
+                    + pose_prior(&cand_poses, &init_poses, prob.scale, cfg).0
                     + scale_gauge(&prob, &cand_corr);
-                if coupled {
-                    let rend = renderer.expect("photometric implies a renderer");
-                    let ids: Vec<usize> = (0..v).filter(|&i| nerf_pix[i].is_some()).collect();
-                    let losses: Vec<Option<f64>> = ids
-                        .par_iter()
-                        .map(|&i| {
-                            let (px, tg) = nerf_pix[i].as_ref().expect("sampled above");
-                            match rend.photometric_pose_gradient(&prob.cams[i], &cand_poses[i], px, tg) {
-                                Some(Ok(pg)) => Some(pg.loss),
-                                _ => None,
-                            }
-                        })
-                        .collect();
-                    let ok: Vec<f64> = losses.into_iter().flatten().collect();
-                    if !ok.is_empty() {
-                        lc += cfg.lambda_nerf * ok.iter().sum::<f64>() / ok.len() as f64;
-                    }
+                if loss_nerf.is_some() {
+                    lc += cfg.lambda_nerf * nerf_model_loss(&nerf_models, &cand_poses, cfg).0;
                 }
                 loss_candidate = lc;
-                if lc.is_finite() && lc <= loss {
+                // the geometric guard: with the photometric term active a step must not raise the depth cost
+                let guard_ok = !(cfg.nerf_geo_guard && loss_nerf.is_some()) || depth_cand <= depth_cost;
+                if !guard_ok {
+                    guard_rejections += 1;
+                }
+                if lc.is_finite() && lc <= loss && guard_ok {
                     accepted = true;
                     let mut n = 0usize;
                     for i in 0..v {
@@ -519,6 +524,8 @@ pub fn run(
             loss_geo: lg / ng,
             loss_vote: lv / nv,
             loss_nerf,
+            nerf_pixels,
+            guard_rejections,
             loss,
             loss_candidate,
             accepted,
@@ -533,6 +540,10 @@ pub fn run(
             mean_trans_update: mean_tr,
             ms,
         });
+        if !cfg.nerf_hold_linearisation {
+            // the model acts at its coupling step only
+            nerf_models.iter_mut().for_each(|m| *m = None);
+        }
     }
     // final vote at the end thresholds (the last interval checked like the others)
     let end = (cfg.tau_depth_end, cfg.tau_reproj_end);
@@ -1004,20 +1015,146 @@ fn solve_damped(h: &DMatrix<f64>, g: &DVector<f64>, active: &[usize], lambda: f6
     x.iter().all(|v| v.is_finite()).then_some(x)
 }
 
-/// Pixels and target colours of a view for the photometric term.
-fn nerf_samples(views: &[ViewInput], i: usize, step: usize, cfg: &MvcgConfig) -> NerfSamples {
-    let img = views[i].image.as_ref().expect("checked by the caller");
-    let mut rng = step_rng(cfg.seed, step, i, 2);
-    let mut px = Vec::with_capacity(cfg.nerf_pixels_per_view);
-    let mut tg = Vec::with_capacity(cfg.nerf_pixels_per_view);
-    for _ in 0..cfg.nerf_pixels_per_view {
-        let x = rng.random_range(0..img.width);
-        let y = rng.random_range(0..img.height);
-        px.push([x as f64 + 0.5, y as f64 + 0.5]);
-        let p = img.pixel(x, y);
-        tg.push([p[0], p[1], p[2]]);
+/// The photometric term of one view, linearised at a coupling step: the Gauss-Newton quadratic model
+/// `l0 + g.e + 0.5 e'He` of the view's mean per-pixel Huber loss in the left pose offset `e = log(T pose^-1)`.
+#[derive(Clone, Debug)]
+struct NerfModel {
+    pose: Pose,
+    l0: f64,
+    g: Vector6<f64>,
+    h: Matrix6<f64>,
+    /// Per-view weight (see [`MvcgConfig::nerf_view_weighting`]).
+    w: f64,
+}
+
+/// `(weighted mean model loss, weight per view = lambda_nerf / sum of the view weights)` over the views with a model.
+fn nerf_model_loss(models: &[Option<NerfModel>], poses: &[Pose], cfg: &MvcgConfig) -> (f64, f64) {
+    let (mut sum, mut wsum) = (0.0, 0.0);
+    for (i, m) in models.iter().enumerate() {
+        let Some(m) = m else { continue };
+        let e = poses[i].compose(&m.pose.inverse()).log();
+        sum += m.w * (m.l0 + m.g.dot(&e) + 0.5 * e.dot(&(m.h * e)));
+        wsum += m.w;
     }
-    (px, tg)
+    if wsum <= 0.0 { (0.0, 0.0) } else { (sum / wsum, cfg.lambda_nerf / wsum) }
+}
+
+/// Renders the sampled pixels of every refinable, non-gauge view with an image, with their pose Jacobians, and
+/// builds the views' quadratic models. `Ok(None)`: the renderer cannot differentiate with respect to the pose.
+#[allow(clippy::type_complexity)]
+fn linearise_photometric(
+    prob: &Problem,
+    views: &[ViewInput],
+    renderer: Option<&dyn ViewRenderer>,
+    poses: &[Pose],
+    cands: &[Vec<u32>],
+    step: usize,
+) -> Result<Option<(Vec<Option<NerfModel>>, usize)>, MvcgError> {
+    let cfg = prob.cfg;
+    let rend = renderer.expect("photometric implies a renderer");
+    let v = views.len();
+    let active: Vec<usize> = (0..v)
+        .filter(|&i| prob.refinable[i] && !prob.gauge[i] && views[i].image.is_some() && !cands[i].is_empty())
+        .collect();
+    let res: Vec<(usize, Option<Result<Option<NerfModel>, String>>, usize)> = active
+        .par_iter()
+        .map(|&i| {
+            let img = views[i].image.as_ref().expect("filtered above");
+            let mut rng = step_rng(cfg.seed, step, i, 2);
+            let w = img.width as usize;
+            let pix: Vec<usize> =
+                (0..cfg.nerf_pixels_per_view).map(|_| cands[i][rng.random_range(0..cands[i].len())] as usize).collect();
+            let px: Vec<[f64; 2]> = pix.iter().map(|&k| [(k % w) as f64 + 0.5, (k / w) as f64 + 0.5]).collect();
+            let r = rend.photometric_pose_jacobians(&prob.cams[i], &poses[i], &px).map(|r| {
+                r.map(|jac| {
+                    let (mut l, mut g, mut hm, mut n) = (0.0, Vector6::zeros(), Matrix6::zeros(), 0usize);
+                    for (pj, &k) in jac.iter().zip(&pix) {
+                        if pj.acc.is_some_and(|a| a < cfg.nerf_min_acc) {
+                            continue;
+                        }
+                        let t = img.pixel((k % w) as u32, (k / w) as u32);
+                        let res: [f64; 3] = std::array::from_fn(|c| pj.rgb[c] - t[c] as f64);
+                        if !res.iter().all(|x| x.is_finite()) {
+                            continue;
+                        }
+                        let norm = (res[0] * res[0] + res[1] * res[1] + res[2] * res[2]).sqrt();
+                        let (lp, wp) = huber(norm, cfg.nerf_huber);
+                        l += lp;
+                        for c in 0..3 {
+                            let j = Vector6::from_column_slice(&pj.jac[c]);
+                            g += j * (wp * res[c]);
+                            hm += j * j.transpose() * wp;
+                        }
+                        n += 1;
+                    }
+                    let used = n;
+                    if n == 0 {
+                        return (None, 0);
+                    }
+                    let nf = n as f64;
+                    (Some(NerfModel { pose: poses[i], l0: l / nf, g: g / nf, h: hm / nf, w: 1.0 }), used)
+                })
+            });
+            match r {
+                None => (i, None, 0),
+                Some(Err(e)) => (i, Some(Err(e)), 0),
+                Some(Ok((m, used))) => (i, Some(Ok(m)), used),
+            }
+        })
+        .collect();
+    let mut models: Vec<Option<NerfModel>> = vec![None; v];
+    let mut used_total = 0usize;
+    for (i, r, used) in res {
+        match r {
+            None => return Ok(None),
+            Some(Err(msg)) => return Err(MvcgError::Renderer { view: views[i].name.clone(), msg }),
+            Some(Ok(m)) => {
+                models[i] = m;
+                used_total += used;
+            }
+        }
+    }
+    if cfg.nerf_view_weighting {
+        let mut ls: Vec<f64> = models.iter().flatten().map(|m| m.l0).collect();
+        if !ls.is_empty() {
+            let k = ls.len() / 2;
+            ls.select_nth_unstable_by(k, f64::total_cmp);
+            let med = ls[k];
+            for m in models.iter_mut().flatten() {
+                m.w = if m.l0 > med && m.l0 > 0.0 { med / m.l0 } else { 1.0 };
+            }
+        }
+    }
+    Ok(Some((models, used_total)))
+}
+
+/// Pixels (row-major indices, one-pixel border excluded) whose luminance gradient magnitude is at or above the
+/// `quantile` of the image's; all interior pixels with quantile 0.
+fn edge_pixels(img: &nevstereo_geom::Image<f32>, quantile: f64) -> Vec<u32> {
+    let (w, h) = (img.width as usize, img.height as usize);
+    if w < 3 || h < 3 {
+        return vec![];
+    }
+    let lum = |x: usize, y: usize| {
+        let p = img.pixel(x as u32, y as u32);
+        0.299 * p[0] + 0.587 * p[1] + 0.114 * p[2]
+    };
+    let mut mag = Vec::with_capacity((w - 2) * (h - 2));
+    for y in 1..h - 1 {
+        for x in 1..w - 1 {
+            let gx = lum(x + 1, y) - lum(x - 1, y);
+            let gy = lum(x, y + 1) - lum(x, y - 1);
+            mag.push(((y * w + x) as u32, (gx * gx + gy * gy).sqrt()));
+        }
+    }
+    if quantile <= 0.0 {
+        return mag.into_iter().map(|m| m.0).collect();
+    }
+    let mut sorted: Vec<f32> = mag.iter().map(|m| m.1).collect();
+    let k = ((sorted.len() as f64 * quantile) as usize).min(sorted.len() - 1);
+    sorted.select_nth_unstable_by(k, f32::total_cmp);
+    let thr = sorted[k];
+    mag.into_iter().filter(|m| m.1 >= thr && m.1 > 0.0).map(|m| m.0).collect()
 }
 
 /// Median of the valid depths (subsampled), 1.0 when there is none.
@@ -1043,19 +1180,71 @@ fn scale_gauge(prob: &Problem, corr: &[DepthCorrection]) -> f64 {
     prob.cfg.scale_gauge * m * m
 }
 
-/// `(loss, weight)` of the weak prior `weight * sum |log(T_i T0_i^-1)|^2` (`weight = pose_prior / V`) that keeps the
-/// directions depth does not determine near the initial poses.
-fn pose_prior(poses: &[Pose], init: &[Pose], cfg: &MvcgConfig) -> (f64, f64) {
+/// `(loss, weight)` of the weak prior `weight * sum |r_i|^2` (`weight = pose_prior / V`, `r_i` from
+/// [`prior_residual`]) that keeps the directions the data do not determine near the initial poses.
+fn pose_prior(poses: &[Pose], init: &[Pose], scale: f64, cfg: &MvcgConfig) -> (f64, f64) {
     let w = cfg.pose_prior / poses.len().max(1) as f64;
     if w == 0.0 {
         return (0.0, 0.0);
     }
-    (w * poses.iter().zip(init).map(|(p, q)| p.compose(&q.inverse()).log().norm_squared()).sum::<f64>(), w)
+    (
+        w * poses
+            .iter()
+            .zip(init)
+            .map(|(p, q)| prior_residual(p, q, scale, cfg.pose_prior_centre_factor).norm_squared())
+            .sum::<f64>(),
+        w,
+    )
+}
+
+/// The pose prior's residual `(sqrt(f) (c - c0) / scale, log(R R0^T))`: the camera centre's offset relative to the
+/// scene scale (median depth), weighted by the centre factor `f`, and the rotation offset in radians. Not `log(T T0^-1)`: its translation part of a camera
+/// turned about its own centre is `-phi x c`, so that a prior on it prefers turning the camera about the world
+/// origin, which moves the centre (by 0.5 phi at a distance of 0.5 from the origin).
+fn prior_residual(p: &Pose, q: &Pose, scale: f64, f: f64) -> Vector6<f64> {
+    let dc = (p.t - q.t) * (f.sqrt() / scale);
+    let dr = nevstereo_geom::so3::log(&(p.r * q.r.transpose()));
+    Vector6::new(dc.x, dc.y, dc.z, dr.x, dr.y, dr.z)
+}
+
+/// Jacobian of [`prior_residual`] with respect to the left increment `exp(xi) * p` at `xi = 0` (rotation part
+/// to first order in the offset): `dc = rho + phi x c`, `dR = phi`.
+fn prior_jacobian(p: &Pose, scale: f64, f: f64) -> Matrix6<f64> {
+    let mut j = Matrix6::zeros();
+    let scale = scale / f.sqrt();
+    let hc = nevstereo_geom::so3::hat(&p.t);
+    for a in 0..3 {
+        j[(a, a)] = 1.0 / scale;
+        j[(3 + a, 3 + a)] = 1.0;
+        for b in 0..3 {
+            j[(a, 3 + b)] = -hc[(a, b)] / scale;
+        }
+    }
+    j
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn prior_jacobian_matches_finite_differences() {
+        let p = Pose::exp(&Vector6::new(0.3, -0.2, 0.5, 0.1, 0.4, -0.2));
+        let q = p.retract(&Vector6::new(0.01, -0.02, 0.005, 0.003, -0.004, 0.002));
+        let (scale, h, f) = (0.7, 1e-6, 4.0);
+        let j = prior_jacobian(&p, scale, f);
+        for k in 0..6 {
+            let e = Vector6::ith(k, h);
+            let fd = (prior_residual(&p.retract(&e), &q, scale, f) - prior_residual(&p.retract(&(-e)), &q, scale, f))
+                / (2.0 * h);
+            // the rotation part is exact to first order in the (small) offset from q
+            let err = (fd - j.column(k)).norm();
+            assert!(err < 0.02 * (1.0 + fd.norm()), "column {k}: fd {fd:?} vs {:?}", j.column(k));
+        }
+        // a camera turned about its own centre: no translation residual
+        let turn = Pose { r: nevstereo_geom::so3::exp(&Vector3::new(0.0, 0.01, 0.0)) * p.r, t: p.t };
+        assert!(prior_residual(&turn, &p, scale, f).fixed_rows::<3>(0).norm() < 1e-15);
+    }
 
     #[test]
     fn normals_of_a_tilted_plane() {

@@ -334,4 +334,38 @@ impl ViewRenderer for ExactPhotometric<'_> {
         }
         Some(Ok(nevstereo_geom::PoseGradient { loss, grad }))
     }
+
+    /// Central finite differences of each pixel's traced colour in the six pose coordinates, with a step of half a
+    /// pixel (`0.5 / fx` in each coordinate): the case's images are traced with one sample per pixel, so their
+    /// colours are piecewise constant and a tiny step gives a zero or an unbounded slope; half a pixel gives the
+    /// slope of the pixel-scale image, as a band-limited renderer (the field) has it.
+    fn photometric_pose_jacobians(
+        &self,
+        cam: &nevstereo_geom::Pinhole,
+        pose: &Pose,
+        pixels: &[[f64; 2]],
+    ) -> Option<Result<Vec<nevstereo_geom::PixelPoseJacobian>, String>> {
+        let colour = |p: &Pose, q: &[f64; 2]| -> [f64; 3] {
+            let c1 = nevstereo_geom::Pinhole::new(cam.fx, cam.fy, cam.cx - q[0] + 0.5, cam.cy - q[1] + 0.5, 1, 1);
+            let c = self.0.render_view(&c1, p).rgb.data;
+            [c[0] as f64, c[1] as f64, c[2] as f64]
+        };
+        let h = 0.5 / cam.fx;
+        let plus: Vec<Pose> = (0..6).map(|k| pose.retract(&(nalgebra::Vector6::ith(k, h)))).collect();
+        let minus: Vec<Pose> = (0..6).map(|k| pose.retract(&(nalgebra::Vector6::ith(k, -h)))).collect();
+        let out = pixels
+            .iter()
+            .map(|q| {
+                let mut jac = [[0.0; 6]; 3];
+                for k in 0..6 {
+                    let (a, b) = (colour(&plus[k], q), colour(&minus[k], q));
+                    for c in 0..3 {
+                        jac[c][k] = (a[c] - b[c]) / (2.0 * h);
+                    }
+                }
+                nevstereo_geom::PixelPoseJacobian { rgb: colour(pose, q), jac, acc: None }
+            })
+            .collect();
+        Some(Ok(out))
+    }
 }

@@ -116,3 +116,41 @@ fn wrong_depth_size_is_an_error() {
     let e = run(&case.views, None, None, &MvcgConfig::default()).unwrap_err().to_string();
     assert!(e.contains("view_0002"), "{e}");
 }
+
+/// The photometric term through the exact ray tracer (half-pixel finite-difference pose Jacobians): coupling it
+/// (Gauss-Newton, held between couplings) does not make the poses worse than the depth-only run on the same case
+/// and schedule. (The field's analytic Jacobians are checked against its pose gradient in `nevstereo-field`.)
+#[test]
+fn photometric_coupling_with_the_exact_renderer_does_not_hurt() {
+    let mut sc = small(true);
+    sc.images = true;
+    let case = make_case(&sc);
+    let exact = nevstereo_mvcg::synthetic::ExactPhotometric(&case.scene);
+    let cfg = MvcgConfig::default().scaled_schedule(10);
+    let off = run(&case.views, None, None, &cfg).unwrap();
+    let on = run(&case.views, None, Some(&exact), &cfg).unwrap();
+    assert!(on.photometric, "{}", on.photometric_note);
+    let coupled: Vec<_> = on.log.iter().filter(|l| l.coupled).collect();
+    let (f0, f1) = (evaluate_case(&case, &off).unwrap(), evaluate_case(&case, &on).unwrap());
+    eprintln!("off {f0:?}\non {f1:?}\nreverted intervals: off {} on {}", off.reverted_intervals, on.reverted_intervals);
+    for l in on.log.iter().filter(|l| l.revoted || l.coupled) {
+        eprintln!(
+            "step {} coupled {} reverted {} geo {:.3e} nerf {:?} kept {:.3} accepted {} rot {:.3}",
+            l.step,
+            l.coupled,
+            l.interval_reverted,
+            l.loss_geo,
+            l.loss_nerf,
+            l.kept_fraction,
+            l.accepted,
+            l.max_rot_update_deg
+        );
+    }
+    assert_eq!(coupled.len(), (cfg.total_steps - cfg.warmup_steps) / cfg.coupling_interval - cfg.nerf_first_coupling);
+    assert!(coupled.iter().all(|l| l.nerf_pixels.is_some_and(|n| n > 0)));
+    // by default the model acts at its coupling step only
+    let first = cfg.warmup_steps + cfg.nerf_first_coupling * cfg.coupling_interval;
+    assert!(on.log.iter().filter(|l| l.step >= first).all(|l| l.loss_nerf.is_some() == l.coupled));
+    assert!(f1.rot_out_deg <= 1.02 * f0.rot_out_deg, "rotation {} (off) -> {} (on)", f0.rot_out_deg, f1.rot_out_deg);
+    assert!(f1.ate_out <= 1.02 * f0.ate_out, "ATE {} (off) -> {} (on)", f0.ate_out, f1.ate_out);
+}
