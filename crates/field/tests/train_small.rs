@@ -195,11 +195,9 @@ fn trains_tiny_scene_pose_gradient_and_checkpoint() {
     let jac = field.pose_jacobians(&v.cam, &v.pose, &pixels).unwrap();
     let mut gj = Vector6::zeros();
     for (pj, t) in jac.iter().zip(&target) {
-        for c in 0..3 {
-            let e = pj.rgb[c] - t[c] as f64;
-            for k in 0..6 {
-                gj[k] += 2.0 * e * pj.jac[c][k] / pixels.len() as f64;
-            }
+        for ((rgb, tc), row) in pj.rgb.iter().zip(t).zip(&pj.jac) {
+            let e = rgb - *tc as f64;
+            gj += Vector6::from_column_slice(row) * (2.0 * e / pixels.len() as f64);
         }
     }
     let jerr = (gj - pg.grad).norm() / pg.grad.norm().max(1e-12);

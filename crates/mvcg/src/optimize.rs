@@ -1080,9 +1080,9 @@ fn linearise_photometric(
                         let norm = (res[0] * res[0] + res[1] * res[1] + res[2] * res[2]).sqrt();
                         let (lp, wp) = huber(norm, cfg.nerf_huber);
                         l += lp;
-                        for c in 0..3 {
-                            let j = Vector6::from_column_slice(&pj.jac[c]);
-                            g += j * (wp * res[c]);
+                        for (row, rc) in pj.jac.iter().zip(res) {
+                            let j = Vector6::from_column_slice(row);
+                            g += j * (wp * rc);
                             hm += j * j.transpose() * wp;
                         }
                         n += 1;
