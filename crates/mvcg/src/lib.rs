@@ -7,7 +7,8 @@
 //! 3. jointly optimises per-view pose increments (one view per connected component fixed as the gauge) and
 //!    per-view depth corrections (affine + coarse bilinear grid, [`correction`]) with a dense bundle adjustment
 //!    on the depth maps ([`geo`]), the confidence-weighted vote term, and (optionally) the radiance field's
-//!    photometric term through [`nevstereo_geom::ViewRenderer::photometric_pose_gradient`] ([`optimize`]).
+//!    photometric term (Gauss-Newton, through [`nevstereo_geom::ViewRenderer::photometric_pose_jacobians`],
+//!    [`optimize`]).
 //!
 //! Thresholds anneal coarse to fine and votes are recomputed at every coupling interval.
 //! [`synthetic`] builds the test and benchmark cases on `nevstereo_synth`'s exact-GT room (with the stereo-like

@@ -162,7 +162,8 @@ struct Problem<'a> {
 }
 
 /// Runs Mv-CG on the views. `points` (sparse SfM points with tracks) drive the neighbour selection when given;
-/// `renderer` enables the photometric term (it needs [`ViewInput::image`] and a renderer that returns pose gradients).
+/// `renderer` enables the photometric term (it needs [`ViewInput::image`] and a renderer that returns per-pixel pose
+/// Jacobians).
 pub fn run(
     views: &[ViewInput],
     points: Option<&SparsePoints>,
