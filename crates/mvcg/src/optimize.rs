@@ -439,6 +439,7 @@ pub fn run(
         let mut accepted = false;
         let mut loss_candidate = loss;
         let (mut max_rot, mut max_tr, mut mean_rot, mut mean_tr) = (0.0f64, 0.0f64, 0.0, 0.0);
+        let lm_before = lm_lambda;
         if !active.is_empty() && num_geo > 0 {
             for _attempt in 0..4 {
                 let Some(delta) = solve_damped(&h, &g, &active, lm_lambda) else {
@@ -511,6 +512,11 @@ pub fn run(
                 }
                 lm_lambda = (lm_lambda * 4.0).min(1e8);
             }
+        }
+        if !accepted && loss_nerf.is_some() {
+            // a rejected step with the photometric term (e.g. by the geometric guard) leaves the damping of the
+            // depth BA as it was: raised four times it would slow the depth-only steps that follow
+            lm_lambda = lm_before;
         }
         let ms = ts.elapsed().as_secs_f64() * 1e3;
         step_time += ms;
