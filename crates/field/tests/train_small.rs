@@ -191,6 +191,18 @@ fn trains_tiny_scene_pose_gradient_and_checkpoint() {
     let err = (pg.grad - fd).norm() / fd.norm().max(1e-9);
     assert!(fd.norm() > 1e-4 && err < 0.12, "pose gradient relative error {err}");
 
+    // the per-pixel Jacobians (Gauss-Newton photometric term) agree with the loss gradient: 2/n sum J^T r
+    let jac = field.pose_jacobians(&v.cam, &v.pose, &pixels).unwrap();
+    let mut gj = Vector6::zeros();
+    for (pj, t) in jac.iter().zip(&target) {
+        for ((rgb, tc), row) in pj.rgb.iter().zip(t).zip(&pj.jac) {
+            let e = rgb - *tc as f64;
+            gj += Vector6::from_column_slice(row) * (2.0 * e / pixels.len() as f64);
+        }
+    }
+    let jerr = (gj - pg.grad).norm() / pg.grad.norm().max(1e-12);
+    assert!(jerr < 1e-3, "Jacobian-based gradient {:?} vs pose gradient {:?}", gj.as_slice(), pg.grad.as_slice());
+
     // checkpoint round trip, then a wrong version is refused
     let dir = tempfile::tempdir().unwrap();
     field.save(dir.path()).unwrap();
