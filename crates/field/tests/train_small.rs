@@ -357,9 +357,9 @@ fn guided_share_splits_the_training_rays_and_rendering_stays_guided() {
         |t: &[f32]| t.first().unwrap() >= &(0.8 - 0.06 - 1e-4) && t.last().unwrap() <= &(0.8 + 0.06 + 1e-4);
     let mut ws = Workspace::new(&model, n);
     ws.forward(&model, &params, &rays, None, Mode::Train { frac: 0.3, step: 1 });
-    let guided = (0..n).filter(|&r| in_support(&ws.nerf_intervals(r))).count();
+    let guided = (0..n).filter(|&r| in_support(ws.nerf_intervals(r))).count();
     let share = guided as f64 / n as f64;
     assert!((0.4..=0.6).contains(&share), "guided share {share}");
     ws.forward(&model, &params, &rays, None, Mode::Eval);
-    assert!((0..n).all(|r| in_support(&ws.nerf_intervals(r))));
+    assert!((0..n).all(|r| in_support(ws.nerf_intervals(r))));
 }
