@@ -142,8 +142,8 @@ pub struct MvcgConfig {
     /// the photometric term starts near it.
     pub nerf_first_coupling: usize,
     /// The geometric guard: while the photometric term is active, a step is accepted only when it does not raise
-    /// the depth cost (geometric + vote term on the step's samples) as well as lowering the total loss [defined
-    /// here: true]. A field fitted to perturbed poses has absorbed part of their error and its photometric
+    /// the loss without the photometric term (depth cost on the step's samples, pose prior, scale gauge: the
+    /// depth-only path's own acceptance test) as well as lowering the total loss [defined here: true]. A field fitted to perturbed poses has absorbed part of their error and its photometric
     /// optimum is biased towards them; with the guard the photometric term only chooses among the steps that the
     /// depth consistency accepts. Off where the depth carries no pose information of its own: in the pipeline
     /// the R1 depth is stereo on pairs rendered by the same field at the input poses, so the depth cost is

@@ -475,15 +475,19 @@ pub fn run(
                     cand_corr[i].add(&d[6..]);
                 }
                 let depth_cand = evaluate(&prob, &cand_poses, &cand_corr, &samples, ng, nv);
-                let mut lc = depth_cand
+                let base_cand = depth_cand
                     + pose_prior(&cand_poses, &init_poses, prob.scale, cfg).0
                     + scale_gauge(&prob, &cand_corr);
+                let mut lc = base_cand;
                 if loss_nerf.is_some() {
                     lc += cfg.lambda_nerf * nerf_model_loss(&nerf_models, &cand_poses, cfg).0;
                 }
                 loss_candidate = lc;
-                // the geometric guard: with the photometric term active a step must not raise the depth cost
-                let guard_ok = !(cfg.nerf_geo_guard && loss_nerf.is_some()) || depth_cand <= depth_cost;
+                // the geometric guard: with the photometric term active a step must not raise the loss without
+                // it (depth cost, pose prior, scale gauge: the acceptance test of the depth-only path, so that
+                // a vanishing lambda_nerf gives the depth-only result)
+                let guard_ok =
+                    !(cfg.nerf_geo_guard && loss_nerf.is_some()) || base_cand <= depth_cost + loss_prior + loss_scale;
                 if !guard_ok {
                     guard_rejections += 1;
                 }
@@ -1081,7 +1085,7 @@ fn linearise_photometric(
                         }
                         let t = img.pixel((k % w) as u32, (k / w) as u32);
                         let res: [f64; 3] = std::array::from_fn(|c| pj.rgb[c] - t[c] as f64);
-                        if !res.iter().all(|x| x.is_finite()) {
+                        if !res.iter().all(|x| x.is_finite()) || !pj.jac.iter().flatten().all(|x| x.is_finite()) {
                             continue;
                         }
                         let norm = (res[0] * res[0] + res[1] * res[1] + res[2] * res[2]).sqrt();
