@@ -478,15 +478,6 @@ impl ViewRenderer for TrainedField {
     ) -> Result<RenderedView, String> {
         self.render_view_with_prior(cam, pose, prior).map_err(|e| e.to_string())
     }
-    fn photometric_pose_gradient(
-        &self,
-        cam: &Pinhole,
-        pose: &Pose,
-        pixels: &[[f64; 2]],
-        target: &[[f32; 3]],
-    ) -> Option<Result<PoseGradient, String>> {
-        Some(self.pose_gradient(cam, pose, pixels, target).map_err(|e| e.to_string()))
-    }
     fn photometric_pose_jacobians(
         &self,
         cam: &Pinhole,

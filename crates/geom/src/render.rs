@@ -65,19 +65,6 @@ pub trait ViewRenderer: Sync {
         self.render(cam, pose)
     }
 
-    /// The photometric loss between the render at `pose` of the given continuous pixel positions and the
-    /// target colours (RGB in [0, 1]), with its gradient with respect to the pose. `None` when the renderer
-    /// cannot differentiate with respect to the pose.
-    fn photometric_pose_gradient(
-        &self,
-        _cam: &Pinhole,
-        _pose: &Pose,
-        _pixels: &[[f64; 2]],
-        _target: &[[f32; 3]],
-    ) -> Option<Result<PoseGradient, String>> {
-        None
-    }
-
     /// The render of the given continuous pixel positions at `pose` with each pixel's colour Jacobian with
     /// respect to the pose (the photometric term's Gauss-Newton linearisation). `None` when the renderer cannot
     /// differentiate with respect to the pose.

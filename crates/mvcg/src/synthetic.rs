@@ -286,53 +286,14 @@ pub fn evaluate_case(case: &SynthCase, out: &crate::MvcgOutput) -> Result<CaseFi
     evaluate(&case.views, &case.gt_poses, &case.gt_depth, Some(&case.outlier), out)
 }
 
-/// The exact ray tracer as the photometric renderer: [`ViewRenderer::photometric_pose_gradient`] by central
-/// finite differences of the loss (step 1e-4 in each of the six pose coordinates), each pixel traced through a
-/// 1x1 camera centred on it (the case renders with one sample per pixel, so this is the same colour as the full
-/// render).
+/// The exact ray tracer as the photometric renderer: [`ViewRenderer::photometric_pose_jacobians`] by central
+/// finite differences, each pixel traced through a 1x1 camera centred on it (the case renders with one sample per
+/// pixel, so this is the same colour as the full render).
 pub struct ExactPhotometric<'a>(pub &'a SynthScene);
-
-impl ExactPhotometric<'_> {
-    fn loss(&self, cam: &nevstereo_geom::Pinhole, pose: &Pose, pixels: &[[f64; 2]], target: &[[f32; 3]]) -> f64 {
-        let s: f64 = pixels
-            .iter()
-            .zip(target)
-            .map(|(q, t)| {
-                let c1 = nevstereo_geom::Pinhole::new(cam.fx, cam.fy, cam.cx - q[0] + 0.5, cam.cy - q[1] + 0.5, 1, 1);
-                let c = self.0.render_view(&c1, pose).rgb.data;
-                (0..3).map(|k| ((c[k] - t[k]) as f64).powi(2)).sum::<f64>() / 3.0
-            })
-            .sum();
-        s / pixels.len().max(1) as f64
-    }
-}
 
 impl ViewRenderer for ExactPhotometric<'_> {
     fn render(&self, cam: &nevstereo_geom::Pinhole, pose: &Pose) -> Result<nevstereo_geom::RenderedView, String> {
         self.0.render(cam, pose)
-    }
-
-    fn photometric_pose_gradient(
-        &self,
-        cam: &nevstereo_geom::Pinhole,
-        pose: &Pose,
-        pixels: &[[f64; 2]],
-        target: &[[f32; 3]],
-    ) -> Option<Result<nevstereo_geom::PoseGradient, String>> {
-        if pixels.len() != target.len() || pixels.is_empty() {
-            return Some(Err(format!("{} pixels vs {} targets", pixels.len(), target.len())));
-        }
-        let loss = self.loss(cam, pose, pixels, target);
-        let h = 1e-4;
-        let mut grad = nalgebra::Vector6::zeros();
-        for k in 0..6 {
-            let mut xi = nalgebra::Vector6::zeros();
-            xi[k] = h;
-            let a = self.loss(cam, &pose.retract(&xi), pixels, target);
-            let b = self.loss(cam, &pose.retract(&(-xi)), pixels, target);
-            grad[k] = (a - b) / (2.0 * h);
-        }
-        Some(Ok(nevstereo_geom::PoseGradient { loss, grad }))
     }
 
     /// Central finite differences of each pixel's traced colour in the six pose coordinates, with a step of half a
