@@ -34,6 +34,17 @@ pub enum FieldError {
     /// Writing a checkpoint file failed (the I/O error names the file).
     #[error("writing the checkpoint: {0}")]
     CheckpointWrite(nevstereo_io::IoError),
+    /// Training produced a non-finite loss or gradient; the step was not applied.
+    #[error(
+        "field training diverged at iteration {step}: {what} (the last periodic checkpoint, if any, is kept; a \
+         lower field.lr_init may help)"
+    )]
+    Diverged {
+        /// The iteration (1-based).
+        step: u64,
+        /// What was not finite.
+        what: String,
+    },
 }
 
 /// The similarity from the input world frame to the field's normalised frame: `x_n = scale * R (x - center)`
@@ -444,6 +455,15 @@ impl TrainedField {
                 Ok(())
             };
             read(&name, &mut params[a..b])?;
+            if let Some(i) = params[a..b].iter().position(|p| !p.is_finite()) {
+                return Err(err(
+                    &st,
+                    format!(
+                        "tensor '{name}' has a non-finite value ({} at index {i}): the training diverged",
+                        params[a + i]
+                    ),
+                ));
+            }
             if has_adam {
                 read(&format!("adam_m.{name}"), &mut m[a..b])?;
                 read(&format!("adam_v.{name}"), &mut v[a..b])?;

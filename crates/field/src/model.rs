@@ -579,7 +579,10 @@ impl Workspace {
                     let od = mlp_forward(dm, dp, &lc.feat, rows_c, &mut lc.acts_d);
                     let dout = dm.out_dim();
                     for i in 0..rows_c {
-                        lc.sigma[i] = (lc.acts_d[od + i * dout] - 1.0).min(30.0).exp();
+                        // clamped at 30 like `min`, but NaN stays NaN (`f32::min` returns 30 for NaN, which hid NaN
+                        // parameters as an opaque first sample)
+                        let x = lc.acts_d[od + i * dout] - 1.0;
+                        lc.sigma[i] = if x > 30.0 { 30.0f32 } else { x }.exp();
                     }
                     let mut res = Vec::new();
                     if k == kn {

@@ -231,6 +231,12 @@ pub fn train(
         let frac = it as f64 / cfg.iters.max(1) as f64;
         ws.forward(&model, &field.params, &rays, Some(&bg), Mode::Train { frac, step: it as u64 });
         let l = ws.backward(&model, &field.params, &target, &mut grad);
+        if let Some(what) = non_finite(&model, &l, &grad) {
+            if let Some(b) = &bar {
+                b.abandon();
+            }
+            return Err(FieldError::Diverged { step: it as u64 + 1, what });
+        }
         let lr = learning_rate(cfg, it);
         adam_step(&mut field.params, &mut grad, &mut m, &mut v, it as u64 + 1, lr, &hyper, &segments);
         field.step = it as u64 + 1;
@@ -280,6 +286,18 @@ pub fn train(
     Ok(field)
 }
 
+/// `None` when the step's loss terms and every gradient are finite, else what is not (the tensor named).
+fn non_finite(model: &crate::model::Model, l: &StepLosses, grad: &[f32]) -> Option<String> {
+    use rayon::prelude::*;
+    let terms = [("data", l.data), ("distortion", l.distortion), ("interlevel", l.interlevel)];
+    if let Some((name, v)) = terms.iter().find(|(_, v)| !v.is_finite()) {
+        return Some(format!("the {name} loss is {v}"));
+    }
+    let i = grad.par_iter().position_first(|g| !g.is_finite())?;
+    let tensor = model.tensors().into_iter().find(|(_, a, b)| i >= *a && i < *b).map(|(n, _, _)| n.clone());
+    Some(format!("the gradient of {} (parameter {i}) is {}", tensor.unwrap_or_else(|| "?".into()), grad[i]))
+}
+
 /// PSNR on `cfg.val_rays` random pixels of `views` (seeded, so the same pixels every time).
 fn validate(field: &TrainedField, views: &[TrainView], cum: &[usize], cfg: &FieldConfig) -> f64 {
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed ^ 0x5EED);
@@ -293,4 +311,25 @@ fn validate(field: &TrainedField, views: &[TrainView], cum: &[usize], cfg: &Fiel
         }
     }
     psnr(se / (3 * n) as f64)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_non_finite_gradient_or_loss_is_named() {
+        let cfg = FieldConfig::preset("test").unwrap();
+        let model = crate::model::Model::new(&cfg);
+        let ok = StepLosses { data: 0.1, mse: 0.01, distortion: 0.0, interlevel: 0.0 };
+        let mut grad = vec![0.0f32; model.n_params];
+        assert_eq!(non_finite(&model, &ok, &grad), None);
+        let (_, a, _) = model.tensors().into_iter().find(|(n, _, _)| n == "nerf.grid").unwrap();
+        grad[a + 5] = f32::NEG_INFINITY;
+        let msg = non_finite(&model, &ok, &grad).unwrap();
+        assert!(msg.contains("nerf.grid") && msg.contains("-inf"), "{msg}");
+        grad[a + 5] = 0.0;
+        let bad = StepLosses { distortion: f64::NAN, ..ok };
+        assert!(non_finite(&model, &bad, &grad).unwrap().contains("distortion"));
+    }
 }

@@ -220,6 +220,14 @@ fn trains_tiny_scene_pose_gradient_and_checkpoint() {
     std::fs::write(&js, text).unwrap();
     let e = TrainedField::load(dir.path()).unwrap_err().to_string();
     assert!(e.contains("version 99"), "{e}");
+    // a checkpoint of a diverged training (NaN parameters) is refused, naming the tensor
+    let mut nan = field.clone();
+    let (_, a, _) = nan.model.tensors().into_iter().find(|(n, _, _)| n == "nerf.density_mlp").unwrap();
+    nan.params[a + 3] = f32::NAN;
+    let dir2 = tempfile::tempdir().unwrap();
+    nan.save(dir2.path()).unwrap();
+    let e = TrainedField::load(dir2.path()).unwrap_err().to_string();
+    assert!(e.contains("nerf.density_mlp") && e.contains("diverged"), "{e}");
 }
 
 #[test]

@@ -120,20 +120,23 @@ pub fn composite_backward<R: Real>(
             }
         }
     }
-    // d w_i / d sigma_k = delta_k T_{k+1} (i == k), -delta_k w_i (i > k)
+    // d w_i / d sigma_k = delta_k T_{k+1} (i == k), -delta_k w_i (i > k).
+    // The optical depth through interval k inclusive is summed forwards, in the forward pass's order, into
+    // `g_sigma` (as scratch). Taking it as the total minus the later intervals instead cancels catastrophically
+    // when one interval is nearly opaque (sigma delta ~ 1e10 in f32 leaves a large negative residual, so
+    // `T_{k+1}` overflowed to inf and the gradient became -inf / NaN).
     let mut od = R::ZERO;
-    for (i, s) in sigma.iter().enumerate() {
-        od += *s * (t[i + 1] - t[i]);
+    for k in 0..n {
+        od += sigma[k] * (t[k + 1] - t[k]);
+        g_sigma[k] = od;
     }
     let mut suffix = R::ZERO; // sum_{i>k} g_i w_i
-    let mut od_after = od; // optical depth through interval k inclusive = od - sum_{i>k}
     for k in (0..n).rev() {
         let delta = t[k + 1] - t[k];
-        let tnext = (-od_after).exp();
+        let tnext = (-g_sigma[k]).exp();
         let gk = gw(k);
         g_sigma[k] = delta * (gk * tnext - suffix);
         suffix += gk * w[k];
-        od_after -= sigma[k] * delta;
     }
 }
 
@@ -235,5 +238,83 @@ mod tests {
         assert_eq!(surface_median(o5.median, &t, 2e6), o5.median);
         assert_eq!(surface_median(o.median, &t, 1e6), o.median);
         assert!(surface_median(f64::NAN, &t, 1e6).is_nan());
+    }
+
+    #[test]
+    fn nearly_opaque_interval_gives_finite_f32_gradients() {
+        // a ray of the room-scene field at training step 1812 (f32): interval 8 has sigma delta ~ 1e10.
+        // Summing the optical depth as the total minus the later intervals left a large negative residual, so
+        // the gradient of the first six densities was -inf and the grid became NaN.
+        let t: [f32; 17] = [
+            0.115136534,
+            0.13007678,
+            0.13983515,
+            0.14333871,
+            0.14590353,
+            0.14832295,
+            0.15081164,
+            0.15342484,
+            0.15628794,
+            0.15952738,
+            0.16354685,
+            0.16970542,
+            0.20058654,
+            0.23689663,
+            0.2508228,
+            0.27840224,
+            0.32423264,
+        ];
+        let sigma: [f32; 16] = [
+            16.69637,
+            5.6621466,
+            21.213322,
+            93.66033,
+            451.4017,
+            15352.042,
+            687406.75,
+            2727304700.0,
+            2837175300000.0,
+            806735800.0,
+            54956.336,
+            1.4157902,
+            17.019657,
+            3.9631634,
+            13.52652,
+            353.7886,
+        ];
+        let gwv: Vec<f32> = (0..16).map(|i| 1e-7 * (1.0 + i as f32)).collect();
+        let c: Vec<f32> = (0..48).map(|i| 0.1 + 0.8 * ((i * 7) % 11) as f32 / 10.0).collect();
+        let bg = [0.5f32, 0.2, 0.9];
+        let grgb = [-3.25e-4f32, -3.17e-4, -3.25e-4];
+        let mut w = vec![0.0f32; 16];
+        composite_forward(&t, &sigma, Some(&c), bg, &mut w);
+        let mut gs = vec![0.0f32; 16];
+        let mut gc = vec![0.0f32; 48];
+        composite_backward(&t, &sigma, Some(&c), bg, &w, grgb, Some(&gwv), &mut gs, Some(&mut gc));
+        // the same in f64
+        let t64: Vec<f64> = t.iter().map(|&v| v as f64).collect();
+        let s64: Vec<f64> = sigma.iter().map(|&v| v as f64).collect();
+        let c64: Vec<f64> = c.iter().map(|&v| v as f64).collect();
+        let g64: Vec<f64> = gwv.iter().map(|&v| v as f64).collect();
+        let mut w64 = vec![0.0f64; 16];
+        composite_forward(&t64, &s64, Some(&c64), bg.map(|v| v as f64), &mut w64);
+        let mut gs64 = vec![0.0f64; 16];
+        composite_backward(
+            &t64,
+            &s64,
+            Some(&c64),
+            bg.map(|v| v as f64),
+            &w64,
+            grgb.map(|v| v as f64),
+            Some(&g64),
+            &mut gs64,
+            None,
+        );
+        let scale = gs64.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+        assert!(scale > 0.0);
+        for k in 0..16 {
+            assert!(gs[k].is_finite(), "interval {k}: {}", gs[k]);
+            assert!((gs[k] as f64 - gs64[k]).abs() <= 1e-4 * scale, "interval {k}: {} vs {}", gs[k], gs64[k]);
+        }
     }
 }
