@@ -150,6 +150,14 @@ pub fn run(a: BenchMvcgArgs) -> Result<()> {
                 "steps": out.log.len(),
                 "photometric": out.photometric,
                 "photometric_note": out.photometric_note,
+                "couplings": out.log.iter().filter(|l| l.nerf_pixels.is_some()).map(|l| serde_json::json!({
+                    "step": l.step,
+                    "nerf_pixels": l.nerf_pixels,
+                    "views_input_pose_preferred": l.nerf_views_input_preferred,
+                    "input_loss_ratio": l.nerf_input_loss_ratio,
+                    "guard_rejections": l.guard_rejections,
+                    "accepted": l.accepted,
+                })).collect::<Vec<_>>(),
             }),
         );
     }

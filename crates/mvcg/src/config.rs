@@ -154,6 +154,23 @@ pub struct MvcgConfig {
     /// photometric residual is far above the others' (the field did not fit it, or it is far from the pose that
     /// the field's consistency prefers) is pulled with less weight, since its linearisation is least reliable.
     pub nerf_view_weighting: bool,
+    /// The input-pose test [defined here: true]: at each coupling, every view that has moved from its input pose
+    /// is rendered at both poses (the same pixels); when the median over those views (at least 3) of the ratio
+    /// of the mean Huber photometric loss at the input pose to that at the current pose is below
+    /// [`MvcgConfig::nerf_input_pose_ratio`], the field is judged to have fitted the input poses and the
+    /// photometric term is switched off for the rest of the run (logged, and said in the output's note). A field
+    /// trained on the input poses may fit each view at its own input pose; its pull then only undoes the depth's
+    /// correction. Measured: on the synthetic room with 1-degree noise (`bench mvcg --field-preset cpu`) the term
+    /// alone returns every view to its input pose and the ratios are 0.27-0.75 (median 0.46); with the exact
+    /// ray tracer as the renderer (no memory of the input poses) on the small CI case, where the depth-only poses
+    /// are no better than the input yet, 0.70-1.39 (median 0.94); the cpu demo's coarse field (a consensus of
+    /// the views, whose photometric term improves the rotations 2x) 1.27-1.40. A single view cannot tell the
+    /// cases apart (an unbiased renderer also prefers the input pose of a view the depth made worse), so the
+    /// decision is taken over all views.
+    pub nerf_input_pose_test: bool,
+    /// Median loss ratio (input pose / current pose) below which the input-pose test switches the photometric
+    /// term off [defined here: 0.75, between the two measured cases above].
+    pub nerf_input_pose_ratio: f64,
     /// The view whose pose is held fixed as the gauge; `None`: the refinable view with the most neighbour links.
     pub gauge_view: Option<usize>,
     /// Seed of the pixel sampling.
@@ -207,6 +224,8 @@ impl Default for MvcgConfig {
             nerf_first_coupling: 1,
             nerf_geo_guard: true,
             nerf_view_weighting: true,
+            nerf_input_pose_test: true,
+            nerf_input_pose_ratio: 0.75,
             gauge_view: None,
             seed: 0,
         }
@@ -262,6 +281,7 @@ impl MvcgConfig {
             ("pose_prior_centre_factor", self.pose_prior_centre_factor),
             ("scale_gauge", self.scale_gauge),
             ("revert_margin", self.revert_margin),
+            ("nerf_input_pose_ratio", self.nerf_input_pose_ratio),
             ("lm_lambda_init", self.lm_lambda_init),
             ("lm_lambda_min", self.lm_lambda_min),
         ] {

@@ -10,7 +10,7 @@ use crate::neighbours::{NeighbourSource, select_neighbours};
 use crate::vote::{VoteView, confidence_map, sample_depth_bilinear, vote_all};
 use crate::{MvcgError, ViewInput};
 use nalgebra::{DMatrix, DVector, Matrix6, Vector6};
-use nevstereo_geom::{ConfidenceMap, DepthMap, Pinhole, Pose, Vector3, ViewRenderer};
+use nevstereo_geom::{ConfidenceMap, DepthMap, Pinhole, PixelPoseJacobian, Pose, Vector3, ViewRenderer};
 use nevstereo_io::SparsePoints;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -49,6 +49,12 @@ pub struct StepLog {
     /// Photometric pixels used (over all views) at a coupling step, when relinearised at this step.
     #[serde(default)]
     pub nerf_pixels: Option<usize>,
+    /// At a coupling step: views whose photometric term was dropped by the input-pose test
+    /// ([`MvcgConfig::nerf_input_pose_test`]: the field explains the image better at the input pose).
+    pub nerf_views_input_preferred: Option<usize>,
+    /// At a coupling step: median over the moved views of the photometric loss ratio input pose / current pose
+    /// (see [`MvcgConfig::nerf_input_pose_test`]).
+    pub nerf_input_loss_ratio: Option<f64>,
     /// Candidates of this step rejected by the geometric guard ([`MvcgConfig::nerf_geo_guard`]).
     #[serde(default)]
     pub guard_rejections: usize,
@@ -391,17 +397,43 @@ pub fn run(
         // photometric coupling: relinearise at the coupling steps, then the held quadratic models
         let mut loss_nerf = None;
         let mut nerf_pixels = None;
+        let mut nerf_views_input_preferred = None;
+        let mut nerf_input_loss_ratio = None;
         if coupled {
-            match linearise_photometric(&prob, views, renderer, &poses, &nerf_cands, step)? {
+            match linearise_photometric(&prob, views, renderer, &poses, &init_poses, &nerf_cands, step)? {
                 None => {
                     tracing::warn!("the renderer gives no pose Jacobians; photometric term switched off");
                     photometric = false;
                     note = "photometric term off: the renderer cannot differentiate with respect to the pose".into();
                     nerf_models.iter_mut().for_each(|m| *m = None);
                 }
-                Some((models, used)) => {
-                    nerf_models = models;
-                    nerf_pixels = Some(used);
+                Some(pm)
+                    if cfg.nerf_input_pose_test
+                        && pm.tested >= 3
+                        && pm.median_ratio.is_some_and(|r| r < cfg.nerf_input_pose_ratio) =>
+                {
+                    let msg = format!(
+                        "the field explains the moved views much better at their input poses than at the refined \
+                         ones (median photometric loss ratio {:.2} < {}, {} of {} views lower at the input pose): \
+                         it has fitted the input poses, so its photometric term would only pull the views back",
+                        pm.median_ratio.unwrap_or(f64::NAN),
+                        cfg.nerf_input_pose_ratio,
+                        pm.input_preferred,
+                        pm.tested
+                    );
+                    tracing::warn!("step {step}: {msg}; photometric term switched off");
+                    photometric = false;
+                    note = format!("photometric term off from step {step}: {msg}");
+                    nerf_models.iter_mut().for_each(|m| *m = None);
+                    nerf_pixels = Some(0);
+                    nerf_views_input_preferred = Some(pm.input_preferred);
+                    nerf_input_loss_ratio = pm.median_ratio;
+                }
+                Some(pm) => {
+                    nerf_models = pm.models;
+                    nerf_pixels = Some(pm.pixels);
+                    nerf_views_input_preferred = Some(pm.input_preferred);
+                    nerf_input_loss_ratio = pm.median_ratio;
                 }
             }
         }
@@ -536,6 +568,8 @@ pub fn run(
             loss_vote: lv / nv,
             loss_nerf,
             nerf_pixels,
+            nerf_views_input_preferred,
+            nerf_input_loss_ratio,
             guard_rejections,
             loss,
             loss_candidate,
@@ -1058,16 +1092,20 @@ fn linearise_photometric(
     views: &[ViewInput],
     renderer: Option<&dyn ViewRenderer>,
     poses: &[Pose],
+    init_poses: &[Pose],
     cands: &[Vec<u32>],
     step: usize,
-) -> Result<Option<(Vec<Option<NerfModel>>, usize)>, MvcgError> {
+) -> Result<Option<PhotometricModels>, MvcgError> {
     let cfg = prob.cfg;
     let rend = renderer.expect("photometric implies a renderer");
     let v = views.len();
     let active: Vec<usize> = (0..v)
         .filter(|&i| prob.refinable[i] && !prob.gauge[i] && views[i].image.is_some() && !cands[i].is_empty())
         .collect();
-    let res: Vec<(usize, Option<Result<Option<NerfModel>, String>>, usize)> = active
+    // per view: None = the renderer has no Jacobians; Some(Ok((model, pixels used, loss ratio input / current
+    // when tested)))
+    type ViewResult = Option<Result<(Option<NerfModel>, usize, Option<f64>), String>>;
+    let res: Vec<(usize, ViewResult)> = active
         .par_iter()
         .map(|&i| {
             let img = views[i].image.as_ref().expect("filtered above");
@@ -1076,55 +1114,82 @@ fn linearise_photometric(
             let pix: Vec<usize> =
                 (0..cfg.nerf_pixels_per_view).map(|_| cands[i][rng.random_range(0..cands[i].len())] as usize).collect();
             let px: Vec<[f64; 2]> = pix.iter().map(|&k| [(k % w) as f64 + 0.5, (k / w) as f64 + 0.5]).collect();
-            let r = rend.photometric_pose_jacobians(&prob.cams[i], &poses[i], &px).map(|r| {
-                r.map(|jac| {
-                    let (mut l, mut g, mut hm, mut n) = (0.0, Vector6::zeros(), Matrix6::zeros(), 0usize);
-                    for (pj, &k) in jac.iter().zip(&pix) {
-                        if pj.acc.is_some_and(|a| a < cfg.nerf_min_acc) {
-                            continue;
+            // a pixel's residual and Huber (loss, weight); None where it is not usable (empty field, non-finite)
+            let pixel = |pj: &PixelPoseJacobian, k: usize| -> Option<([f64; 3], f64, f64)> {
+                if pj.acc.is_some_and(|a| a < cfg.nerf_min_acc) {
+                    return None;
+                }
+                let t = img.pixel((k % w) as u32, (k / w) as u32);
+                let res: [f64; 3] = std::array::from_fn(|c| pj.rgb[c] - t[c] as f64);
+                if !res.iter().all(|x| x.is_finite()) || !pj.jac.iter().flatten().all(|x| x.is_finite()) {
+                    return None;
+                }
+                let (lp, wp) = huber((res[0] * res[0] + res[1] * res[1] + res[2] * res[2]).sqrt(), cfg.nerf_huber);
+                Some((res, lp, wp))
+            };
+            let r = (|| -> ViewResult {
+                let jac = match rend.photometric_pose_jacobians(&prob.cams[i], &poses[i], &px)? {
+                    Ok(j) => j,
+                    Err(e) => return Some(Err(e)),
+                };
+                let cur: Vec<Option<([f64; 3], f64, f64)>> =
+                    jac.iter().zip(&pix).map(|(pj, &k)| pixel(pj, k)).collect();
+                let mut pref = None;
+                if cfg.nerf_input_pose_test && poses[i] != init_poses[i] {
+                    let at_input = match rend.photometric_pose_jacobians(&prob.cams[i], &init_poses[i], &px)? {
+                        Ok(j) => j,
+                        Err(e) => return Some(Err(e)),
+                    };
+                    let (mut lc, mut li, mut n) = (0.0, 0.0, 0usize);
+                    for ((c, pj), &k) in cur.iter().zip(&at_input).zip(&pix) {
+                        if let (Some(c), Some(p)) = (c, pixel(pj, k)) {
+                            lc += c.1;
+                            li += p.1;
+                            n += 1;
                         }
-                        let t = img.pixel((k % w) as u32, (k / w) as u32);
-                        let res: [f64; 3] = std::array::from_fn(|c| pj.rgb[c] - t[c] as f64);
-                        if !res.iter().all(|x| x.is_finite()) || !pj.jac.iter().flatten().all(|x| x.is_finite()) {
-                            continue;
-                        }
-                        let norm = (res[0] * res[0] + res[1] * res[1] + res[2] * res[2]).sqrt();
-                        let (lp, wp) = huber(norm, cfg.nerf_huber);
-                        l += lp;
-                        for (row, rc) in pj.jac.iter().zip(res) {
-                            let j = Vector6::from_column_slice(row);
-                            g += j * (wp * rc);
-                            hm += j * j.transpose() * wp;
-                        }
-                        n += 1;
                     }
-                    let used = n;
-                    if n == 0 {
-                        return (None, 0);
+                    pref = (n > 0 && lc > 0.0).then(|| li / lc);
+                }
+                let (mut l, mut g, mut hm, mut n) = (0.0, Vector6::zeros(), Matrix6::zeros(), 0usize);
+                for (pj, c) in jac.iter().zip(&cur) {
+                    let Some((res, lp, wp)) = c else { continue };
+                    l += lp;
+                    for (row, rc) in pj.jac.iter().zip(res) {
+                        let j = Vector6::from_column_slice(row);
+                        g += j * (wp * rc);
+                        hm += j * j.transpose() * *wp;
                     }
-                    let nf = n as f64;
-                    (Some(NerfModel { pose: poses[i], l0: l / nf, g: g / nf, h: hm / nf, w: 1.0 }), used)
-                })
-            });
-            match r {
-                None => (i, None, 0),
-                Some(Err(e)) => (i, Some(Err(e)), 0),
-                Some(Ok((m, used))) => (i, Some(Ok(m)), used),
-            }
+                    n += 1;
+                }
+                if n == 0 {
+                    return Some(Ok((None, 0, pref)));
+                }
+                let nf = n as f64;
+                Some(Ok((Some(NerfModel { pose: poses[i], l0: l / nf, g: g / nf, h: hm / nf, w: 1.0 }), n, pref)))
+            })();
+            (i, r)
         })
         .collect();
     let mut models: Vec<Option<NerfModel>> = vec![None; v];
     let mut used_total = 0usize;
-    for (i, r, used) in res {
+    let mut ratios = vec![];
+    for (i, r) in res {
         match r {
             None => return Ok(None),
             Some(Err(msg)) => return Err(MvcgError::Renderer { view: views[i].name.clone(), msg }),
-            Some(Ok(m)) => {
+            Some(Ok((m, used, ratio))) => {
                 models[i] = m;
                 used_total += used;
+                ratios.extend(ratio);
             }
         }
     }
+    let tested = ratios.len();
+    let input_preferred = ratios.iter().filter(|r| **r <= 1.0).count();
+    let median_ratio = (tested > 0).then(|| {
+        let k = tested / 2;
+        *ratios.select_nth_unstable_by(k, f64::total_cmp).1
+    });
     if cfg.nerf_view_weighting {
         let mut ls: Vec<f64> = models.iter().flatten().map(|m| m.l0).collect();
         if !ls.is_empty() {
@@ -1136,7 +1201,21 @@ fn linearise_photometric(
             }
         }
     }
-    Ok(Some((models, used_total)))
+    Ok(Some(PhotometricModels { models, pixels: used_total, tested, input_preferred, median_ratio }))
+}
+
+/// The photometric term's models at a coupling step ([`linearise_photometric`]).
+struct PhotometricModels {
+    /// Per view (None: no usable pixel, not refinable, the gauge).
+    models: Vec<Option<NerfModel>>,
+    /// Pixels used over all views.
+    pixels: usize,
+    /// Views tested by the input-pose test (moved from their input pose).
+    tested: usize,
+    /// Of those, views the field explains better at the input pose.
+    input_preferred: usize,
+    /// Median over the tested views of the photometric loss ratio input pose / current pose.
+    median_ratio: Option<f64>,
 }
 
 /// Pixels (row-major indices, one-pixel border excluded) whose luminance gradient magnitude is at or above the

@@ -154,3 +154,92 @@ fn photometric_coupling_with_the_exact_renderer_does_not_hurt() {
     assert!(f1.rot_out_deg <= 1.02 * f0.rot_out_deg, "rotation {} (off) -> {} (on)", f0.rot_out_deg, f1.rot_out_deg);
     assert!(f1.ate_out <= 1.02 * f0.ate_out, "ATE {} (off) -> {} (on)", f0.ate_out, f1.ate_out);
 }
+
+/// A renderer that has fitted the input poses, as a field trained on them can: view i's image is rendered at the
+/// input pose `P_i` exactly as the truth renders it at the true pose `T_i` (`W(p) = E(T_i P_i^-1 p)` for the view
+/// whose input centre is nearest, `E` the exact ray tracer), so its photometric optimum is at the input poses.
+struct MemorisingRenderer<'a> {
+    exact: nevstereo_mvcg::synthetic::ExactPhotometric<'a>,
+    input: Vec<nevstereo_geom::Pose>,
+    truth: Vec<nevstereo_geom::Pose>,
+}
+
+impl MemorisingRenderer<'_> {
+    fn map(&self, pose: &nevstereo_geom::Pose) -> nevstereo_geom::Pose {
+        let i = (0..self.input.len())
+            .min_by(|&a, &b| (self.input[a].t - pose.t).norm().total_cmp(&(self.input[b].t - pose.t).norm()))
+            .unwrap();
+        self.truth[i].compose(&self.input[i].inverse())
+    }
+}
+
+impl nevstereo_geom::ViewRenderer for MemorisingRenderer<'_> {
+    fn render(
+        &self,
+        cam: &nevstereo_geom::Pinhole,
+        pose: &nevstereo_geom::Pose,
+    ) -> Result<nevstereo_geom::RenderedView, String> {
+        self.exact.render(cam, &self.map(pose).compose(pose))
+    }
+    fn photometric_pose_jacobians(
+        &self,
+        cam: &nevstereo_geom::Pinhole,
+        pose: &nevstereo_geom::Pose,
+        pixels: &[[f64; 2]],
+    ) -> Option<Result<Vec<nevstereo_geom::PixelPoseJacobian>, String>> {
+        // W(exp(xi) p) = E(A exp(xi) p) = E(exp(Ad_A xi) A p): J_W = J_E(A p) Ad_A
+        let a = self.map(pose);
+        let ad = a.adjoint();
+        let r = self.exact.photometric_pose_jacobians(cam, &a.compose(pose), pixels)?;
+        Some(r.map(|v| {
+            v.into_iter()
+                .map(|mut pj| {
+                    for row in pj.jac.iter_mut() {
+                        let j = nalgebra::RowVector6::from_row_slice(row) * ad;
+                        row.copy_from_slice(j.as_slice());
+                    }
+                    pj
+                })
+                .collect()
+        }))
+    }
+}
+
+/// The input-pose test: a renderer whose photometric optimum is at the input poses (a field that fitted them)
+/// only pulls the views back, so the coupling must leave the depth-only result as it is; without the test it
+/// makes the poses worse (the test can fail).
+#[test]
+fn a_renderer_that_fitted_the_input_poses_is_switched_off() {
+    let mut sc = small(false);
+    sc.images = true;
+    let case = make_case(&sc);
+    let mem = MemorisingRenderer {
+        exact: nevstereo_mvcg::synthetic::ExactPhotometric(&case.scene),
+        input: case.views.iter().map(|v| v.pose).collect(),
+        truth: case.gt_poses.clone(),
+    };
+    // the renderer reproduces each view's image at its input pose
+    let v0 = &case.views[3];
+    let px: Vec<[f64; 2]> = (0..20).map(|k| [10.5 + 3.0 * k as f64, 30.5]).collect();
+    let at_input =
+        nevstereo_geom::ViewRenderer::photometric_pose_jacobians(&mem, &v0.camera, &v0.pose, &px).unwrap().unwrap();
+    let img = v0.image.as_ref().unwrap();
+    for (pj, q) in at_input.iter().zip(&px) {
+        let t = img.pixel(q[0] as u32, q[1] as u32);
+        assert!((0..3).all(|c| (pj.rgb[c] - t[c] as f64).abs() < 1e-5), "{:?} vs {t:?}", pj.rgb);
+    }
+    let cfg = MvcgConfig { grid_w: 0, grid_h: 0, lambda_nerf: 1.0, ..MvcgConfig::default().scaled_schedule(5) };
+    let off = run(&case.views, None, None, &cfg).unwrap();
+    let on = run(&case.views, None, Some(&mem), &cfg).unwrap();
+    let untested = MvcgConfig { nerf_input_pose_test: false, ..cfg.clone() };
+    let raw = run(&case.views, None, Some(&mem), &untested).unwrap();
+    let (f0, f1, f2) =
+        (evaluate_case(&case, &off).unwrap(), evaluate_case(&case, &on).unwrap(), evaluate_case(&case, &raw).unwrap());
+    eprintln!("off {f0:?}\non {f1:?}\nwithout the test {f2:?}\n{}", on.photometric_note);
+    let ratios: Vec<_> = on.log.iter().filter_map(|l| l.nerf_input_loss_ratio).collect();
+    eprintln!("median loss ratios input/current at the couplings: {ratios:?}");
+    assert!(on.photometric_note.contains("fitted the input poses"), "{}", on.photometric_note);
+    assert!(f1.ate_out <= 1.02 * f0.ate_out, "ATE {} (off) -> {} (on)", f0.ate_out, f1.ate_out);
+    assert!(f1.rot_out_deg <= 1.02 * f0.rot_out_deg, "rotation {} (off) -> {} (on)", f0.rot_out_deg, f1.rot_out_deg);
+    assert!(f2.ate_out > 1.2 * f0.ate_out, "without the test: ATE {} (off) -> {}", f0.ate_out, f2.ate_out);
+}
