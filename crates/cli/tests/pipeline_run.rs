@@ -186,3 +186,17 @@ fn a_disk_full_during_a_stage_loses_no_finished_stage_and_the_rerun_resumes() {
     assert_eq!(std::fs::read(&ingest_manifest).unwrap(), before);
     assert!(out.join("02_coarse_field/manifest.json").exists());
 }
+
+/// The README's quick demo (`demo --preset test`) runs end to end and its coarse field has learned the scene (a
+/// 12-view version of this scene gave a coarse depth AbsRel of 1.9: too few views for the field).
+#[test]
+fn the_quick_demo_runs_and_its_field_learns_the_scene() {
+    let tmp = tempfile::tempdir().unwrap();
+    let r = last_json(&ok(bin().args(["demo", "--preset", "test", "--json", "--out"]).arg(tmp.path())));
+    let m = &r["metrics"];
+    let f = |p: &str, k: &str| m[p][k].as_f64().unwrap_or_else(|| panic!("metric {p}.{k} missing: {m}"));
+    assert!(f("coarse_depth", "absrel") < 0.2, "coarse depth AbsRel {}", f("coarse_depth", "absrel"));
+    assert!(f("coarse_nvs", "psnr") > 17.0, "coarse held-out PSNR {}", f("coarse_nvs", "psnr"));
+    assert!(f("refined_poses", "ate_sim3").is_finite() && f("mesh", "f1_at_1pct").is_finite());
+    assert!(tmp.path().join("run/report.html").exists() && tmp.path().join("run/mesh.ply").exists());
+}

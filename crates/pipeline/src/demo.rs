@@ -18,7 +18,7 @@ pub const DEMO_POSE_NOISE_REL: f64 = 0.003;
 /// `(degrees, fraction of the camera spread)` RMS.
 pub fn demo_dataset(preset: &str, (noise_deg, noise_rel): (f64, f64)) -> DatasetConfig {
     let (views, width, height) = match preset {
-        "test" => (12, 64, 48),
+        "test" => (24, 64, 48),
         _ => (32, 160, 120),
     };
     DatasetConfig {
