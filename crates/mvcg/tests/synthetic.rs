@@ -228,7 +228,15 @@ fn a_renderer_that_fitted_the_input_poses_is_switched_off() {
         let t = img.pixel(q[0] as u32, q[1] as u32);
         assert!((0..3).all(|c| (pj.rgb[c] - t[c] as f64).abs() < 1e-5), "{:?} vs {t:?}", pj.rgb);
     }
-    let cfg = MvcgConfig { grid_w: 0, grid_h: 0, lambda_nerf: 1.0, ..MvcgConfig::default().scaled_schedule(5) };
+    // weight 1 and the linearisation held between couplings (the pipeline's way): without the test the term
+    // pulls the views back towards their input poses
+    let cfg = MvcgConfig {
+        grid_w: 0,
+        grid_h: 0,
+        lambda_nerf: 1.0,
+        nerf_hold_linearisation: true,
+        ..MvcgConfig::default().scaled_schedule(5)
+    };
     let off = run(&case.views, None, None, &cfg).unwrap();
     let on = run(&case.views, None, Some(&mem), &cfg).unwrap();
     let untested = MvcgConfig { nerf_input_pose_test: false, ..cfg.clone() };
@@ -241,5 +249,5 @@ fn a_renderer_that_fitted_the_input_poses_is_switched_off() {
     assert!(on.photometric_note.contains("fitted the input poses"), "{}", on.photometric_note);
     assert!(f1.ate_out <= 1.02 * f0.ate_out, "ATE {} (off) -> {} (on)", f0.ate_out, f1.ate_out);
     assert!(f1.rot_out_deg <= 1.02 * f0.rot_out_deg, "rotation {} (off) -> {} (on)", f0.rot_out_deg, f1.rot_out_deg);
-    assert!(f2.ate_out > 1.2 * f0.ate_out, "without the test: ATE {} (off) -> {}", f0.ate_out, f2.ate_out);
+    assert!(f2.ate_out > 2.0 * f0.ate_out, "without the test: ATE {} (off) -> {}", f0.ate_out, f2.ate_out);
 }
