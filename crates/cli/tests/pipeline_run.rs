@@ -84,6 +84,15 @@ fn run_resumes_after_a_kill_and_meets_the_metric_bounds() {
     // a rerun reuses every stage
     let again = last_json(&ok(bin().args(["run", "--preset", "test", "--json", "--out"]).arg(&b).arg(&input)));
     assert!(again["stages"].as_array().unwrap().iter().all(|s| s["skipped"] == true));
+    // a setting that only the refined field uses re-runs the refined field and what follows, nothing before it
+    let guided = last_json(&ok(bin()
+        .args(["run", "--preset", "test", "--json", "--set", "field.guided_share=0.5", "--out"])
+        .arg(&b)
+        .arg(&input)));
+    let st = guided["stages"].as_array().unwrap();
+    let first = st.iter().position(|s| s["name"] == "refined_field").unwrap();
+    assert!(st[..first].iter().all(|s| s["skipped"] == true), "{st:?}");
+    assert!(st[first..].iter().all(|s| s["skipped"] == false), "{st:?}");
 
     // outputs and metrics
     for p in [

@@ -482,7 +482,12 @@ pub fn run(input: &Path, out: &Path, cfg: &RunConfig, opts: &RunOptions) -> Resu
     let scene = load_scene(&scene_dir)?;
 
     // 1b. coarse field
-    stop_if!(cx.stage("coarse_field", json(&cfg.field), &["sfm", "ingest"], |dir, notes| {
+    // the coarse field's key leaves out the settings only the depth-guided refined field uses
+    let mut coarse_key = json(&cfg.field);
+    if let Some(o) = coarse_key.as_object_mut() {
+        o.remove("guided_share");
+    }
+    stop_if!(cx.stage("coarse_field", coarse_key, &["sfm", "ingest"], |dir, notes| {
         train_field(&scene, cfg, progress, None, dir, notes).map(|_| ())
     }));
     let coarse = TrainedField::load(&cx.dir("coarse_field").join("field"))?;
