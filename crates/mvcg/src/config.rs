@@ -122,8 +122,12 @@ pub struct MvcgConfig {
     /// pixels the field does not explain (specularities, floaters, occlusions) pull with a bounded force.
     pub nerf_huber: f64,
     /// The photometric pixels are drawn among the pixels whose image gradient magnitude (of the real image's
-    /// luminance) is at or above this quantile of the view's [defined here: 0.5]: the pose signal of a
-    /// photometric residual is the image gradient, flat regions add only noise. 0 draws from all pixels.
+    /// luminance) is at or above this quantile of the view's; 0 draws from all interior pixels [defined here: 0].
+    /// The pose signal of a photometric residual is the image gradient, but the steepest pixels also have the
+    /// least linear colour. Measured on the room bench with the exact ray tracer as the renderer (250 steps): all
+    /// pixels ATE 0.1175x / rotation 0.1648x, the upper half (0.5) 0.1372x / 0.2459x, photometric off 0.1265x /
+    /// 0.1956x. On the cpu demo's field 0.5 was slightly better (ATE 0.001409 / 0.137 deg against 0.001430 /
+    /// 0.140 deg), so the `cpu` and `test` presets keep 0.5.
     pub nerf_edge_quantile: f64,
     /// A photometric pixel is used only where the field's accumulated opacity is at least this [defined here:
     /// 0.5]: where the field is empty its colour is the background's and carries no pose information.
@@ -161,7 +165,8 @@ pub struct MvcgConfig {
     /// photometric term is switched off for the rest of the run (logged, and said in the output's note). A field
     /// trained on the input poses may fit each view at its own input pose; its pull then only undoes the depth's
     /// correction. Measured: on the synthetic room with 1-degree noise (`bench mvcg --field-preset cpu`) the term
-    /// alone returns every view to its input pose and the ratios are 0.27-0.75 (median 0.46); with the exact
+    /// alone returns every view to its input pose and the ratios are 0.27-0.75 (median 0.46) with the upper-half
+    /// pixels, median 0.30 with all pixels; with the exact
     /// ray tracer as the renderer (no memory of the input poses) on the small CI case, where the depth-only poses
     /// are no better than the input yet, 0.70-1.39 (median 0.94); the cpu demo's coarse field (a consensus of
     /// the views, whose photometric term improves the rotations 2x) 1.27-1.40. A single view cannot tell the
@@ -218,7 +223,7 @@ impl Default for MvcgConfig {
             lm_lambda_min: 0.0,
             nerf_pixels_per_view: 256,
             nerf_huber: 0.1,
-            nerf_edge_quantile: 0.5,
+            nerf_edge_quantile: 0.0,
             nerf_min_acc: 0.5,
             nerf_hold_linearisation: false,
             nerf_first_coupling: 1,
