@@ -506,4 +506,19 @@ impl ViewRenderer for TrainedField {
     ) -> Option<Result<Vec<PixelPoseJacobian>, String>> {
         Some(self.pose_jacobians(cam, pose, pixels).map_err(|e| e.to_string()))
     }
+    fn render_pixels(
+        &self,
+        cam: &Pinhole,
+        pose: &Pose,
+        pixels: &[[f64; 2]],
+    ) -> Option<Result<Vec<([f64; 3], Option<f64>)>, String>> {
+        // the forward pass only (the same evaluation-mode render as `pose_jacobians`' colours)
+        let out = self.render_rays(&self.rays(cam, pose, pixels));
+        Some(Ok(out
+            .rgb
+            .iter()
+            .zip(&out.acc)
+            .map(|(c, a)| ([c[0] as f64, c[1] as f64, c[2] as f64], Some(*a as f64)))
+            .collect()))
+    }
 }

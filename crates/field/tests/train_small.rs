@@ -193,6 +193,11 @@ fn trains_tiny_scene_pose_gradient_and_checkpoint() {
 
     // the per-pixel Jacobians (Gauss-Newton photometric term) agree with the loss gradient: 2/n sum J^T r
     let jac = field.pose_jacobians(&v.cam, &v.pose, &pixels).unwrap();
+    // the Jacobian-free pixel render gives the same colours and opacities
+    let px = nevstereo_geom::ViewRenderer::render_pixels(&field, &v.cam, &v.pose, &pixels).unwrap().unwrap();
+    for (a, b) in px.iter().zip(&jac) {
+        assert!(a.0 == b.rgb && a.1 == b.acc, "{a:?} vs {:?} {:?}", b.rgb, b.acc);
+    }
     let mut gj = Vector6::zeros();
     for (pj, t) in jac.iter().zip(&target) {
         for ((rgb, tc), row) in pj.rgb.iter().zip(t).zip(&pj.jac) {

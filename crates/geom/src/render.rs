@@ -76,4 +76,17 @@ pub trait ViewRenderer: Sync {
     ) -> Option<Result<Vec<PixelPoseJacobian>, String>> {
         None
     }
+
+    /// The render (RGB, accumulated opacity when the renderer has it) of the given continuous pixel positions at
+    /// `pose`, without Jacobians. `None` when the renderer has no per-pixel rendering; the default takes it from
+    /// [`ViewRenderer::photometric_pose_jacobians`] (a renderer that can render pixels more cheaply overrides it).
+    fn render_pixels(
+        &self,
+        cam: &Pinhole,
+        pose: &Pose,
+        pixels: &[[f64; 2]],
+    ) -> Option<Result<Vec<([f64; 3], Option<f64>)>, String>> {
+        self.photometric_pose_jacobians(cam, pose, pixels)
+            .map(|r| r.map(|v| v.into_iter().map(|p| (p.rgb, p.acc)).collect()))
+    }
 }

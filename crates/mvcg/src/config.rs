@@ -166,9 +166,9 @@ pub struct MvcgConfig {
     /// trained on the input poses may fit each view at its own input pose; its pull then only undoes the depth's
     /// correction. Measured: on the synthetic room with 1-degree noise (`bench mvcg --field-preset cpu`) the term
     /// alone returns every view to its input pose and the ratios are 0.27-0.75 (median 0.46) with the upper-half
-    /// pixels, median 0.30 with all pixels; with the exact
-    /// ray tracer as the renderer (no memory of the input poses) on the small CI case, where the depth-only poses
-    /// are no better than the input yet, 0.70-1.39 (median 0.94); the cpu demo's coarse field (a consensus of
+    /// pixels, median 0.30 with all pixels; with the exact ray tracer as the renderer (no memory of the input
+    /// poses) on the small CI case, where the depth-only poses are no better than the input yet, 0.70-1.39
+    /// (median 0.94), on the room bench 1.12-1.31; the cpu demo's coarse field (a consensus of
     /// the views, whose photometric term improves the rotations 2x) 1.27-1.40. A single view cannot tell the
     /// cases apart (an unbiased renderer also prefers the input pose of a view the depth made worse), so the
     /// decision is taken over all views.

@@ -1136,13 +1136,14 @@ fn linearise_photometric(
                     jac.iter().zip(&pix).map(|(pj, &k)| pixel(pj, k)).collect();
                 let mut pref = None;
                 if cfg.nerf_input_pose_test && poses[i] != init_poses[i] {
-                    let at_input = match rend.photometric_pose_jacobians(&prob.cams[i], &init_poses[i], &px)? {
+                    let at_input = match rend.render_pixels(&prob.cams[i], &init_poses[i], &px)? {
                         Ok(j) => j,
                         Err(e) => return Some(Err(e)),
                     };
                     let (mut lc, mut li, mut n) = (0.0, 0.0, 0usize);
-                    for ((c, pj), &k) in cur.iter().zip(&at_input).zip(&pix) {
-                        if let (Some(c), Some(p)) = (c, pixel(pj, k)) {
+                    for ((c, (rgb, acc)), &k) in cur.iter().zip(&at_input).zip(&pix) {
+                        let pj = PixelPoseJacobian { rgb: *rgb, jac: [[0.0; 6]; 3], acc: *acc };
+                        if let (Some(c), Some(p)) = (c, pixel(&pj, k)) {
                             lc += c.1;
                             li += p.1;
                             n += 1;

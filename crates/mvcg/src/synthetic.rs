@@ -306,11 +306,7 @@ impl ViewRenderer for ExactPhotometric<'_> {
         pose: &Pose,
         pixels: &[[f64; 2]],
     ) -> Option<Result<Vec<nevstereo_geom::PixelPoseJacobian>, String>> {
-        let colour = |p: &Pose, q: &[f64; 2]| -> [f64; 3] {
-            let c1 = nevstereo_geom::Pinhole::new(cam.fx, cam.fy, cam.cx - q[0] + 0.5, cam.cy - q[1] + 0.5, 1, 1);
-            let c = self.0.render_view(&c1, p).rgb.data;
-            [c[0] as f64, c[1] as f64, c[2] as f64]
-        };
+        let colour = |p: &Pose, q: &[f64; 2]| trace_pixel(self.0, cam, p, q);
         let h = 0.5 / cam.fx;
         let plus: Vec<Pose> = (0..6).map(|k| pose.retract(&(nalgebra::Vector6::ith(k, h)))).collect();
         let minus: Vec<Pose> = (0..6).map(|k| pose.retract(&(nalgebra::Vector6::ith(k, -h)))).collect();
@@ -329,4 +325,20 @@ impl ViewRenderer for ExactPhotometric<'_> {
             .collect();
         Some(Ok(out))
     }
+
+    fn render_pixels(
+        &self,
+        cam: &nevstereo_geom::Pinhole,
+        pose: &Pose,
+        pixels: &[[f64; 2]],
+    ) -> Option<Result<Vec<([f64; 3], Option<f64>)>, String>> {
+        Some(Ok(pixels.iter().map(|q| (trace_pixel(self.0, cam, pose, q), None)).collect()))
+    }
+}
+
+/// The traced colour of one continuous pixel position: a 1x1 camera centred on it.
+fn trace_pixel(scene: &SynthScene, cam: &nevstereo_geom::Pinhole, pose: &Pose, q: &[f64; 2]) -> [f64; 3] {
+    let c1 = nevstereo_geom::Pinhole::new(cam.fx, cam.fy, cam.cx - q[0] + 0.5, cam.cy - q[1] + 0.5, 1, 1);
+    let c = scene.render_view(&c1, pose).rgb.data;
+    [c[0] as f64, c[1] as f64, c[2] as f64]
 }
