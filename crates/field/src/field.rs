@@ -511,7 +511,7 @@ impl ViewRenderer for TrainedField {
         cam: &Pinhole,
         pose: &Pose,
         pixels: &[[f64; 2]],
-    ) -> Option<Result<Vec<([f64; 3], Option<f64>)>, String>> {
+    ) -> Option<Result<Vec<nevstereo_geom::PixelColour>, String>> {
         // the forward pass only (the same evaluation-mode render as `pose_jacobians`' colours)
         let out = self.render_rays(&self.rays(cam, pose, pixels));
         Some(Ok(out

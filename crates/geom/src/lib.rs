@@ -18,7 +18,7 @@ pub mod undistort;
 pub use camera::{Camera, CameraModel, Pinhole};
 pub use image::{ConfidenceMap, DepthMap, Image};
 pub use nalgebra::{Matrix3, Matrix4, Matrix6, Point3, Vector2, Vector3, Vector6};
-pub use render::{DepthPrior, PixelPoseJacobian, PoseGradient, RenderedView, ViewRenderer};
+pub use render::{DepthPrior, PixelColour, PixelPoseJacobian, PoseGradient, RenderedView, ViewRenderer};
 pub use se3::Pose;
 pub use sim3::{Matrix3x7, Matrix7, Sim3, Vector7, umeyama};
 

@@ -47,6 +47,9 @@ pub struct PixelPoseJacobian {
     pub acc: Option<f64>,
 }
 
+/// One pixel's render: RGB in [0, 1] and the accumulated opacity when the renderer has it.
+pub type PixelColour = ([f64; 3], Option<f64>);
+
 /// Something that renders a pinhole camera at a pose, in the scene's own frame and units.
 pub trait ViewRenderer: Sync {
     /// Renders the full image of `cam` at camera-to-world `pose`.
@@ -85,7 +88,7 @@ pub trait ViewRenderer: Sync {
         cam: &Pinhole,
         pose: &Pose,
         pixels: &[[f64; 2]],
-    ) -> Option<Result<Vec<([f64; 3], Option<f64>)>, String>> {
+    ) -> Option<Result<Vec<PixelColour>, String>> {
         self.photometric_pose_jacobians(cam, pose, pixels)
             .map(|r| r.map(|v| v.into_iter().map(|p| (p.rgb, p.acc)).collect()))
     }

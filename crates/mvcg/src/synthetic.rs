@@ -331,7 +331,7 @@ impl ViewRenderer for ExactPhotometric<'_> {
         cam: &nevstereo_geom::Pinhole,
         pose: &Pose,
         pixels: &[[f64; 2]],
-    ) -> Option<Result<Vec<([f64; 3], Option<f64>)>, String>> {
+    ) -> Option<Result<Vec<nevstereo_geom::PixelColour>, String>> {
         Some(Ok(pixels.iter().map(|q| (trace_pixel(self.0, cam, pose, q), None)).collect()))
     }
 }
