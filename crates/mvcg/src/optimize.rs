@@ -10,7 +10,7 @@ use crate::neighbours::{NeighbourSource, select_neighbours};
 use crate::vote::{VoteView, confidence_map, sample_depth_bilinear, vote_all};
 use crate::{MvcgError, ViewInput};
 use nalgebra::{DMatrix, DVector, Matrix6, Vector6};
-use nevstereo_geom::{ConfidenceMap, DepthMap, Pinhole, PixelPoseJacobian, Pose, Vector3, ViewRenderer};
+use nevstereo_geom::{ConfidenceMap, DepthMap, Pinhole, Pose, Vector3, ViewRenderer};
 use nevstereo_io::SparsePoints;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -49,11 +49,13 @@ pub struct StepLog {
     /// Photometric pixels used (over all views) at a coupling step, when relinearised at this step.
     #[serde(default)]
     pub nerf_pixels: Option<usize>,
-    /// At a coupling step: views whose photometric term was dropped by the input-pose test
-    /// ([`MvcgConfig::nerf_input_pose_test`]: the field explains the image better at the input pose).
+    /// At a coupling step: moved views that the field explains at least as well at their input pose as at the
+    /// current one (loss ratio <= 1; see [`MvcgConfig::nerf_input_pose_test`]).
+    #[serde(default)]
     pub nerf_views_input_preferred: Option<usize>,
     /// At a coupling step: median over the moved views of the photometric loss ratio input pose / current pose
     /// (see [`MvcgConfig::nerf_input_pose_test`]).
+    #[serde(default)]
     pub nerf_input_loss_ratio: Option<f64>,
     /// Candidates of this step rejected by the geometric guard ([`MvcgConfig::nerf_geo_guard`]).
     #[serde(default)]
@@ -1114,14 +1116,15 @@ fn linearise_photometric(
             let pix: Vec<usize> =
                 (0..cfg.nerf_pixels_per_view).map(|_| cands[i][rng.random_range(0..cands[i].len())] as usize).collect();
             let px: Vec<[f64; 2]> = pix.iter().map(|&k| [(k % w) as f64 + 0.5, (k / w) as f64 + 0.5]).collect();
-            // a pixel's residual and Huber (loss, weight); None where it is not usable (empty field, non-finite)
-            let pixel = |pj: &PixelPoseJacobian, k: usize| -> Option<([f64; 3], f64, f64)> {
-                if pj.acc.is_some_and(|a| a < cfg.nerf_min_acc) {
+            // a rendered pixel's residual and Huber (loss, weight); None where it is not usable (empty field,
+            // non-finite)
+            let residual = |rgb: &[f64; 3], acc: Option<f64>, k: usize| -> Option<([f64; 3], f64, f64)> {
+                if acc.is_some_and(|a| a < cfg.nerf_min_acc) {
                     return None;
                 }
                 let t = img.pixel((k % w) as u32, (k / w) as u32);
-                let res: [f64; 3] = std::array::from_fn(|c| pj.rgb[c] - t[c] as f64);
-                if !res.iter().all(|x| x.is_finite()) || !pj.jac.iter().flatten().all(|x| x.is_finite()) {
+                let res: [f64; 3] = std::array::from_fn(|c| rgb[c] - t[c] as f64);
+                if !res.iter().all(|x| x.is_finite()) {
                     return None;
                 }
                 let (lp, wp) = huber((res[0] * res[0] + res[1] * res[1] + res[2] * res[2]).sqrt(), cfg.nerf_huber);
@@ -1132,8 +1135,13 @@ fn linearise_photometric(
                     Ok(j) => j,
                     Err(e) => return Some(Err(e)),
                 };
-                let cur: Vec<Option<([f64; 3], f64, f64)>> =
-                    jac.iter().zip(&pix).map(|(pj, &k)| pixel(pj, k)).collect();
+                let cur: Vec<Option<([f64; 3], f64, f64)>> = jac
+                    .iter()
+                    .zip(&pix)
+                    .map(|(pj, &k)| {
+                        if pj.jac.iter().flatten().all(|x| x.is_finite()) { residual(&pj.rgb, pj.acc, k) } else { None }
+                    })
+                    .collect();
                 let mut pref = None;
                 if cfg.nerf_input_pose_test && poses[i] != init_poses[i] {
                     let at_input = match rend.render_pixels(&prob.cams[i], &init_poses[i], &px)? {
@@ -1142,8 +1150,7 @@ fn linearise_photometric(
                     };
                     let (mut lc, mut li, mut n) = (0.0, 0.0, 0usize);
                     for ((c, (rgb, acc)), &k) in cur.iter().zip(&at_input).zip(&pix) {
-                        let pj = PixelPoseJacobian { rgb: *rgb, jac: [[0.0; 6]; 3], acc: *acc };
-                        if let (Some(c), Some(p)) = (c, pixel(&pj, k)) {
+                        if let (Some(c), Some(p)) = (c, residual(rgb, *acc, k)) {
                             lc += c.1;
                             li += p.1;
                             n += 1;
@@ -1187,22 +1194,22 @@ fn linearise_photometric(
     }
     let tested = ratios.len();
     let input_preferred = ratios.iter().filter(|r| **r <= 1.0).count();
-    let median_ratio = (tested > 0).then(|| {
-        let k = tested / 2;
-        *ratios.select_nth_unstable_by(k, f64::total_cmp).1
-    });
+    let median_ratio = upper_median(&mut ratios);
     if cfg.nerf_view_weighting {
         let mut ls: Vec<f64> = models.iter().flatten().map(|m| m.l0).collect();
-        if !ls.is_empty() {
-            let k = ls.len() / 2;
-            ls.select_nth_unstable_by(k, f64::total_cmp);
-            let med = ls[k];
+        if let Some(med) = upper_median(&mut ls) {
             for m in models.iter_mut().flatten() {
                 m.w = if m.l0 > med && m.l0 > 0.0 { med / m.l0 } else { 1.0 };
             }
         }
     }
     Ok(Some(PhotometricModels { models, pixels: used_total, tested, input_preferred, median_ratio }))
+}
+
+/// The element of rank `len / 2` (the upper median for an even count); `None` when empty.
+fn upper_median(v: &mut [f64]) -> Option<f64> {
+    let k = v.len() / 2;
+    (!v.is_empty()).then(|| *v.select_nth_unstable_by(k, f64::total_cmp).1)
 }
 
 /// The photometric term's models at a coupling step ([`linearise_photometric`]).
