@@ -1,4 +1,4 @@
-//! `nevstereo complete`: depth completion (supervisory depth d^ and sigma, SPEC.md section 8).
+//! `nevstereo complete`: depth completion (supervisory depth d^ and sigma, docs/method.md section 8).
 
 use anyhow::{Context, Result, bail};
 use nevstereo_fusion::{CompletionConfig, CompletionView, TsdfConfig, complete_views};

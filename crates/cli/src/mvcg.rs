@@ -1,5 +1,5 @@
 //! `nevstereo mvcg DATA --depth DIR [--field CKPT] --out DIR [--json]`: multi-view confidence voting and joint
-//! pose and depth optimisation (SPEC.md section 7).
+//! pose and depth optimisation (docs/method.md section 7).
 
 use anyhow::{Context, Result, bail};
 use clap::Args;

@@ -1,4 +1,4 @@
-//! Depth metrics (SPEC.md section 12): AbsRel, RMSE, threshold accuracy at 1.05 and 1.25, over pixels
+//! Depth metrics (docs/method.md section 12): AbsRel, RMSE, threshold accuracy at 1.05 and 1.25, over pixels
 //! with valid GT; unaligned (metric) and per-frame median-scaled; per-frame values kept.
 
 use crate::{EvalError, Result};

@@ -1,4 +1,4 @@
-//! nevstereo-eval: the paper's metrics (SPEC.md section 12) as library functions on in-memory data.
+//! nevstereo-eval: the paper's metrics (docs/method.md section 12) as library functions on in-memory data.
 //!
 //! - [`stereo`]: bad-0.5/1/2/4 (invalid predictions counted as bad and reported apart), EPE;
 //! - [`mesh`]: accuracy, completeness, Chamfer, precision / recall / F1 from uniform area-weighted samples;

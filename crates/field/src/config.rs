@@ -120,7 +120,7 @@ pub struct FieldConfig {
     pub val_rays: usize,
     /// Write a checkpoint every this many iterations (0 = only at the end).
     pub checkpoint_every: usize,
-    /// NeRF-level samples drawn around a supervisory depth, when one is given (SPEC.md section 9).
+    /// NeRF-level samples drawn around a supervisory depth, when one is given (docs/method.md section 9).
     pub depth_guided: bool,
     /// Share of the training rays with a supervisory depth whose NeRF-level samples are drawn around it; the
     /// other rays sample the proposals as in the coarse training **[defined here]**. With 1.0 the NeRF network

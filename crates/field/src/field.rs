@@ -208,7 +208,7 @@ impl TrainedField {
     }
 
     /// [`TrainedField::render_view`] with a depth prior (d^ and sigma along the optical axis, on `cam`'s grid):
-    /// with `depth_guided` on, the NeRF level samples the truncated Gaussian around d^ (SPEC.md section 9) at
+    /// with `depth_guided` on, the NeRF level samples the truncated Gaussian around d^ (docs/method.md section 9) at
     /// the pixels that have a prior, and the proposals elsewhere. A prior of another size is an error.
     pub fn render_view_with_prior(
         &self,

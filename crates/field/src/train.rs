@@ -19,7 +19,7 @@ pub struct TrainView {
     /// RGB in [0, 1], 3 channels.
     pub rgb: Image<f32>,
     /// Optional supervisory depth d^ and its standard deviation sigma (1 channel each, metres along the
-    /// optical axis; invalid = not finite or <= 0), for depth-guided sampling (SPEC.md section 9).
+    /// optical axis; invalid = not finite or <= 0), for depth-guided sampling (docs/method.md section 9).
     pub depth_prior: Option<(Image<f32>, Image<f32>)>,
 }
 

@@ -326,7 +326,7 @@ fn training_is_deterministic_for_a_seed() {
     assert!(a.params != c.params);
 }
 
-/// Depth-guided sampling (SPEC.md section 9): with a supervisory depth, the NeRF level's intervals lie in
+/// Depth-guided sampling (docs/method.md section 9): with a supervisory depth, the NeRF level's intervals lie in
 /// the truncated Gaussian's support; without one they follow the proposals.
 #[test]
 fn depth_guided_samples_follow_the_prior() {

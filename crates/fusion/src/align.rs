@@ -1,4 +1,4 @@
-//! Robust per-frame affine alignment (SPEC.md section 8, Eq. 21): `target ~ alpha * source + beta` over the
+//! Robust per-frame affine alignment (docs/method.md section 8, Eq. 21): `target ~ alpha * source + beta` over the
 //! pixels where both depth maps are valid, by iteratively reweighted least squares with a Huber loss.
 //!
 //! The start is a least-median-of-squares line through random pixel pairs (high breakdown: gross errors in the

@@ -1,4 +1,4 @@
-//! Depth completion (SPEC.md section 8, Eqs. 22-23): the supervisory depth `d^` is the ray-cast TSDF depth
+//! Depth completion (docs/method.md section 8, Eqs. 22-23): the supervisory depth `d^` is the ray-cast TSDF depth
 //! where valid, else the affinely aligned dense depth; `sigma = 0.05 d^` where the ray-cast depth is valid and
 //! `0.25 d^` elsewhere. Small holes left by both are filled from their borders (sigma as for the dense depth).
 

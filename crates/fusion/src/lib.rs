@@ -1,4 +1,4 @@
-//! nevstereo-fusion: depth fusion (SPEC.md sections 8 and 10).
+//! nevstereo-fusion: depth fusion (docs/method.md sections 8 and 10).
 //!
 //! - [`tsdf`]: a sparse, voxel-hashed TSDF volume made of 8^3 blocks (Eq. 19), integration of depth maps;
 //! - [`raycast`]: depth, normals and validity of the zero crossing seen from any camera (Eq. 20);

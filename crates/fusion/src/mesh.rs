@@ -1,4 +1,4 @@
-//! Marching cubes over the sparse volume (SPEC.md section 10), and the fused point cloud.
+//! Marching cubes over the sparse volume (docs/method.md section 10), and the fused point cloud.
 //!
 //! Cells are the cubes between 8 neighbouring voxel centres; a cell belongs to the block of its lowest corner,
 //! so the cells on a block's upper faces read voxels of the neighbouring blocks and no gap opens between

@@ -1,4 +1,4 @@
-//! Ray casting of the TSDF volume (SPEC.md section 8, Eq. 20): for every pixel of any pinhole camera, the depth
+//! Ray casting of the TSDF volume (docs/method.md section 8, Eq. 20): for every pixel of any pinhole camera, the depth
 //! of the first zero crossing (from positive to negative) along the pixel's ray, found by marching, refined by
 //! linear interpolation and regula falsi on the trilinearly interpolated TSDF; the surface normal from the
 //! TSDF gradient; validity = the ray hit the surface with every sample of the crossing fully observed.

@@ -1,4 +1,4 @@
-//! The sparse TSDF volume (SPEC.md section 8, Eq. 19): voxel hashing over blocks of 8^3 voxels.
+//! The sparse TSDF volume (docs/method.md section 8, Eq. 19): voxel hashing over blocks of 8^3 voxels.
 //!
 //! Voxel `g = (i, j, k)` (integers) has its centre at `g * voxel_size` in world coordinates; it belongs to block
 //! `floor(g / 8)`. Each voxel holds a truncated signed distance in units of the truncation distance (in [-1, 1],

@@ -1,6 +1,6 @@
 //! nevstereo-geom: the geometric foundation of nevstereo.
 //!
-//! Conventions (SPEC.md section 2), used by every crate:
+//! Conventions (docs/method.md section 2), used by every crate:
 //! - camera axes are OpenCV's: x right, y down, z forward;
 //! - a [`Pose`] is **camera-to-world** (`X_world = R X_cam + t`), in f64;
 //! - pixel centres are at integer + 0.5: pixel (0, 0) covers [0, 1) x [0, 1) and its centre is (0.5, 0.5).

@@ -56,7 +56,7 @@ pub trait ViewRenderer: Sync {
     fn render(&self, cam: &Pinhole, pose: &Pose) -> Result<RenderedView, String>;
 
     /// Renders with a per-pixel depth prior `(depth, sigma)` (metres along the optical axis, invalid = not
-    /// finite or <= 0 in either map) that a depth-guided renderer samples around (SPEC.md section 9); pixels
+    /// finite or <= 0 in either map) that a depth-guided renderer samples around (docs/method.md section 9); pixels
     /// without a prior are rendered as by [`ViewRenderer::render`]. Renderers without depth guidance ignore it.
     fn render_with_prior(
         &self,

@@ -3,8 +3,8 @@
 use crate::MvcgError;
 use serde::{Deserialize, Serialize};
 
-/// Configuration of Mv-CG (SPEC.md section 7). Defaults are the paper's values where it gives one
-/// (Table 7), otherwise the choices marked "[defined here]" in SPEC.md or in the field docs.
+/// Configuration of Mv-CG (docs/method.md section 7). Defaults are the paper's values where it gives one
+/// (Table 7), otherwise the choices marked "[defined here]" in docs/method.md or in the field docs.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct MvcgConfig {

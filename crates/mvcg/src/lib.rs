@@ -1,4 +1,4 @@
-//! nevstereo-mvcg: multi-view confidence-guided pose and depth optimisation (Mv-CG, SPEC.md section 7).
+//! nevstereo-mvcg: multi-view confidence-guided pose and depth optimisation (Mv-CG, docs/method.md section 7).
 //!
 //! Given per-view stereo depth maps and initial poses, Mv-CG
 //! 1. selects N neighbours per view ([`neighbours`]),

@@ -1,5 +1,5 @@
 //! Small evaluation helpers for the Mv-CG tests and benchmark (pose error after Sim(3) alignment, AbsRel).
-//! The project-wide metrics live in `nevstereo-eval`; these follow the same conventions (SPEC.md section 12).
+//! The project-wide metrics live in `nevstereo-eval`; these follow the same conventions (docs/method.md section 12).
 
 use nevstereo_geom::{DepthMap, GeomError, Pose, Sim3, umeyama};
 use serde::{Deserialize, Serialize};

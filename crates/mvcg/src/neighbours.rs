@@ -1,5 +1,5 @@
 //! Neighbour selection N(i): by shared sparse points when the scene has them, else by camera distance
-//! among views with similar viewing directions (SPEC.md section 7).
+//! among views with similar viewing directions (docs/method.md section 7).
 
 use nevstereo_geom::Pose;
 use nevstereo_io::SparsePoints;

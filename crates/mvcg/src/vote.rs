@@ -1,4 +1,4 @@
-//! Multi-view consistency voting (SPEC.md section 7): depth test and forward-backward reprojection test
+//! Multi-view consistency voting (docs/method.md section 7): depth test and forward-backward reprojection test
 //! against every neighbour; confidence `votes / N`; keep at `votes >= m_vote`.
 
 use nevstereo_geom::{ConfidenceMap, DepthMap, Image, Pinhole, Pose, Vector3};

@@ -65,7 +65,7 @@ impl Default for FusionStageConfig {
 }
 
 /// Multi-view confidence of the final depth maps and which pixels the mesh fuses **[defined here]**: the
-/// voting of Mv-CG (SPEC.md section 7) run once on the R2 stereo depth with the refined poses, with its own
+/// voting of Mv-CG (docs/method.md section 7) run once on the R2 stereo depth with the refined poses, with its own
 /// thresholds. The final depth of a 2-core run is a few pixels of disparity at the far surfaces, its noise is a
 /// few percent; Mv-CG's final thresholds (1%, 1 px) would reject most of it.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -93,17 +93,17 @@ pub struct RunConfig {
     pub preset: String,
     pub ingest: IngestConfig,
     pub sfm: crate::sfm::SfmConfig,
-    /// The radiance field (coarse and refined fields use the same configuration, SPEC.md section 9).
+    /// The radiance field (coarse and refined fields use the same configuration, docs/method.md section 9).
     pub field: FieldConfig,
     pub pairs: PairConfig,
     pub matcher: MatcherConfig,
     pub mvcg: MvcgConfig,
-    /// Completion (SPEC.md section 8): TSDF of the Mv-CG depth, ray casting, alignment, d^ and sigma.
+    /// Completion (docs/method.md section 8): TSDF of the Mv-CG depth, ray casting, alignment, d^ and sigma.
     pub completion: FusionStageConfig,
     pub completion_depth: CompletionConfig,
     /// Multi-view confidence of the final depth (which pixels the mesh fuses).
     pub final_confidence: FinalConfidenceConfig,
-    /// The final TSDF mesh (SPEC.md section 10).
+    /// The final TSDF mesh (docs/method.md section 10).
     pub mesh: FusionStageConfig,
 }
 

@@ -1,4 +1,4 @@
-//! nevstereo-pipeline: the stages of SPEC.md section 1 in order (`run`), with stage folders, manifests and
+//! nevstereo-pipeline: the stages of docs/method.md section 1 in order (`run`), with stage folders, manifests and
 //! resume (`stage`), the SfM driver (`sfm`, COLMAP), the run configuration (`config`), the evaluation of a
 //! run against ground truth (`evaluate`), the reports (`report`) and the built-in demo (`demo`).
 

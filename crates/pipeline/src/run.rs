@@ -1,4 +1,4 @@
-//! `nevstereo run`: the stages of SPEC.md section 1 in order, each in its own folder with a manifest.
+//! `nevstereo run`: the stages of docs/method.md section 1 in order, each in its own folder with a manifest.
 
 use crate::config::RunConfig;
 use crate::report::Report;
@@ -15,7 +15,7 @@ use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-/// The stages, in order (SPEC.md section 1 / the paper's Table 8), with `ingest` first.
+/// The stages, in order (docs/method.md section 1 / the paper's Table 8), with `ingest` first.
 pub const STAGES: [&str; 11] = [
     "ingest",
     "sfm",
@@ -308,7 +308,7 @@ fn match_pairs(scene: &Scene, pairs_dir: &Path, cfg: &RunConfig, dir: &Path, not
     Ok(())
 }
 
-/// Multi-view confidence of the final depth maps (the voting of Mv-CG, SPEC.md section 7, with the refined
+/// Multi-view confidence of the final depth maps (the voting of Mv-CG, docs/method.md section 7, with the refined
 /// poses and the thresholds of `fc`): `votes / N` per pixel. The TSDF mesh fuses the pixels with at least
 /// `fc.min_votes` votes **[defined here]**: the dense maps stay complete, the mesh is not built from the
 /// outliers a matcher leaves on textureless or occluded pixels.
@@ -688,7 +688,7 @@ pub fn run(input: &Path, out: &Path, cfg: &RunConfig, opts: &RunOptions) -> Resu
         Ok(())
     }));
 
-    // the products, in the output folder's top level (SPEC.md section 0)
+    // the products, in the output folder's top level (docs/method.md section 0)
     collect_outputs(&cx, &refined_scene)?;
     finish(cx, report)
 }

@@ -1,4 +1,4 @@
-//! Stage 1a: Structure from Motion with the COLMAP command line (SPEC.md section 3).
+//! Stage 1a: Structure from Motion with the COLMAP command line (docs/method.md section 3).
 //!
 //! COLMAP is run as a subprocess with every GPU option off (the Debian package aborts without a display
 //! otherwise). The result is a folder in COLMAP-text layout: `images/` (undistorted to PINHOLE by COLMAP's

@@ -1,5 +1,5 @@
-//! nevstereo-stereo: stereo pair synthesis from a renderer (SPEC.md section 5) and stereo matching
-//! (SPEC.md section 6).
+//! nevstereo-stereo: stereo pair synthesis from a renderer (docs/method.md section 5) and stereo matching
+//! (docs/method.md section 6).
 //!
 //! - [`Matcher`]: the one matcher interface; every matcher returns a [`Disparity`] (left-view disparity in
 //!   pixels plus a per-pixel [`PixelState`]: matched and checked, filled by post-processing, or invalid).

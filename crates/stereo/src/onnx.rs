@@ -1,6 +1,6 @@
 //! Learned stereo models through ONNX Runtime (the `ort` crate, library loaded at run time).
 //!
-//! The FoundationStereo contract (SPEC.md section 6): inputs `left`, `right` of shape (1, 3, H, W), float32 RGB in
+//! The FoundationStereo contract (docs/method.md section 6): inputs `left`, `right` of shape (1, 3, H, W), float32 RGB in
 //! 0..255 (normalised inside the model); output `disp` (1, 1, H, W), left-view disparity in pixels.
 //! - Models with dynamic H and W get the pair replicate-padded to a multiple of [`OnnxConfig::pad_multiple`]
 //!   (32), split evenly between the two sides as FoundationStereo's `InputPadder`; the padding is cropped after.

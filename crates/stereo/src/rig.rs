@@ -1,4 +1,4 @@
-//! Rectified stereo pairs rendered through a [`ViewRenderer`] (SPEC.md section 5).
+//! Rectified stereo pairs rendered through a [`ViewRenderer`] (docs/method.md section 5).
 //!
 //! For view i the left camera is the view's own camera, the right camera is shifted along the camera's own x
 //! axis by `b = frac * W * Z_ref / f_x` (`Z_ref` = 25th percentile of the sparse-point depths in the view, else of
@@ -20,9 +20,9 @@ use serde::{Deserialize, Serialize};
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct PairConfig {
-    /// Disparity at the reference depth as a fraction of the image width (SPEC.md: 0.1).
+    /// Disparity at the reference depth as a fraction of the image width (docs/method.md section 5: 0.1).
     pub disparity_frac: f64,
-    /// Percentile (0..100) of the view's depths that defines `Z_ref` (SPEC.md: 25).
+    /// Percentile (0..100) of the view's depths that defines `Z_ref` (docs/method.md section 5: 25).
     pub zref_percentile: f64,
     /// Number of nearest cameras (by centre distance) that vote for the side of the shift.
     pub neighbours: usize,
@@ -280,7 +280,7 @@ pub fn warp_prior_to_right(left: &DepthPrior, fx: f64, baseline: f64) -> DepthPr
     DepthPrior { depth, sigma }
 }
 
-/// [`synthesize_pair`] for a depth-guided renderer (R2, SPEC.md section 9): the left view is rendered with
+/// [`synthesize_pair`] for a depth-guided renderer (R2, docs/method.md section 9): the left view is rendered with
 /// `prior` (d^ and sigma on the view's pixel grid), the right view with the prior forward-warped from the left
 /// ([`warp_prior_to_right`]); pixels without a prior use the renderer's own sampling.
 pub fn synthesize_pair_with_prior(

@@ -1,6 +1,6 @@
 //! Ray spacing and proposal resampling: ZipNeRF's power-ladder distance curve, inverse-CDF sampling of
 //! intervals from a step function with annealed weights, and the truncated-Gaussian depth-guided sampling
-//! of SPEC.md section 9 (Eq. 18).
+//! of docs/method.md section 9 (Eq. 18).
 
 /// ZipNeRF's power-ladder curve `P(x, lambda) = |lambda-1|/lambda ((x/|lambda-1| + 1)^lambda - 1)`.
 pub fn power_ladder(x: f64, lambda: f64) -> f64 {
@@ -163,7 +163,7 @@ pub fn normal_quantile(p: f64) -> f64 {
     x - u / (1.0 + x * u / 2.0)
 }
 
-/// Depth-guided sampling (SPEC.md section 9, Eq. 18): `n` distances of the truncated Gaussian N(d, sigma^2) on
+/// Depth-guided sampling (docs/method.md section 9, Eq. 18): `n` distances of the truncated Gaussian N(d, sigma^2) on
 /// [max(near, d - 3 sigma), d + 3 sigma] by stratified inverse CDF (`u_k = (k + jitter) / n`), returned as
 /// `n + 1` interval edges (midpoints between the samples, ends reflected, clamped to [near, far]).
 pub fn truncated_gaussian_edges(d: f64, sigma: f64, near: f64, far: f64, n: usize, jitter: f64, out: &mut [f64]) {
