@@ -148,7 +148,7 @@ pub fn run(args: BenchFieldArgs) -> Result<()> {
             }
             out.insert("peer".into(), entry);
         } else {
-            let cfg = nevstereo_field::FieldConfig::preset(p)?;
+            let cfg = nevstereo_pipeline::resolve(p, None, &[])?.field;
             let b = nevstereo_field::bench::bench_preset(p, &cfg, args.steps, args.max_batch)?;
             print_bench(&b.step);
             eprintln!(

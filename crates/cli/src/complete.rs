@@ -1,7 +1,7 @@
 //! `nevstereo complete`: depth completion (supervisory depth d^ and sigma, docs/method.md section 8).
 
 use anyhow::{Context, Result, bail};
-use nevstereo_fusion::{CompletionConfig, CompletionView, TsdfConfig, complete_views};
+use nevstereo_fusion::{CompletionView, complete_views};
 use nevstereo_geom::Image;
 use nevstereo_io::image_io;
 use serde_json::json;
@@ -30,6 +30,9 @@ pub struct CompleteArgs {
     /// Print one JSON object on the last line.
     #[arg(long)]
     json: bool,
+    /// The configuration: `complete` reads `[completion]` (its `tsdf`) and `[completion_depth]`.
+    #[command(flatten)]
+    cfg: crate::config_args::ConfigArgs,
 }
 
 /// Runs `complete`.
@@ -47,7 +50,8 @@ pub fn run(a: CompleteArgs) -> Result<()> {
         }
         dense.push(d);
     }
-    let mut tsdf = TsdfConfig::default();
+    let run_cfg = a.cfg.resolve(None)?;
+    let mut tsdf = run_cfg.completion.tsdf.clone();
     if let Some(v) = a.voxel {
         tsdf.voxel_size = v;
     }
@@ -59,7 +63,7 @@ pub fn run(a: CompleteArgs) -> Result<()> {
         .zip(&dense)
         .map(|(v, d)| CompletionView { cam: &v.cam, pose: &v.pose, filtered: &v.depth, dense: d })
         .collect();
-    let (out, vol) = complete_views(&views, &tsdf, &CompletionConfig::default())?;
+    let (out, vol) = complete_views(&views, &tsdf, &run_cfg.completion_depth)?;
     let mut per_view = Vec::new();
     let mut refused = 0;
     for (v, c) in filtered.iter().zip(&out) {

@@ -1,7 +1,7 @@
 //! `nevstereo fuse`: TSDF fusion of per-view depth maps into a mesh, a point cloud and ray-cast depths.
 
 use anyhow::{Context, Result, bail};
-use nevstereo_fusion::{DepthFrame, MeshConfig, RaycastConfig, TsdfConfig, TsdfVolume, extract_mesh};
+use nevstereo_fusion::{DepthFrame, RaycastConfig, TsdfVolume, extract_mesh};
 use nevstereo_geom::{DepthMap, Image, Pinhole, Pose};
 use nevstereo_io::{PointCloud, image_io};
 use serde_json::json;
@@ -29,9 +29,10 @@ pub struct FuseArgs {
     /// Depths beyond this (metres) are ignored.
     #[arg(long)]
     max_depth: Option<f64>,
-    /// Remove connected mesh fragments with fewer faces than this.
-    #[arg(long, default_value_t = 0)]
-    min_fragment_faces: usize,
+    /// Remove connected mesh fragments with fewer faces than this (a shorthand for
+    /// `--set mesh.mesh.min_fragment_faces=N`).
+    #[arg(long)]
+    min_fragment_faces: Option<usize>,
     /// Memory limit of the volume in GiB.
     #[arg(long)]
     memory_gib: Option<f64>,
@@ -41,6 +42,9 @@ pub struct FuseArgs {
     /// Print one JSON object on the last line.
     #[arg(long)]
     json: bool,
+    /// The configuration: `fuse` reads `[mesh]` (its `tsdf` and `mesh` tables; the flags above override them).
+    #[command(flatten)]
+    cfg: crate::config_args::ConfigArgs,
 }
 
 /// A posed view with its depth and optional colour.
@@ -136,7 +140,9 @@ pub fn write_depth_pair(dir: &Path, stem: &str, d: &DepthMap) -> Result<()> {
 /// Runs `fuse`.
 pub fn run(a: FuseArgs, quiet: bool) -> Result<()> {
     let views = load_views(&a.data, &a.depth, true)?;
-    let mut cfg = TsdfConfig::default();
+    let extra: Vec<String> = a.min_fragment_faces.iter().map(|n| format!("mesh.mesh.min_fragment_faces={n}")).collect();
+    let stage = a.cfg.resolve_with(None, &extra)?.config.mesh;
+    let mut cfg = stage.tsdf.clone();
     if let Some(v) = a.voxel {
         cfg.voxel_size = v;
     }
@@ -174,7 +180,7 @@ pub fn run(a: FuseArgs, quiet: bool) -> Result<()> {
     bar.finish_and_clear();
     let t_int = t.elapsed().as_secs_f64();
     let t = Instant::now();
-    let mesh = extract_mesh(&vol, &MeshConfig { min_fragment_faces: a.min_fragment_faces, ..Default::default() });
+    let mesh = extract_mesh(&vol, &stage.mesh);
     let t_mesh = t.elapsed().as_secs_f64();
     if mesh.faces.is_empty() {
         tracing::warn!("the fused mesh is empty (check the depth maps, poses, --voxel and --max-depth)");

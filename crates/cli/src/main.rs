@@ -8,6 +8,7 @@ mod bench_fusion;
 mod bench_mvcg;
 mod bench_stereo;
 mod complete;
+mod config_args;
 mod convert;
 mod eval;
 mod fuse;
@@ -65,6 +66,9 @@ enum Command {
     Fuse(fuse::FuseArgs),
     /// Depth completion: supervisory depth d^ and sigma from filtered and dense depth.
     Complete(complete::CompleteArgs),
+    /// The configuration: `config show` prints every key of every stage with its value and source.
+    #[command(subcommand)]
+    Config(config_args::ConfigCmd),
     /// Benchmarks (JSON), peers measured in the same run.
     #[command(subcommand)]
     Bench(bench::BenchCmd),
@@ -98,6 +102,7 @@ fn main() {
         Command::Mvcg(a) => mvcg::run(a),
         Command::Fuse(a) => fuse::run(a, cli.quiet),
         Command::Complete(a) => complete::run(a),
+        Command::Config(c) => config_args::run(c),
         Command::Bench(b) => bench::run(b),
         Command::Version => {
             println!("nevstereo {}", env!("CARGO_PKG_VERSION"));

@@ -23,9 +23,9 @@ pub struct MvcgArgs {
     /// Output folder (itself a data set).
     #[arg(long)]
     pub out: PathBuf,
-    /// Mv-CG configuration as JSON (fields of MvcgConfig; missing fields keep the paper's defaults).
-    #[arg(long)]
-    pub config: Option<PathBuf>,
+    /// The configuration: `mvcg` reads `[mvcg]` (default preset: paper, i.e. Mv-CG's defaults).
+    #[command(flatten)]
+    pub cfg: crate::config_args::ConfigArgs,
     /// Print one JSON object on the last line of stdout.
     #[arg(long)]
     pub json: bool,
@@ -40,13 +40,7 @@ pub fn run(a: MvcgArgs) -> Result<()> {
         ),
         None => None,
     };
-    let cfg: MvcgConfig = match &a.config {
-        Some(p) => {
-            let txt = std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
-            serde_json::from_str(&txt).with_context(|| format!("parsing the Mv-CG config {}", p.display()))?
-        }
-        None => MvcgConfig::default(),
-    };
+    let cfg: MvcgConfig = a.cfg.resolve(None)?.mvcg;
     let scene =
         nevstereo_io::read_scene(&a.data).with_context(|| format!("reading the data set {}", a.data.display()))?;
     if !scene.has_poses() {

@@ -17,9 +17,9 @@ pub struct PairsArgs {
     /// direction and disparity range per view).
     #[arg(long)]
     pub out: PathBuf,
-    /// Disparity at the reference depth as a fraction of the image width.
-    #[arg(long, default_value_t = 0.1)]
-    pub disparity_frac: f64,
+    /// The configuration: `pairs` reads `[pairs]` (e.g. `--set pairs.disparity_frac=0.15`).
+    #[command(flatten)]
+    pub cfg: crate::config_args::ConfigArgs,
 }
 
 /// Runs `nevstereo pairs`.
@@ -27,9 +27,9 @@ pub fn run(a: PairsArgs) -> Result<()> {
     let field = nevstereo_field::TrainedField::load(&a.ckpt)?;
     let scene = nevstereo_io::read_scene(&a.data).with_context(|| format!("reading {}", a.data.display()))?;
     anyhow::ensure!(scene.has_poses(), "{}: the data set has frames without poses", a.data.display());
-    let cfg = PairConfig { disparity_frac: a.disparity_frac, ..Default::default() };
+    let cfg: PairConfig = a.cfg.resolve(None)?.pairs;
     let mut notes = vec![];
-    nevstereo_pipeline::run::render_pairs(&scene, &field, &cfg, None, &a.out, &mut notes)?;
+    nevstereo_pipeline::stages::render_pairs(&scene, &field, &cfg, None, &a.out, &mut notes)?;
     for n in notes {
         eprintln!("{n}");
     }

@@ -14,9 +14,12 @@ pub struct RenderArgs {
     /// The data set whose cameras are rendered.
     #[arg(long)]
     pub data: PathBuf,
-    /// Which frames: val, train or all (split of the data set, else every 8th view is val).
+    /// Which frames: val, train or all (the data set's split, else the `[ingest]` holdout rule).
     #[arg(long, default_value = "all")]
     pub split: String,
+    /// The configuration (`render` reads `[ingest]`'s `holdout` for data sets without a split).
+    #[command(flatten)]
+    pub cfg: crate::config_args::ConfigArgs,
     /// Render these cameras instead (another data set / camera file with poses).
     #[arg(long)]
     pub cameras: Option<PathBuf>,
@@ -39,7 +42,11 @@ pub fn run(args: RenderArgs) -> Result<()> {
     if !scene.has_poses() {
         bail!("{}: no camera poses to render", src.display());
     }
-    let (ti, vi) = crate::train::split(&scene, None);
+    let mut scene = scene;
+    if scene.split.is_none() {
+        scene.split = Some(scene.split_every(args.cfg.resolve(None)?.ingest.holdout));
+    }
+    let (ti, vi) = (scene.train_indices(), scene.val_indices());
     let idx: Vec<usize> = match args.split.as_str() {
         "val" => vi,
         "train" => ti,
@@ -74,7 +81,7 @@ pub fn run(args: RenderArgs) -> Result<()> {
         if args.cameras.is_none()
             && let Ok(img) = nevstereo_io::image_io::read_rgb(&f.image)
         {
-            let img = if img.width != cam.width { crate::train::downscale(&img, cam.width, cam.height) } else { img };
+            let img = if img.width != cam.width { img.resize_area(cam.width, cam.height) } else { img };
             if img.same_size(&r.rgb) {
                 let mse = r.rgb.data.iter().zip(&img.data).map(|(a, b)| ((a - b) as f64).powi(2)).sum::<f64>()
                     / img.data.len() as f64;

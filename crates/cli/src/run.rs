@@ -1,8 +1,9 @@
 //! `nevstereo run` and `nevstereo demo`.
 
+use crate::config_args::ConfigArgs;
 use anyhow::Result;
 use clap::Args;
-use nevstereo_pipeline::{RunOptions, demo, resolve};
+use nevstereo_pipeline::{RunOptions, demo, stage_names};
 use std::path::PathBuf;
 
 /// Arguments of `nevstereo run`.
@@ -13,21 +14,13 @@ pub struct RunArgs {
     /// Output folder (stage folders, poses/, depth/, confidence/, mesh.ply, points.ply, field/, report.json/html).
     #[arg(long)]
     pub out: PathBuf,
-    /// Preset: cpu (2 cores, ~320 px images), paper (the paper's sizes; needs a GPU to be practical), test (tiny).
-    #[arg(long, default_value = "cpu")]
-    pub preset: String,
-    /// A TOML file whose tables override the preset (`[field]`, `[mvcg]`, `[matcher]`, ...).
-    #[arg(long)]
-    pub config: Option<PathBuf>,
-    /// Override one value: `--set field.iters=2000` (repeatable).
-    #[arg(long = "set")]
-    pub sets: Vec<String>,
-    /// Rerun from this stage on, even if finished (ingest, sfm, coarse_field, r1_pairs, r1_stereo, mvcg,
-    /// completion, refined_field, r2_pairs, r2_stereo, tsdf_mesh).
-    #[arg(long)]
+    #[command(flatten)]
+    pub cfg: ConfigArgs,
+    /// Rerun from this stage on, even if finished.
+    #[arg(long, value_parser = stage_names())]
     pub from: Option<String>,
     /// Stop after this stage.
-    #[arg(long)]
+    #[arg(long, value_parser = stage_names())]
     pub until: Option<String>,
     /// Evaluate the result against this ground-truth data set (metrics in report.json).
     #[arg(long)]
@@ -43,12 +36,9 @@ pub struct DemoArgs {
     /// Output folder (data/ with the generated scene, run/ with the pipeline's results).
     #[arg(long, default_value = "demo_out")]
     pub out: PathBuf,
-    /// Preset: cpu (about 10 minutes on 2 cores) or test (about a minute).
-    #[arg(long, default_value = "cpu")]
-    pub preset: String,
-    /// Override one value: `--set field.iters=2000` (repeatable).
-    #[arg(long = "set")]
-    pub sets: Vec<String>,
+    /// The configuration (presets cpu: 11-13 minutes on 2 cores, or test: a 30-second smoke run).
+    #[command(flatten)]
+    pub cfg: ConfigArgs,
     /// RMS rotation noise of the demo scene's input poses, degrees (default: the order of an SfM
     /// reconstruction's error, about a pixel at the demo's size).
     #[arg(long, default_value_t = nevstereo_pipeline::demo::DEMO_POSE_NOISE_DEG)]
@@ -74,7 +64,7 @@ fn print_report(r: &nevstereo_pipeline::report::Report, json: bool) -> Result<()
 
 /// Runs `nevstereo run`.
 pub fn run(a: RunArgs, quiet: bool) -> Result<()> {
-    let cfg = resolve(&a.preset, a.config.as_deref(), &a.sets)?;
+    let cfg = a.cfg.resolve(Some("cpu"))?;
     let opts = RunOptions { from: a.from.clone(), until: a.until.clone(), progress: !quiet && !a.json };
     let mut r = nevstereo_pipeline::run(&a.data, &a.out, &cfg, &opts)?;
     if let Some(gt) = &a.gt {
@@ -89,10 +79,11 @@ pub fn run(a: RunArgs, quiet: bool) -> Result<()> {
 
 /// Runs `nevstereo demo`.
 pub fn demo(a: DemoArgs, quiet: bool) -> Result<()> {
-    if !["cpu", "test"].contains(&a.preset.as_str()) {
-        anyhow::bail!("the demo runs with preset cpu or test, not '{}'", a.preset);
+    let preset = a.cfg.preset_or("cpu");
+    if !["cpu", "test"].contains(&preset) {
+        anyhow::bail!("the demo runs with preset cpu or test, not '{preset}'");
     }
-    let cfg = resolve(&a.preset, None, &a.sets)?;
+    let cfg = a.cfg.resolve(Some("cpu"))?;
     let opts = RunOptions { progress: !quiet && !a.json, ..Default::default() };
     let r = demo::demo(&a.out, &cfg, &opts, (a.pose_noise_deg, a.pose_noise_rel))?;
     print_report(&r, false)?;

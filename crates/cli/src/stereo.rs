@@ -1,19 +1,10 @@
 //! `nevstereo stereo LEFT RIGHT --max-disp N --out DISP.pfm`: match one rectified pair.
 
 use anyhow::{Context, Result, bail};
-use clap::{Args, ValueEnum};
+use clap::Args;
 use nevstereo_io::image_io;
-use nevstereo_stereo::{Matcher, OnnxConfig, OnnxMatcher, PixelState, Sgm, SgmConfig};
+use nevstereo_stereo::PixelState;
 use std::path::PathBuf;
-
-/// Which matcher to run.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
-pub enum MatcherKind {
-    /// The built-in Semi-Global Matcher.
-    Sgm,
-    /// An ONNX stereo model (`--model`), e.g. a FoundationStereo export.
-    Onnx,
-}
 
 /// Arguments of `nevstereo stereo`.
 #[derive(Args, Debug)]
@@ -28,36 +19,25 @@ pub struct StereoArgs {
     /// Output left-view disparity (PFM; +inf = invalid).
     #[arg(long)]
     pub out: PathBuf,
-    /// Matcher.
-    #[arg(long, value_enum, default_value = "sgm")]
-    pub matcher: MatcherKind,
-    /// ONNX model file (with `--matcher onnx`).
+    /// Matcher: a shorthand for `--set matcher.kind=K` (default: the configuration's, sgm).
+    #[arg(long, value_parser = ["sgm", "onnx"])]
+    pub matcher: Option<String>,
+    /// ONNX model file (with `--matcher onnx`): a shorthand for `--set matcher.model=M`.
     #[arg(long)]
     pub model: Option<PathBuf>,
     /// ONNX Runtime library (default: ORT_DYLIB_PATH, then the onnxruntime Python wheel).
     #[arg(long)]
     pub ort_lib: Option<PathBuf>,
-    /// SGM parameters as a JSON file (fields of SgmConfig; missing fields keep their defaults).
-    #[arg(long)]
-    pub sgm_config: Option<PathBuf>,
-    /// Also write the pixels filled by post-processing (from the background side) into the output;
-    /// by default only matched and checked pixels are written, the rest is +inf.
-    #[arg(long)]
-    pub with_filled: bool,
+    /// The configuration: `stereo` reads `[matcher]` (SGM settings in `[matcher.sgm]`, e.g.
+    /// `--set matcher.sgm.p2=96`; `matcher.use_filled` also writes the pixels filled by post-processing).
+    #[command(flatten)]
+    pub cfg: crate::config_args::ConfigArgs,
     /// Write the per-pixel state as an 8-bit PNG (0 invalid, 255 valid, 128 filled).
     #[arg(long)]
     pub state: Option<PathBuf>,
     /// Print one JSON object with the result summary on the last line.
     #[arg(long)]
     pub json: bool,
-}
-
-fn load_sgm_config(path: &PathBuf) -> Result<SgmConfig> {
-    let text = std::fs::read_to_string(path).with_context(|| format!("reading SGM config {}", path.display()))?;
-    let cfg: SgmConfig =
-        serde_json::from_str(&text).with_context(|| format!("parsing SGM config {}", path.display()))?;
-    cfg.validate().with_context(|| format!("SGM config {}", path.display()))?;
-    Ok(cfg)
 }
 
 /// Runs the command.
@@ -80,27 +60,22 @@ pub fn run(a: StereoArgs) -> Result<()> {
             right.height
         );
     }
-    let matcher: Box<dyn Matcher> = match a.matcher {
-        MatcherKind::Sgm => {
-            let cfg = match &a.sgm_config {
-                Some(p) => load_sgm_config(p)?,
-                None => SgmConfig::default(),
-            };
-            Box::new(Sgm::new(cfg))
-        }
-        MatcherKind::Onnx => {
-            let model = a.model.as_ref().context("--matcher onnx needs --model M.onnx")?;
-            let cfg = OnnxConfig { ort_lib: a.ort_lib.clone(), ..Default::default() };
-            Box::new(OnnxMatcher::new(model, cfg)?)
-        }
-    };
+    let mut extra = vec![];
+    if let Some(k) = &a.matcher {
+        extra.push(format!("matcher.kind=\"{k}\""));
+    }
+    if let Some(m) = &a.model {
+        extra.push(format!("matcher.model={}", toml::Value::String(m.display().to_string())));
+    }
+    let cfg = a.cfg.resolve_with(None, &extra)?.config.matcher;
+    let with_filled = cfg.use_filled;
+    let matcher = nevstereo_pipeline::stages::matcher(&cfg, a.ort_lib.clone())?;
     let t = std::time::Instant::now();
     let disp = matcher
         .compute(&left, &right, max_disp)
         .with_context(|| format!("matching {} and {}", a.left.display(), a.right.display()))?;
     let secs = t.elapsed().as_secs_f64();
-    image_io::write_pfm(&a.out, &disp.to_image(a.with_filled))
-        .with_context(|| format!("writing {}", a.out.display()))?;
+    image_io::write_pfm(&a.out, &disp.to_image(with_filled)).with_context(|| format!("writing {}", a.out.display()))?;
     if let Some(p) = &a.state {
         let data = disp
             .state
@@ -126,7 +101,7 @@ pub fn run(a: StereoArgs) -> Result<()> {
             "valid_frac": valid,
             "filled_frac": filled,
             "invalid_frac": invalid,
-            "with_filled": a.with_filled,
+            "with_filled": with_filled,
             "out": a.out,
         });
         println!("{j}");

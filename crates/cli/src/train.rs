@@ -1,11 +1,12 @@
 //! `nevstereo train DATA --out DIR`: trains the radiance field on a posed data set and writes the checkpoint,
 //! `metrics.json` (loss curve, train / held-out PSNR and SSIM, depth AbsRel vs GT) and preview images.
 
+use crate::config_args::ConfigArgs;
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use nevstereo_field::train::psnr;
-use nevstereo_field::{Callbacks, FieldConfig, StepInfo, TrainOptions, TrainView, TrainedField};
-use nevstereo_geom::{DepthMap, Image};
+use nevstereo_field::{Callbacks, StepInfo, TrainOptions, TrainView, TrainedField};
+use nevstereo_geom::DepthMap;
 use nevstereo_io::Scene;
 use std::path::{Path, PathBuf};
 
@@ -17,24 +18,13 @@ pub struct TrainArgs {
     /// Output folder.
     #[arg(long)]
     pub out: PathBuf,
-    /// Preset: paper, nerfacto, cpu, test.
-    #[arg(long, default_value = "cpu")]
-    pub preset: String,
-    /// A TOML file overriding the preset (a `[field]` table or top-level keys).
-    #[arg(long)]
-    pub config: Option<PathBuf>,
-    /// `key=value` overrides (dotted keys for nested tables), applied last.
-    #[arg(long = "set")]
-    pub sets: Vec<String>,
-    /// Training iterations (overrides the preset).
+    /// The configuration: `train` reads `[field]`, and `[ingest]` for the working size (`max_width`) and the
+    /// held-out split (`holdout`, used when the data set has no split of its own).
+    #[command(flatten)]
+    pub cfg: ConfigArgs,
+    /// Training iterations: a shorthand for `--set field.iters=N`.
     #[arg(long)]
     pub iters: Option<usize>,
-    /// Hold out every K-th view for validation (default: the data set's split, else 8; 0 = none).
-    #[arg(long)]
-    pub holdout: Option<usize>,
-    /// Downscale images (and cameras) to at most this width.
-    #[arg(long)]
-    pub max_width: Option<u32>,
     /// Continue from the checkpoint in `--out` if there is one.
     #[arg(long)]
     pub resume: bool,
@@ -46,60 +36,6 @@ pub struct TrainArgs {
     /// Print the metrics as one JSON object on the last line.
     #[arg(long)]
     pub json: bool,
-}
-
-/// Resolves preset + config file + overrides.
-pub fn resolve_config(
-    preset: &str,
-    config: Option<&Path>,
-    sets: &[String],
-    iters: Option<usize>,
-) -> Result<FieldConfig> {
-    let mut cfg = FieldConfig::preset(preset)?;
-    if let Some(p) = config {
-        let text = std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
-        let t: toml::Table = toml::from_str(&text).with_context(|| format!("{}: not TOML", p.display()))?;
-        let field = t.get("field").and_then(|v| v.as_table()).cloned().unwrap_or(t);
-        let mut sets2 = vec![];
-        for (k, v) in field {
-            sets2.push(format!("{k}={v}"));
-        }
-        cfg = cfg.with_overrides(&sets2).with_context(|| format!("{}", p.display()))?;
-    }
-    cfg = cfg.with_overrides(sets)?;
-    if let Some(n) = iters {
-        cfg.iters = n;
-    }
-    cfg.validate()?;
-    Ok(cfg)
-}
-
-/// Area-average downscale of an image by an integer-free factor (bilinear footprint average).
-pub fn downscale(img: &Image<f32>, w: u32, h: u32) -> Image<f32> {
-    let mut out = Image::new(w, h, img.channels);
-    let sx = img.width as f64 / w as f64;
-    let sy = img.height as f64 / h as f64;
-    for y in 0..h {
-        for x in 0..w {
-            let (x0, x1) = ((x as f64 * sx) as u32, (((x + 1) as f64 * sx).ceil() as u32).min(img.width));
-            let (y0, y1) = ((y as f64 * sy) as u32, (((y + 1) as f64 * sy).ceil() as u32).min(img.height));
-            for c in 0..img.channels {
-                let mut s = 0.0;
-                let mut n = 0.0;
-                for yy in y0..y1.max(y0 + 1) {
-                    for xx in x0..x1.max(x0 + 1) {
-                        let v = img.get(xx.min(img.width - 1), yy.min(img.height - 1), c);
-                        if v.is_finite() {
-                            s += v;
-                            n += 1.0;
-                        }
-                    }
-                }
-                out.set(x, y, c, if n > 0.0 { s / n } else { f32::NAN });
-            }
-        }
-    }
-    out
 }
 
 /// A loaded view: the training view plus its name and optional GT depth.
@@ -167,9 +103,9 @@ pub fn load_views(scene: &Scene, idx: &[usize], max_width: Option<u32>) -> Resul
             && cam.width > mw
         {
             let h = ((cam.height as f64 * mw as f64 / cam.width as f64).round() as u32).max(1);
-            rgb = downscale(&rgb, mw, h);
+            rgb = rgb.resize_area(mw, h);
             cam = cam.scaled(mw, h);
-            depth_gt = depth_gt.map(|d| downscale(&d, mw, h));
+            depth_gt = depth_gt.map(|d| d.resize_area(mw, h));
         }
         if let Some(d) = &depth_gt
             && !d.same_size(&rgb)
@@ -235,19 +171,6 @@ pub fn evaluate(field: &TrainedField, views: &[LoadedView], preview_dir: Option<
         });
     }
     Ok(out)
-}
-
-/// Splits frame indices into (train, val): the scene's split, or every `holdout`-th view held out.
-pub fn split(scene: &Scene, holdout: Option<usize>) -> (Vec<usize>, Vec<usize>) {
-    let n = scene.frames.len();
-    match holdout {
-        None if scene.split.is_some() => (scene.train_indices(), scene.val_indices()),
-        Some(0) => ((0..n).collect(), vec![]),
-        h => {
-            let k = h.unwrap_or(8);
-            ((0..n).filter(|i| i % k != 0).collect(), (0..n).filter(|i| i % k == 0).collect())
-        }
-    }
 }
 
 /// One point of the quality-versus-time curve (`--eval-curve`).
@@ -325,15 +248,22 @@ fn mean(v: impl Iterator<Item = f64>) -> Option<f64> {
 
 /// Runs `nevstereo train`.
 pub fn run(args: TrainArgs, quiet: bool) -> Result<()> {
-    let cfg = resolve_config(&args.preset, args.config.as_deref(), &args.sets, args.iters)?;
+    let extra: Vec<String> = args.iters.iter().map(|n| format!("field.iters={n}")).collect();
+    let run_cfg = args.cfg.resolve_with(Some("cpu"), &extra)?.config;
+    let cfg = &run_cfg.field;
     let scene = nevstereo_io::read_scene(&args.data)
         .with_context(|| format!("reading the data set {}", args.data.display()))?;
     if !scene.has_poses() {
         bail!("{}: the data set has no camera poses for every frame (run SfM first)", args.data.display());
     }
-    let (ti, vi) = split(&scene, args.holdout);
-    let train_v = load_views(&scene, &ti, args.max_width)?;
-    let val_v = load_views(&scene, &vi, args.max_width)?;
+    let mut scene = scene;
+    if scene.split.is_none() {
+        scene.split = Some(scene.split_every(run_cfg.ingest.holdout));
+    }
+    let (ti, vi) = (scene.train_indices(), scene.val_indices());
+    let max_width = (run_cfg.ingest.max_width > 0).then_some(run_cfg.ingest.max_width);
+    let train_v = load_views(&scene, &ti, max_width)?;
+    let val_v = load_views(&scene, &vi, max_width)?;
     std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
     let ckpt = args.out.join("checkpoint");
     let resume = if args.resume && ckpt.join("field.json").exists() {
@@ -352,14 +282,14 @@ pub fn run(args: TrainArgs, quiet: bool) -> Result<()> {
         start: std::time::Instant::now(),
         eval_s: 0.0,
     };
-    let field = nevstereo_field::train(&tv, &vv, &cfg, TrainOptions { progress: !quiet, resume }, &mut rec)?;
+    let field = nevstereo_field::train(&tv, &vv, cfg, TrainOptions { progress: !quiet, resume }, &mut rec)?;
     let train_s = rec.train_seconds();
     let prev = args.out.join("previews");
     let tm = evaluate(&field, &train_v[..train_v.len().min(3)], Some(&prev))?;
     let vm = evaluate(&field, &val_v, Some(&prev))?;
     let metrics = serde_json::json!({
         "data": args.data,
-        "preset": args.preset,
+        "preset": run_cfg.preset,
         "iters": cfg.iters,
         "train_views": train_v.len(),
         "val_views": val_v.len(),

@@ -29,8 +29,8 @@ fn mvcg_command_writes_a_data_set() {
         scene.frames.push(Frame { name: v.name.clone(), image: img, camera: 0, pose: Some(v.pose), depth_gt: None });
     }
     nevstereo_io::colmap::write_text(&scene, &data.join("sparse").join("0")).unwrap();
-    let cfg = tmp.path().join("cfg.json");
-    std::fs::write(&cfg, r#"{"warmup_steps": 5, "coupling_interval": 5, "total_steps": 15}"#).unwrap();
+    let cfg = tmp.path().join("cfg.toml");
+    std::fs::write(&cfg, "[mvcg]\nwarmup_steps = 5\ncoupling_interval = 5\n").unwrap();
     let bin = env!("CARGO_BIN_EXE_nevstereo");
     let o = Command::new(bin)
         .args(["--quiet", "mvcg"])
@@ -41,7 +41,7 @@ fn mvcg_command_writes_a_data_set() {
         .arg(&out)
         .arg("--config")
         .arg(&cfg)
-        .arg("--json")
+        .args(["--set", "mvcg.total_steps=15", "--json"])
         .output()
         .unwrap();
     let stdout = String::from_utf8_lossy(&o.stdout);

@@ -11,13 +11,18 @@ fn main() {
         let b = nevstereo_field::bench::bench_peer(&nevstereo_field::peer::PeerConfig::default(), steps);
         serde_json::to_string(&b)
     } else {
-        let cfg = match nevstereo_field::FieldConfig::preset(what) {
-            Ok(c) => c,
-            Err(e) => {
-                eprintln!("{e}");
+        let text = match what {
+            "cpu" => include_str!("../../../presets/cpu.toml"),
+            "test" => include_str!("../../../presets/test.toml"),
+            "paper" => "",
+            _ => {
+                eprintln!("unknown preset '{what}' (peer, cpu, paper, test)");
                 std::process::exit(2);
             }
         };
+        let table: toml::Table = toml::from_str(text).expect("preset TOML");
+        let cfg: nevstereo_field::FieldConfig =
+            table.get("field").cloned().map(|v| v.try_into().expect("[field] table")).unwrap_or_default();
         match nevstereo_field::bench::bench_preset(what, &cfg, steps, max_batch) {
             Ok(b) => serde_json::to_string(&b),
             Err(e) => {

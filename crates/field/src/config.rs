@@ -224,60 +224,17 @@ impl FieldConfig {
         Ok(())
     }
 
-    /// Parses a TOML preset or config file over the defaults.
-    pub fn from_toml(text: &str) -> Result<Self, ConfigError> {
-        let c: FieldConfig = toml::from_str(text).map_err(|e| ConfigError(e.to_string()))?;
-        c.validate()?;
-        Ok(c)
-    }
-
-    /// A built-in preset: `paper`, `nerfacto`, `cpu`, `test` (the files in `presets/`).
-    pub fn preset(name: &str) -> Result<Self, ConfigError> {
-        let text = match name {
-            "paper" => include_str!("../../../presets/paper.toml"),
-            "nerfacto" => include_str!("../../../presets/nerfacto.toml"),
-            "cpu" => include_str!("../../../presets/cpu.toml"),
-            "test" => include_str!("../../../presets/test.toml"),
-            _ => return Err(ConfigError(format!("unknown preset '{name}' (paper, nerfacto, cpu, test)"))),
-        };
-        let v: toml::Table = toml::from_str(text).map_err(|e| ConfigError(format!("preset {name}: {e}")))?;
-        let field = v.get("field").cloned().unwrap_or(toml::Value::Table(v.clone()));
-        let c: FieldConfig = field.try_into().map_err(|e| ConfigError(format!("preset {name}: {e}")))?;
-        c.validate()?;
-        Ok(c)
-    }
-
-    /// Applies `key=value` overrides (TOML values, dotted keys into nested tables), e.g. `iters=2000`.
-    pub fn with_overrides(&self, sets: &[String]) -> Result<Self, ConfigError> {
-        let mut v = toml::Value::try_from(self).map_err(|e| ConfigError(e.to_string()))?;
-        for s in sets {
-            let (k, val) = s.split_once('=').ok_or_else(|| ConfigError(format!("override '{s}' is not key=value")))?;
-            let parsed: toml::Value = toml::from_str::<toml::Table>(&format!("x = {val}"))
-                .map(|t| t["x"].clone())
-                .unwrap_or_else(|_| toml::Value::String(val.to_string()));
-            let mut cur = &mut v;
-            let parts: Vec<&str> = k.trim().split('.').collect();
-            for (i, p) in parts.iter().enumerate() {
-                let t = cur.as_table_mut().ok_or_else(|| ConfigError(format!("override '{k}': not a table")))?;
-                if i + 1 == parts.len() {
-                    if !t.contains_key(*p) {
-                        return Err(ConfigError(format!("override '{k}': unknown key")));
-                    }
-                    t.insert(p.to_string(), parsed.clone());
-                    break;
-                }
-                cur = t.get_mut(*p).ok_or_else(|| ConfigError(format!("override '{k}': unknown key")))?;
-            }
-        }
-        let c: FieldConfig = v.try_into().map_err(|e| ConfigError(e.to_string()))?;
-        c.validate()?;
-        Ok(c)
-    }
-
     /// Samples per ray over every level.
     pub fn samples_per_ray(&self) -> usize {
         self.proposal_samples.iter().sum::<usize>() + self.nerf_samples
     }
+}
+
+/// The `test` preset's field configuration, for the crate's unit tests.
+#[cfg(test)]
+pub(crate) fn test_preset() -> FieldConfig {
+    let t: toml::Table = toml::from_str(include_str!("../../../presets/test.toml")).expect("presets/test.toml");
+    t["field"].clone().try_into().expect("the test preset's [field] table")
 }
 
 #[cfg(test)]
@@ -285,16 +242,10 @@ mod tests {
     use super::*;
 
     #[test]
-    fn presets_parse_and_paper_is_default() {
-        for p in ["paper", "nerfacto", "cpu", "test"] {
-            FieldConfig::preset(p).unwrap_or_else(|e| panic!("{p}: {e}"));
-        }
-        let paper = FieldConfig::preset("paper").unwrap();
-        assert_eq!(paper, FieldConfig::default());
-        assert!(FieldConfig::preset("nope").is_err());
-        let c = paper.with_overrides(&["iters=7".into(), "nerf_grid.levels=3".into()]).unwrap();
-        assert_eq!((c.iters, c.nerf_grid.levels), (7, 3));
-        assert!(paper.with_overrides(&["bogus=1".into()]).is_err());
-        assert!(FieldConfig::from_toml("batch_rays = 10").is_err());
+    fn default_validates_and_bad_sizes_are_refused() {
+        FieldConfig::default().validate().unwrap();
+        assert!(FieldConfig { batch_rays: 10, ..Default::default() }.validate().is_err());
+        assert!(FieldConfig { guided_share: 1.5, ..Default::default() }.validate().is_err());
+        assert!(FieldConfig { proposal_samples: vec![64], ..Default::default() }.validate().is_err());
     }
 }

@@ -319,7 +319,7 @@ mod tests {
 
     #[test]
     fn a_non_finite_gradient_or_loss_is_named() {
-        let cfg = FieldConfig::preset("test").unwrap();
+        let cfg = crate::config::test_preset();
         let model = crate::model::Model::new(&cfg);
         let ok = StepLosses { data: 0.1, mse: 0.01, distortion: 0.0, interlevel: 0.0 };
         let mut grad = vec![0.0f32; model.n_params];

@@ -2,6 +2,8 @@
 //! PSNR and a depth error that a broken gradient cannot reach; the pose gradient matches finite differences;
 //! checkpoints round-trip and reject other versions.
 
+mod common;
+
 use nalgebra::{Matrix3, Vector3, Vector6};
 use nevstereo_field::model::{Mode, Workspace};
 use nevstereo_field::train::psnr;
@@ -70,7 +72,7 @@ fn trains_tiny_scene_pose_gradient_and_checkpoint() {
         let (v, d) = make_view(i, n, w, h);
         if i % 8 == 3 { val_v.push((v, d)) } else { train_v.push(v) }
     }
-    let cfg = FieldConfig::preset("test").unwrap();
+    let cfg = common::test_preset();
     let t0 = std::time::Instant::now();
     struct Log;
     impl nevstereo_field::Callbacks for Log {
@@ -84,9 +86,7 @@ fn trains_tiny_scene_pose_gradient_and_checkpoint() {
         }
     }
     let iters: usize = std::env::var("FIELD_TEST_ITERS").ok().and_then(|s| s.parse().ok()).unwrap_or(cfg.iters);
-    let sets: Vec<String> =
-        std::env::var("FIELD_TEST_SET").map(|s| s.split(',').map(String::from).collect()).unwrap_or_default();
-    let cfg = FieldConfig { iters, ..cfg }.with_overrides(&sets).unwrap();
+    let cfg = FieldConfig { iters, ..cfg };
     let field = train(&train_v, &[], &cfg, TrainOptions::default(), &mut Log).unwrap();
     eprintln!("trained {} iters in {:.1} s", cfg.iters, t0.elapsed().as_secs_f64());
     if std::env::var_os("FIELD_TEST_LOG").is_some() {
@@ -239,7 +239,7 @@ fn trains_tiny_scene_pose_gradient_and_checkpoint() {
 fn bad_input_is_refused() {
     let (mut v, _) = make_view(0, 4, 8, 6);
     v.cam.width = 9;
-    let cfg = FieldConfig::preset("test").unwrap();
+    let cfg = common::test_preset();
     let e = train(&[v], &[], &cfg, TrainOptions::default(), &mut NoCallbacks).unwrap_err().to_string();
     assert!(e.contains("8x6") && e.contains("9x6"), "{e}");
 }
@@ -250,10 +250,7 @@ fn bad_input_is_refused() {
 fn whole_step_gradient_matches_finite_differences() {
     use nevstereo_field::model::Model;
     let (v, _) = make_view(1, 4, 16, 12);
-    let cfg = FieldConfig::preset("test")
-        .unwrap()
-        .with_overrides(&["interlevel_weight=0.0".into(), "distortion_weight=0.05".into()])
-        .unwrap();
+    let cfg = FieldConfig { interlevel_weight: 0.0, distortion_weight: 0.05, ..common::test_preset() };
     let mut field =
         TrainedField::new(&cfg, nevstereo_field::Normalization::from_centers(&[v.pose.t, -v.pose.t])).unwrap();
     // make densities non-trivial
@@ -317,8 +314,7 @@ fn whole_step_gradient_matches_finite_differences() {
 #[test]
 fn training_is_deterministic_for_a_seed() {
     let views: Vec<TrainView> = (0..4).map(|i| make_view(i, 4, 16, 12).0).collect();
-    let cfg =
-        FieldConfig::preset("test").unwrap().with_overrides(&["iters=4".into(), "batch_rays=256".into()]).unwrap();
+    let cfg = FieldConfig { iters: 4, batch_rays: 256, ..common::test_preset() };
     let a = train(&views, &[], &cfg, TrainOptions::default(), &mut NoCallbacks).unwrap();
     let b = train(&views, &[], &cfg, TrainOptions::default(), &mut NoCallbacks).unwrap();
     assert!(a.params == b.params);
@@ -331,7 +327,7 @@ fn training_is_deterministic_for_a_seed() {
 #[test]
 fn depth_guided_samples_follow_the_prior() {
     use nevstereo_field::model::{Model, Rays};
-    let cfg = FieldConfig { guided_share: 1.0, ..FieldConfig::preset("test").unwrap() };
+    let cfg = FieldConfig { guided_share: 1.0, ..common::test_preset() };
     let model = Model::new(&cfg);
     let params = model.init_params(0);
     let mut rays = Rays::default();
@@ -355,7 +351,7 @@ fn depth_guided_samples_follow_the_prior() {
 #[test]
 fn guided_share_splits_the_training_rays_and_rendering_stays_guided() {
     use nevstereo_field::model::{Model, Rays};
-    let cfg = FieldConfig { guided_share: 0.5, ..FieldConfig::preset("test").unwrap() };
+    let cfg = FieldConfig { guided_share: 0.5, ..common::test_preset() };
     let model = Model::new(&cfg);
     let params = model.init_params(0);
     let n = 512;

@@ -74,6 +74,35 @@ impl Image<f32> {
         let b = self.get(x0, y1, c) * (1.0 - fx) + self.get(x1, y1, c) * fx;
         a * (1.0 - fy) + b * fy
     }
+    /// The one image resize of the project: area average over each output pixel's footprint in the input
+    /// (non-finite values are left out of the average; a footprint with none gives NaN). Downscaling averages
+    /// every input pixel it covers; upscaling repeats the nearest one.
+    pub fn resize_area(&self, w: u32, h: u32) -> Image<f32> {
+        let mut out = Image::new(w, h, self.channels);
+        let sx = self.width as f64 / w as f64;
+        let sy = self.height as f64 / h as f64;
+        for y in 0..h {
+            let (y0, y1) = ((y as f64 * sy) as u32, (((y + 1) as f64 * sy).ceil() as u32).min(self.height));
+            for x in 0..w {
+                let (x0, x1) = ((x as f64 * sx) as u32, (((x + 1) as f64 * sx).ceil() as u32).min(self.width));
+                for c in 0..self.channels {
+                    let mut s = 0.0;
+                    let mut n = 0.0;
+                    for yy in y0..y1.max(y0 + 1) {
+                        for xx in x0..x1.max(x0 + 1) {
+                            let v = self.get(xx.min(self.width - 1), yy.min(self.height - 1), c);
+                            if v.is_finite() {
+                                s += v;
+                                n += 1.0;
+                            }
+                        }
+                    }
+                    out.set(x, y, c, if n > 0.0 { s / n } else { f32::NAN });
+                }
+            }
+        }
+        out
+    }
     /// True when the depth value is valid (finite and > 0).
     #[inline]
     pub fn valid_depth(v: f32) -> bool {

@@ -62,6 +62,22 @@ pub struct Split {
     pub val: Vec<String>,
 }
 
+impl Split {
+    /// The hold-out rule of every command: every `holdout`-th name (the first, then every `holdout`-th after
+    /// it) to validation, the rest to training; `holdout` 0 holds out nothing.
+    pub fn every(names: &[String], holdout: usize) -> Split {
+        let mut s = Split::default();
+        for (i, n) in names.iter().enumerate() {
+            if holdout > 0 && i % holdout == 0 {
+                s.val.push(n.clone());
+            } else {
+                s.train.push(n.clone());
+            }
+        }
+        s
+    }
+}
+
 /// A data set in nevstereo's conventions.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct Scene {
@@ -92,6 +108,10 @@ impl Scene {
     }
     pub fn frame_index(&self, name: &str) -> Option<usize> {
         self.frames.iter().position(|f| f.name == name)
+    }
+    /// The split of the scene's frames by [`Split::every`].
+    pub fn split_every(&self, holdout: usize) -> Split {
+        Split::every(&self.frames.iter().map(|f| f.name.clone()).collect::<Vec<_>>(), holdout)
     }
     /// Indices of the training frames (all frames without a split).
     pub fn train_indices(&self) -> Vec<usize> {

@@ -40,7 +40,7 @@ pub fn demo_dataset(preset: &str, (noise_deg, noise_rel): (f64, f64)) -> Dataset
 pub fn demo(
     out: &Path,
     cfg: &crate::config::RunConfig,
-    opts: &crate::run::RunOptions,
+    opts: &crate::stages::RunOptions,
     pose_noise: (f64, f64),
 ) -> Result<Report> {
     let data = out.join("data");
@@ -62,7 +62,7 @@ pub fn demo(
         nevstereo_io::write_atomic(&marker, &serde_json::to_vec_pretty(&dcfg)?)?;
     }
     let run_dir = out.join("run");
-    let mut report = crate::run::run(&data.join("noisy"), &run_dir, cfg, opts)?;
+    let mut report = crate::stages::run(&data.join("noisy"), &run_dir, cfg, opts)?;
     let (metrics, figures) = crate::evaluate::evaluate_run(&run_dir, &data)?;
     report.metrics = metrics;
     report.figures.extend(figures);

@@ -11,7 +11,7 @@ use std::path::Path;
 pub type Figures = Vec<(String, String)>;
 
 fn stage_dir(out: &Path, name: &str) -> Option<std::path::PathBuf> {
-    let i = crate::run::STAGES.iter().position(|s| *s == name)?;
+    let i = crate::stages::stage_index(name)?;
     let d = out.join(format!("{i:02}_{name}"));
     d.is_dir().then_some(d)
 }

@@ -1,16 +1,18 @@
-//! nevstereo-pipeline: the stages of docs/method.md section 1 in order (`run`), with stage folders, manifests and
-//! resume (`stage`), the SfM driver (`sfm`, COLMAP), the run configuration (`config`), the evaluation of a
-//! run against ground truth (`evaluate`), the reports (`report`) and the built-in demo (`demo`).
+//! nevstereo-pipeline: the stages of docs/method.md section 1 as a table, one module each (`stages`), with
+//! stage folders, manifests and resume (`stage`), the SfM driver (`sfm`, COLMAP), the one run configuration
+//! and its resolver (`config`), the evaluation of a run against ground truth (`evaluate`), the reports
+//! (`report`) and the built-in demo (`demo`).
 
 pub mod config;
 pub mod data;
 pub mod demo;
 pub mod evaluate;
 pub mod ingest;
+mod outputs;
 pub mod report;
-pub mod run;
 pub mod sfm;
 pub mod stage;
+pub mod stages;
 
 pub use config::{RunConfig, resolve};
-pub use run::{RunOptions, STAGES, run};
+pub use stages::{RunOptions, STAGES, run, stage_index, stage_names};

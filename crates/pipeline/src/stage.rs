@@ -12,7 +12,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 /// Version of the stage-folder layout; a manifest of another version is not reused.
-pub const LAYOUT_VERSION: u32 = 1;
+pub const LAYOUT_VERSION: u32 = 2;
 
 /// What a finished stage leaves in its folder.
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
@@ -32,6 +32,9 @@ pub struct Manifest {
     pub finished_unix: u64,
     /// Free-form facts the stage reports (counts, fallbacks, warnings).
     pub notes: Vec<String>,
+    /// The stage had nothing to do for this data set (SfM of a posed data set).
+    #[serde(default)]
+    pub not_needed: bool,
 }
 
 /// Hex SHA-256 of bytes.
@@ -146,7 +149,7 @@ pub fn run_stage(
     out: &Path,
     spec: &StageSpec,
     force: bool,
-    work: impl FnOnce(&Path, &mut Vec<String>) -> anyhow::Result<()>,
+    work: impl FnOnce(&Path, &mut Vec<String>) -> anyhow::Result<crate::stages::Outcome>,
 ) -> Result<(PathBuf, StageRecord, String), StageError> {
     let key = spec.key();
     let err = |e: anyhow::Error| StageError { stage: spec.name.to_string(), source: e };
@@ -158,7 +161,7 @@ pub fn run_stage(
                 name: spec.name.to_string(),
                 seconds: m.seconds,
                 skipped: true,
-                not_needed: false,
+                not_needed: m.not_needed,
                 notes: m.notes,
             },
             key,
@@ -174,7 +177,7 @@ pub fn run_stage(
     let t0 = Instant::now();
     let mut notes = vec![];
     tracing::info!("stage {}: running", spec.name);
-    work(&partial, &mut notes).map_err(err)?;
+    let not_needed = work(&partial, &mut notes).map_err(err)? == crate::stages::Outcome::NotNeeded;
     let seconds = t0.elapsed().as_secs_f64();
     let manifest = Manifest {
         stage: spec.name.to_string(),
@@ -190,6 +193,7 @@ pub fn run_stage(
             .map(|d| d.as_secs())
             .unwrap_or(0),
         notes: notes.clone(),
+        not_needed,
     };
     let bytes = serde_json::to_vec_pretty(&manifest).map_err(|e| err(e.into()))?;
     nevstereo_io::write_atomic(&partial.join("manifest.json"), &bytes).map_err(|e| err(e.into()))?;
@@ -200,12 +204,14 @@ pub fn run_stage(
     std::fs::rename(&partial, &final_dir)
         .map_err(|e| err(anyhow::anyhow!("cannot finish {}: {e}", final_dir.display())))?;
     tracing::info!("stage {}: done in {:.1} s", spec.name, seconds);
-    Ok((final_dir, StageRecord { name: spec.name.to_string(), seconds, skipped: false, not_needed: false, notes }, key))
+    let rec = StageRecord { name: spec.name.to_string(), seconds, skipped: not_needed, not_needed, notes };
+    Ok((final_dir, rec, key))
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::stages::Outcome;
 
     #[test]
     fn a_moved_data_set_keeps_its_key_and_a_changed_file_changes_it() {
@@ -232,13 +238,13 @@ mod tests {
         let (d, r, k1) = run_stage(dir.path(), &spec, false, |p, _| {
             runs += 1;
             std::fs::write(p.join("out.txt"), "1")?;
-            Ok(())
+            Ok(Outcome::Done)
         })
         .unwrap();
         assert!(!r.skipped && d.join("out.txt").exists() && d.join("manifest.json").exists());
         let (_, r, k2) = run_stage(dir.path(), &spec, false, |_, _| {
             runs += 1;
-            Ok(())
+            Ok(Outcome::Done)
         })
         .unwrap();
         assert!(r.skipped);
@@ -246,7 +252,7 @@ mod tests {
         spec.config = serde_json::json!({"x": 2});
         let (_, r, k3) = run_stage(dir.path(), &spec, false, |_, _| {
             runs += 1;
-            Ok(())
+            Ok(Outcome::Done)
         })
         .unwrap();
         assert!(!r.skipped);
@@ -258,7 +264,11 @@ mod tests {
     fn failed_stage_leaves_no_finished_folder_and_keeps_the_old_one() {
         let dir = tempfile::tempdir().unwrap();
         let spec = StageSpec { index: 2, name: "b", config: serde_json::json!(1), inputs: BTreeMap::new() };
-        run_stage(dir.path(), &spec, false, |p, _| Ok(std::fs::write(p.join("o"), "ok")?)).unwrap();
+        run_stage(dir.path(), &spec, false, |p, _| {
+            std::fs::write(p.join("o"), "ok")?;
+            Ok(Outcome::Done)
+        })
+        .unwrap();
         let e = run_stage(dir.path(), &spec, true, |_, _| anyhow::bail!("disk full (simulated)")).unwrap_err();
         let msg = format!("{:#}", anyhow::Error::new(e));
         assert!(msg.starts_with("stage 'b' failed: ") && msg.contains("disk full"), "{msg}");

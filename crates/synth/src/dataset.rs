@@ -122,19 +122,6 @@ pub fn view_name(i: usize) -> String {
     format!("{i:04}.png")
 }
 
-/// The split of `names`: every `holdout`-th (starting with the first) to validation.
-pub fn split(names: &[String], holdout: usize) -> Split {
-    let mut s = Split::default();
-    for (i, n) in names.iter().enumerate() {
-        if holdout > 0 && i % holdout == 0 {
-            s.val.push(n.clone());
-        } else {
-            s.train.push(n.clone());
-        }
-    }
-    s
-}
-
 /// Perturbs camera-to-world poses: a rotation about a random axis with RMS angle `deg` degrees (applied in
 /// the camera frame) and a translation with RMS norm `rel` times the RMS distance of the centres from their
 /// centroid. Deterministic for `seed`.
@@ -235,7 +222,7 @@ pub fn write_dataset(
     )?;
     let render_s = t.elapsed().as_secs_f64();
     let points = scene.sparse_points(&poses, &cam, cfg.points);
-    let sp = split(&names, cfg.holdout);
+    let sp = Split::every(&names, cfg.holdout);
     let gt = scene_model(out, &cam, &names, &poses, true, &points, &sp);
     nevstereo_io::colmap::write_text(&gt, &out.join("sparse").join("0"))?;
     nevstereo_io::transforms::write(&gt, &out.join("transforms.json"))?;

@@ -1,14 +1,19 @@
-//! The run configuration: one table per stage, composed from a preset (`presets/*.toml`), an optional
-//! `--config FILE` and `--set stage.key=value` overrides.
+//! The run configuration: the one configuration of every command, a table per stage. [`resolve`] composes it
+//! from the stages' defaults, a preset (`presets/*.toml`), an optional `--config FILE` (TOML) and
+//! `--set table.key=value` overrides; [`resolve_with_sources`] also says where every value came from
+//! (`nevstereo config show`).
 
-use anyhow::{Context, Result, bail};
+mod resolve;
+
+pub use resolve::{NO_PRESET, PRESETS, Resolved, Source, preset_text, resolve, resolve_with_sources};
+
 use nevstereo_field::FieldConfig;
 use nevstereo_fusion::{AlignConfig, CompletionConfig, MeshConfig, TsdfConfig};
 use nevstereo_mvcg::MvcgConfig;
 use nevstereo_stereo::SgmConfig;
 use nevstereo_stereo::rig::PairConfig;
 use serde::{Deserialize, Serialize};
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 /// Stage 0: ingest.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -26,12 +31,22 @@ impl Default for IngestConfig {
     }
 }
 
+/// The stereo matchers.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum MatcherKind {
+    /// Semi-Global Matching, built in.
+    Sgm,
+    /// An ONNX stereo model (FoundationStereo contract) through ONNX Runtime.
+    Onnx,
+}
+
 /// Which stereo matcher the R1/R2 stereo stages use.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct MatcherConfig {
     /// `sgm` (built in) or `onnx` (a learned model such as FoundationStereo through ONNX Runtime).
-    pub kind: String,
+    pub kind: MatcherKind,
     /// The `.onnx` model for `kind = "onnx"`.
     pub model: Option<PathBuf>,
     /// Semi-Global Matching settings.
@@ -42,7 +57,7 @@ pub struct MatcherConfig {
 
 impl Default for MatcherConfig {
     fn default() -> Self {
-        Self { kind: "sgm".into(), model: None, sgm: SgmConfig::default(), use_filled: false }
+        Self { kind: MatcherKind::Sgm, model: None, sgm: SgmConfig::default(), use_filled: false }
     }
 }
 
@@ -125,74 +140,89 @@ impl Default for RunConfig {
     }
 }
 
-/// The text of a built-in preset.
-pub fn preset_text(name: &str) -> Result<&'static str> {
-    Ok(match name {
-        "paper" => include_str!("../../../presets/paper.toml"),
-        "nerfacto" => include_str!("../../../presets/nerfacto.toml"),
-        "cpu" => include_str!("../../../presets/cpu.toml"),
-        "test" => include_str!("../../../presets/test.toml"),
-        _ => bail!("unknown preset '{name}' (paper, nerfacto, cpu, test)"),
-    })
-}
-
-fn merge(base: &mut toml::Table, over: toml::Table) {
-    for (k, v) in over {
-        match (base.get_mut(&k), v) {
-            (Some(toml::Value::Table(b)), toml::Value::Table(o)) => merge(b, o),
-            (_, v) => {
-                base.insert(k, v);
-            }
-        }
+impl RunConfig {
+    /// Checks every stage's values (sizes, ranges, combinations); run before any stage starts.
+    pub fn validate(&self) -> anyhow::Result<()> {
+        self.field.validate().map_err(|e| anyhow::anyhow!("[field]: {}", e.0))?;
+        self.mvcg.validate().map_err(|e| anyhow::anyhow!("[mvcg]: {e}"))?;
+        Ok(())
     }
-}
-
-/// Resolves the configuration: defaults <- preset <- `config` file <- `sets` (`stage.key=value`, TOML values).
-pub fn resolve(preset: &str, config: Option<&Path>, sets: &[String]) -> Result<RunConfig> {
-    let mut t: toml::Table = toml::from_str(preset_text(preset)?).with_context(|| format!("preset {preset}"))?;
-    if let Some(p) = config {
-        let text = std::fs::read_to_string(p).with_context(|| format!("reading config {}", p.display()))?;
-        let o: toml::Table = toml::from_str(&text).with_context(|| format!("{}: invalid TOML", p.display()))?;
-        merge(&mut t, o);
-    }
-    for s in sets {
-        let (k, v) = s.split_once('=').with_context(|| format!("--set '{s}': expected stage.key=value"))?;
-        let value: toml::Value = toml::from_str::<toml::Table>(&format!("x = {v}"))
-            .ok()
-            .and_then(|mut tb| tb.remove("x"))
-            .unwrap_or_else(|| toml::Value::String(v.to_string()));
-        let mut parts: Vec<&str> = k.trim().split('.').collect();
-        let last = parts.pop().context("empty key")?;
-        let mut cur = &mut t;
-        for p in parts {
-            cur = cur
-                .entry(p.to_string())
-                .or_insert_with(|| toml::Value::Table(Default::default()))
-                .as_table_mut()
-                .with_context(|| format!("--set '{s}': '{p}' is not a table"))?;
-        }
-        cur.insert(last.to_string(), value);
-    }
-    t.insert("preset".into(), toml::Value::String(preset.into()));
-    let cfg: RunConfig = toml::Value::Table(t).try_into().context("invalid run configuration")?;
-    cfg.field.validate().map_err(|e| anyhow::anyhow!("field: {}", e.0))?;
-    cfg.mvcg.validate()?;
-    Ok(cfg)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
 
+    fn err(preset: Option<&str>, sets: &[&str]) -> String {
+        let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
+        format!("{:#}", resolve_with_sources(preset, None, &sets).unwrap_err())
+    }
+
     #[test]
     fn presets_resolve_and_overrides_apply() {
-        for p in ["paper", "cpu", "test", "nerfacto"] {
+        for p in PRESETS {
             resolve(p, None, &[]).unwrap_or_else(|e| panic!("preset {p}: {e:#}"));
         }
         let c = resolve("test", None, &["field.iters=7".into(), "ingest.max_width=99".into()]).unwrap();
         assert_eq!(c.field.iters, 7);
         assert_eq!(c.ingest.max_width, 99);
-        assert!(resolve("test", None, &["nonsense.key=1".into()]).is_err());
         assert!(resolve("nope", None, &[]).is_err());
+        // without a preset: every stage's defaults
+        let d = resolve_with_sources(None, None, &[]).unwrap();
+        assert_eq!(d.config, RunConfig { preset: NO_PRESET.into(), ..RunConfig::default() });
+        assert!(d.sources.iter().all(|(k, s)| k == "preset" || *s == Source::Default));
+    }
+
+    #[test]
+    fn every_value_has_its_source() {
+        let dir = tempfile::tempdir().unwrap();
+        let f = dir.path().join("c.toml");
+        std::fs::write(&f, "[mvcg]\ntotal_steps = 33\nwarmup_steps = 3\n").unwrap();
+        let r = resolve_with_sources(Some("cpu"), Some(&f), &["mvcg.warmup_steps=4".into()]).unwrap();
+        assert_eq!((r.config.mvcg.total_steps, r.config.mvcg.warmup_steps), (33, 4));
+        assert_eq!(r.sources["mvcg.total_steps"], Source::File);
+        assert_eq!(r.sources["mvcg.warmup_steps"], Source::Set);
+        assert_eq!(r.sources["field.iters"], Source::Preset);
+        assert_eq!(r.sources["field.seed"], Source::Default);
+        // an array of tables set by the preset is one value
+        assert_eq!(r.sources["field.proposal_grids"], Source::Preset);
+        // every key of the schema is listed
+        let all = resolve::json_leaves(&serde_json::to_value(RunConfig::default()).unwrap(), "");
+        for k in all {
+            assert!(r.sources.contains_key(&k), "{k} has no source");
+        }
+    }
+
+    #[test]
+    fn bad_keys_and_values_name_themselves() {
+        let e = err(Some("test"), &["nonsense.key=1"]);
+        assert!(e.contains("unknown key 'nonsense'") && e.contains("mvcg") && e.contains("field"), "{e}");
+        let e = err(None, &["mvcg.foo=1"]);
+        assert!(e.contains("unknown key 'mvcg.foo'") && e.contains("total_steps"), "{e}");
+        let e = err(None, &["mvcg.total_steps=99999999999999999999999"]);
+        assert!(e.contains("'mvcg.total_steps' expects an integer") && e.contains("out of range"), "{e}");
+        let e = err(None, &["field.iters=1.5"]);
+        assert!(e.contains("'field.iters' expects an integer, got number 1.5"), "{e}");
+        let e = err(None, &["matcher.kind=foo"]);
+        assert!(e.contains("matcher.kind") && e.contains("sgm") && e.contains("onnx"), "{e}");
+        let e = err(None, &["mvcg=3"]);
+        assert!(e.contains("is a table"), "{e}");
+        let e = err(None, &["field.batch_rays=10"]);
+        assert!(e.contains("batch_rays"), "{e}");
+        // optional keys (default unset) accept a value
+        let c = resolve_with_sources(None, None, &["matcher.model=\"m.onnx\"".into(), "mvcg.gauge_view=2".into()])
+            .unwrap()
+            .config;
+        assert_eq!(c.matcher.model.as_deref(), Some(std::path::Path::new("m.onnx")));
+        assert_eq!(c.mvcg.gauge_view, Some(2));
+    }
+
+    #[test]
+    fn a_config_file_with_a_wrong_key_is_named() {
+        let dir = tempfile::tempdir().unwrap();
+        let f = dir.path().join("bad.toml");
+        std::fs::write(&f, "[field]\niterz = 3\n").unwrap();
+        let e = format!("{:#}", resolve("cpu", Some(&f), &[]).unwrap_err());
+        assert!(e.contains("bad.toml") && e.contains("unknown key 'field.iterz'") && e.contains("iters"), "{e}");
     }
 }

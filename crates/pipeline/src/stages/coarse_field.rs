@@ -1,0 +1,82 @@
+//! Stage 1b, coarse field: the radiance field trained on the images at the input poses (`[field]`), its
+//! held-out renders and its own depth of every view.
+
+use super::context::write_depth_set;
+use super::{Outcome, StageDef, json};
+use anyhow::Result;
+use nevstereo_field::{FieldConfig, TrainOptions, TrainView, TrainedField};
+use nevstereo_geom::{DepthMap, Image};
+use nevstereo_io::{Scene, image_io};
+use rayon::prelude::*;
+use std::path::Path;
+
+pub const STAGE: StageDef = StageDef {
+    name: "coarse_field",
+    inputs: &["sfm", "ingest"],
+    config: |c| json(&coarse_config(&c.field)),
+    body: |cx, dir, notes| {
+        train_field(cx.scene()?, &coarse_config(&cx.cfg.field), cx.progress, None, dir, notes)?;
+        Ok(Outcome::Done)
+    },
+};
+
+/// The configuration the coarse field trains with: the `[field]` table without the depth guidance, which
+/// only a field with a supervisory depth (the refined field) uses.
+pub fn coarse_config(field: &FieldConfig) -> FieldConfig {
+    FieldConfig { depth_guided: false, guided_share: 0.0, ..field.clone() }
+}
+
+/// The training views of a scene (RGB from disk), with optional depth priors.
+fn train_views(scene: &Scene, idx: &[usize], priors: Option<&[(DepthMap, Image<f32>)]>) -> Result<Vec<TrainView>> {
+    idx.par_iter()
+        .map(|&i| {
+            let rgb = nevstereo_io::load_rgb(scene, i)?;
+            let cam = scene.pinhole(i);
+            Ok(TrainView {
+                cam,
+                pose: scene.frames[i].pose.unwrap_or_default(),
+                rgb,
+                depth_prior: priors.map(|p| p[i].clone()),
+            })
+        })
+        .collect()
+}
+
+/// Trains a field on the scene's training views (with the supervisory depth `priors` when given), saves it
+/// into `dir/field`, and writes its depth of every view (`dir/depth`) and its renders of the held-out views
+/// (`dir/val`).
+pub fn train_field(
+    scene: &Scene,
+    cfg: &FieldConfig,
+    progress: bool,
+    priors: Option<&[(DepthMap, Image<f32>)]>,
+    dir: &Path,
+    notes: &mut Vec<String>,
+) -> Result<TrainedField> {
+    let train_idx = scene.train_indices();
+    let val_idx = scene.val_indices();
+    let views = train_views(scene, &train_idx, priors)?;
+    let val = train_views(scene, &val_idx, None)?;
+    let field = nevstereo_field::train(
+        &views,
+        &val,
+        cfg,
+        TrainOptions { progress, resume: None },
+        &mut nevstereo_field::NoCallbacks,
+    )?;
+    field.save(&dir.join("field"))?;
+    notes.push(format!("{} training views, {} held out, {} iterations", views.len(), val.len(), cfg.iters));
+    // held-out renders for the NVS metrics, and the field's own depth for every view
+    let renders: Vec<_> = (0..scene.frames.len())
+        .into_par_iter()
+        .map(|i| (i, field.render_view(&scene.pinhole(i), &scene.frames[i].pose.unwrap_or_default())))
+        .collect();
+    for (i, r) in renders {
+        let f = &scene.frames[i];
+        write_depth_set(&dir.join("depth"), &f.name, &r.depth, false)?;
+        if val_idx.contains(&i) {
+            image_io::write_rgb_png(&dir.join("val").join(format!("{}.png", f.stem())), &r.rgb)?;
+        }
+    }
+    Ok(field)
+}

@@ -1,0 +1,169 @@
+//! The stage table: the pipeline of docs/method.md section 1 (the paper's Table 8), one module per stage.
+//!
+//! A stage declares its name, the earlier stages whose products it reads, the part of the configuration it
+//! reads (its cache key is derived from exactly that value, see [`crate::stage`]) and its body. [`run`] walks
+//! the table: a finished stage whose key is unchanged is skipped, a changed one is re-run, and through the
+//! keys of their inputs so is every stage after it.
+
+mod coarse_field;
+mod completion;
+pub(crate) mod context;
+mod ingest;
+mod mvcg;
+mod r1_pairs;
+mod r1_stereo;
+mod r2_pairs;
+mod r2_stereo;
+mod refined_field;
+mod sfm;
+mod tsdf_mesh;
+
+pub use context::StageCtx;
+pub use r1_pairs::{PairInfo, render_pairs};
+pub use r1_stereo::matcher;
+
+use crate::config::RunConfig;
+use crate::report::Report;
+use crate::stage::{StageSpec, data_key, run_stage};
+use anyhow::{Context, Result, bail};
+use std::collections::BTreeMap;
+use std::path::Path;
+
+/// What a stage's body tells the runner.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Outcome {
+    /// The stage did its work.
+    Done,
+    /// The stage had nothing to do for this data set (SfM of a data set with poses).
+    NotNeeded,
+}
+
+/// One stage of the pipeline.
+pub struct StageDef {
+    /// Its name (`--from`, `--until`, the folder `NN_name`).
+    pub name: &'static str,
+    /// The earlier stages (or `input`, the data set) whose products it reads.
+    pub inputs: &'static [&'static str],
+    /// The configuration it reads, as one value: the stage's key is derived from it.
+    pub config: fn(&RunConfig) -> serde_json::Value,
+    /// The work: writes its products into the folder, may push notes (a note starting with `warning` is a
+    /// warning of the run).
+    pub body: fn(&StageCtx, &Path, &mut Vec<String>) -> Result<Outcome>,
+}
+
+/// The stages, in order.
+pub const STAGES: [StageDef; 11] = [
+    ingest::STAGE,
+    sfm::STAGE,
+    coarse_field::STAGE,
+    r1_pairs::STAGE,
+    r1_stereo::STAGE,
+    mvcg::STAGE,
+    completion::STAGE,
+    refined_field::STAGE,
+    r2_pairs::STAGE,
+    r2_stereo::STAGE,
+    tsdf_mesh::STAGE,
+];
+
+/// The names of the stages, in order.
+pub fn stage_names() -> Vec<&'static str> {
+    STAGES.iter().map(|s| s.name).collect()
+}
+
+/// The position of a stage in the table.
+pub fn stage_index(name: &str) -> Option<usize> {
+    STAGES.iter().position(|s| s.name == name)
+}
+
+/// Serialises a stage's configuration value.
+pub(crate) fn json<T: serde::Serialize>(v: &T) -> serde_json::Value {
+    serde_json::to_value(v).expect("configuration types serialise to JSON")
+}
+
+/// Options of a run that are not part of the configuration.
+#[derive(Clone, Debug, Default)]
+pub struct RunOptions {
+    /// Rerun this stage and every later one even when finished.
+    pub from: Option<String>,
+    /// Stop after this stage.
+    pub until: Option<String>,
+    /// Progress bars.
+    pub progress: bool,
+}
+
+impl RunOptions {
+    /// Checks the stage names and their order.
+    pub fn validate(&self) -> Result<()> {
+        let index = |s: &str| {
+            stage_index(s).with_context(|| format!("unknown stage '{s}'; the stages are: {}", stage_names().join(", ")))
+        };
+        let from = self.from.as_deref().map(index).transpose()?;
+        let until = self.until.as_deref().map(index).transpose()?;
+        if let (Some(f), Some(u)) = (from, until)
+            && u < f
+        {
+            bail!(
+                "--until {} comes before --from {}: nothing would run (the stages are: {})",
+                STAGES[u].name,
+                STAGES[f].name,
+                stage_names().join(", ")
+            );
+        }
+        Ok(())
+    }
+}
+
+/// Runs the pipeline on the data set `input` into `out`.
+pub fn run(input: &Path, out: &Path, cfg: &RunConfig, opts: &RunOptions) -> Result<Report> {
+    opts.validate()?;
+    cfg.validate()?;
+    if cfg.matcher.kind == crate::config::MatcherKind::Onnx && cfg.matcher.model.is_none() {
+        bail!(
+            "[matcher]: kind = \"onnx\" needs model = \"path/to/model.onnx\" (for example an exported \
+             FoundationStereo; `--set matcher.model=\"fs.onnx\"`), or `--set matcher.kind=sgm` for the built-in matcher"
+        );
+    }
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    let t0 = std::time::Instant::now();
+    let mut cx = StageCtx::new(input, out, cfg, opts.progress);
+    let mut keys: BTreeMap<String, String> = BTreeMap::new();
+    keys.insert("input".into(), data_key(input));
+    let mut report = Report {
+        nevstereo_version: env!("CARGO_PKG_VERSION").into(),
+        input: input.display().to_string(),
+        preset: cfg.preset.clone(),
+        ..Default::default()
+    };
+    let mut force = false;
+    let mut finished_all = true;
+    for (index, def) in STAGES.iter().enumerate() {
+        if opts.from.as_deref() == Some(def.name) {
+            force = true;
+        }
+        let inputs = def.inputs.iter().map(|i| (i.to_string(), keys.get(*i).cloned().unwrap_or_default())).collect();
+        let spec = StageSpec { index, name: def.name, config: (def.config)(cfg), inputs };
+        let (dir, rec, key) = run_stage(out, &spec, force, |dir, notes| (def.body)(&cx, dir, notes))?;
+        report.stages.push(rec);
+        keys.insert(def.name.to_string(), key);
+        cx.finished(def.name, dir);
+        if opts.until.as_deref() == Some(def.name) {
+            finished_all = index + 1 == STAGES.len();
+            break;
+        }
+    }
+    if finished_all {
+        // the products, in the output folder's top level (docs/method.md section 0)
+        crate::outputs::collect_outputs(&cx)?;
+    }
+    report.total_seconds = t0.elapsed().as_secs_f64();
+    for st in &report.stages {
+        for n in &st.notes {
+            if let Some(w) = n.strip_prefix("warning") {
+                report.warnings.push(format!("{}: {}", st.name, w.trim_start_matches(':').trim_start()));
+            }
+        }
+    }
+    report.write(out)?;
+    Ok(report)
+}

@@ -1,0 +1,78 @@
+//! Stage 3d, TSDF mesh: the confident pixels of the final depth fused at the refined poses, the mesh and the
+//! points extracted (`[mesh]`, docs/method.md section 10).
+
+use super::completion::tsdf_config;
+use super::context::{cameras_of, poses_of};
+use super::r2_stereo::min_confidence;
+use super::{Outcome, StageCtx, StageDef, json};
+use anyhow::{Result, bail};
+use nevstereo_geom::{DepthMap, Image};
+use nevstereo_io::image_io;
+use std::path::Path;
+
+pub const STAGE: StageDef = StageDef {
+    name: "tsdf_mesh",
+    inputs: &["r2_stereo", "mvcg"],
+    config: |c| json(&serde_json::json!({"mesh": c.mesh, "final_confidence": c.final_confidence, "mvcg": c.mvcg})),
+    body: |cx, dir, notes| body(cx, dir, notes),
+};
+
+/// The final depth with the pixels below the mesh's confidence set invalid.
+fn confident_depth(cx: &StageCtx) -> Result<Vec<DepthMap>> {
+    let scene = cx.scene()?;
+    let final_depth = cx.depths("r2_stereo", "")?;
+    let min_conf = min_confidence(cx.cfg);
+    let conf_dir = cx.dir("r2_stereo")?.join("confidence");
+    scene
+        .frames
+        .iter()
+        .zip(&final_depth)
+        .map(|(f, d)| -> Result<DepthMap> {
+            let c = image_io::read_depth(&conf_dir.join(format!("{}.exr", f.stem())), None)?;
+            if !c.same_size(d) {
+                bail!("{}: confidence map {}x{} but depth {}x{}", f.name, c.width, c.height, d.width, d.height);
+            }
+            Ok(DepthMap {
+                data: d.data.iter().zip(&c.data).map(|(&z, &c)| if c >= min_conf { z } else { 0.0 }).collect(),
+                ..d.clone()
+            })
+        })
+        .collect()
+}
+
+fn body(cx: &StageCtx, dir: &Path, notes: &mut Vec<String>) -> Result<Outcome> {
+    let scene = cx.scene()?;
+    let refined = cx.refined_scene()?;
+    let depth = confident_depth(cx)?;
+    let (mut tsdf, extent) = tsdf_config(&cx.cfg.mesh, refined, &depth)?;
+    tsdf.color = true;
+    let mut vol = nevstereo_fusion::TsdfVolume::new(tsdf.clone())?;
+    let cams = cameras_of(scene);
+    let poses = poses_of(refined);
+    let rgbs: Vec<Image<f32>> =
+        (0..scene.frames.len()).map(|i| nevstereo_io::load_rgb(scene, i)).collect::<Result<_, _>>()?;
+    let frames: Vec<nevstereo_fusion::DepthFrame> = (0..scene.frames.len())
+        .map(|i| nevstereo_fusion::DepthFrame {
+            cam: &cams[i],
+            pose: &poses[i],
+            depth: &depth[i],
+            color: Some(&rgbs[i]),
+        })
+        .collect();
+    vol.check_memory(&frames)?;
+    for f in &frames {
+        vol.integrate(f)?;
+    }
+    let mesh = nevstereo_fusion::extract_mesh(&vol, &cx.cfg.mesh.mesh);
+    let points = nevstereo_fusion::extract_points(&vol, &cx.cfg.mesh.mesh);
+    notes.push(format!(
+        "extent {extent:.3}, voxel {:.4}: {} vertices, {} faces, {} MiB volume",
+        tsdf.voxel_size,
+        mesh.vertices.len(),
+        mesh.faces.len(),
+        vol.memory_bytes() >> 20
+    ));
+    nevstereo_io::ply::write_mesh(&dir.join("mesh.ply"), &mesh, true)?;
+    nevstereo_io::ply::write_points(&dir.join("points.ply"), &points, true)?;
+    Ok(Outcome::Done)
+}
