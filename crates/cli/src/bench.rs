@@ -1,26 +1,233 @@
-//! `nevstereo bench ...`: benchmarks that print one JSON object, with peers measured in the same run.
+//! `nevstereo bench ...`: benchmarks that print one JSON object, with peers measured in the same run. The
+//! arguments are parsed here; the benchmarks are `nevstereo_bench`'s.
+//!
+//! The peers (`../shared/peers/*.py`) run with `--python`, else `$NEVSTEREO_PYTHON`, else `python3` on the PATH;
+//! a peer that is not installed there is skipped, with a warning and an `*_error` entry in the JSON
+//! (`bash ../shared/peers/setup.sh` installs them).
 
-use clap::Subcommand;
+use clap::{Args, Subcommand};
+use std::path::PathBuf;
 
 /// The benchmarks.
 #[derive(Subcommand)]
 pub enum BenchCmd {
     /// Radiance-field training throughput (the canonical peer step, presets), with the JAX peer.
-    Field(crate::bench_field::BenchFieldArgs),
+    Field(BenchFieldArgs),
     /// SGM on a synthetic pair and the Middlebury pairs, against OpenCV's StereoSGBM.
-    Stereo(crate::bench_stereo::BenchStereoArgs),
+    Stereo(BenchStereoArgs),
     /// Mv-CG on the synthetic room with exact GT: pose and depth figures before and after, time per step.
-    Mvcg(crate::bench_mvcg::BenchMvcgArgs),
+    Mvcg(BenchMvcgArgs),
     /// TSDF integration and mesh extraction vs Open3D, dense marching cubes vs scikit-image.
-    Fusion(crate::bench_fusion::BenchFusionArgs),
+    Fusion(BenchFusionArgs),
 }
 
 /// Runs a benchmark.
 pub fn run(cmd: BenchCmd) -> anyhow::Result<()> {
     match cmd {
-        BenchCmd::Field(a) => crate::bench_field::run(a),
-        BenchCmd::Stereo(a) => crate::bench_stereo::run(a),
-        BenchCmd::Mvcg(a) => crate::bench_mvcg::run(a),
-        BenchCmd::Fusion(a) => crate::bench_fusion::run(a),
+        BenchCmd::Field(a) => nevstereo_bench::field::run(&a.into()),
+        BenchCmd::Stereo(a) => nevstereo_bench::stereo::run(&a.into()),
+        BenchCmd::Mvcg(a) => nevstereo_bench::mvcg::run(&a.into()),
+        BenchCmd::Fusion(a) => nevstereo_bench::fusion::run(&a.into()),
+    }
+}
+
+/// Arguments of `bench field`.
+#[derive(Args, Debug)]
+pub struct BenchFieldArgs {
+    /// Workload: `peer` (the canonical step of PEERS.md, with the JAX peer), a preset of the run configuration
+    /// (`cpu`, `paper`, `nerfacto`, `test`: its `[field]` table, as `nevstereo run --preset` resolves it), or `all`
+    /// (peer + cpu + paper).
+    #[arg(long, default_value = "peer")]
+    pub preset: String,
+    /// Timed steps per workload.
+    #[arg(long, default_value_t = 5)]
+    pub steps: usize,
+    /// Python interpreter with JAX for the peer (default: $NEVSTEREO_PYTHON, else `python3` on the PATH).
+    #[arg(long)]
+    pub python: Option<PathBuf>,
+    /// The peer script (default: <shared>/peers/nerf_jax.py).
+    #[arg(long)]
+    pub peer_script: Option<PathBuf>,
+    /// Skip the JAX peer.
+    #[arg(long)]
+    pub no_peer: bool,
+    /// Largest batch timed for a preset (the paper's 65536-ray batch needs many GiB of activations).
+    #[arg(long, default_value_t = 4096)]
+    pub max_batch: usize,
+    /// Runs of the peer workload, each followed by a JAX run (alternating, so both see the same load); the
+    /// median of each and the median of the per-pair ratios are reported, with every run's figures.
+    #[arg(long, default_value_t = 1)]
+    pub repeats: usize,
+    /// Print one JSON object on the last line.
+    #[arg(long)]
+    pub json: bool,
+}
+
+impl From<BenchFieldArgs> for nevstereo_bench::field::Options {
+    fn from(a: BenchFieldArgs) -> Self {
+        Self {
+            preset: a.preset,
+            steps: a.steps,
+            python: a.python,
+            peer_script: a.peer_script,
+            no_peer: a.no_peer,
+            max_batch: a.max_batch,
+            repeats: a.repeats,
+            json: a.json,
+        }
+    }
+}
+
+/// Arguments of `nevstereo bench stereo`.
+#[derive(Args, Debug)]
+pub struct BenchStereoArgs {
+    /// Timed runs per pair (after one warm-up); the median is reported.
+    #[arg(long, default_value_t = 5)]
+    pub runs: usize,
+    /// Folder holding `data/stereo` and `peers/sgbm.py` (default: NEVSTEREO_SHARED, else ../shared).
+    #[arg(long)]
+    pub shared: Option<PathBuf>,
+    /// Python with OpenCV for the peer (default: $NEVSTEREO_PYTHON, else `python3` on the PATH); skipped with a
+    /// warning when OpenCV is not installed there.
+    #[arg(long, alias = "peer-python")]
+    pub python: Option<PathBuf>,
+    /// Only the synthetic pair (no shared data needed).
+    #[arg(long)]
+    pub synthetic_only: bool,
+    /// Print one JSON object on the last line.
+    #[arg(long)]
+    pub json: bool,
+}
+
+impl From<BenchStereoArgs> for nevstereo_bench::stereo::Options {
+    fn from(a: BenchStereoArgs) -> Self {
+        Self { runs: a.runs, shared: a.shared, python: a.python, synthetic_only: a.synthetic_only, json: a.json }
+    }
+}
+
+/// Arguments of `nevstereo bench mvcg`.
+///
+/// Mv-CG is configured like `nevstereo run`: `[mvcg]` of `--preset` (default `paper`, whose `[mvcg]` is Mv-CG's
+/// defaults), then `--config FILE.toml`, then `--set mvcg.key=value`; `--schedule-div` divides the result's
+/// schedule. With `--field-preset P`, the field is `[field]` of preset P resolved with the same `--config` and
+/// `--set` (so `--set field.iters=1500` configures it).
+#[derive(Args, Debug)]
+pub struct BenchMvcgArgs {
+    /// Number of views.
+    #[arg(long, default_value_t = 48)]
+    pub views: usize,
+    /// Image width.
+    #[arg(long, default_value_t = 160)]
+    pub width: u32,
+    /// Image height.
+    #[arg(long, default_value_t = 120)]
+    pub height: u32,
+    /// Divide the schedule (by default 500 warm-up, interval 100, 1000 steps) by this (4 or 10: a quick run).
+    #[arg(long, default_value_t = 1)]
+    pub schedule_div: usize,
+    /// Preset whose `[mvcg]` table configures Mv-CG (paper = Mv-CG's defaults, cpu, test, ...).
+    #[arg(long, default_value = "paper")]
+    pub preset: String,
+    /// A TOML file whose `[mvcg]` (and, with `--field-preset`, `[field]`) tables override the presets.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Override one value: `--set mvcg.total_steps=200`, `--set field.iters=1500` (repeatable).
+    #[arg(long = "set")]
+    pub sets: Vec<String>,
+    /// Also run with the photometric term through the synthetic renderer (exact geometry, finite-difference
+    /// pose gradients).
+    #[arg(long)]
+    pub photometric: bool,
+    /// With `--photometric`: the photometric term renders through a radiance field trained with `[field]` of this
+    /// preset (`cpu`, `test`, ...; with `--config` and `--set field.key=value` applied) on the case's images at
+    /// the perturbed input poses, as in the pipeline, instead of the exact ray tracer.
+    #[arg(long)]
+    pub field_preset: Option<String>,
+    /// With `--field-preset`: a folder for the trained field's checkpoint: loaded when it holds one (trained by
+    /// an earlier run of the same case and preset, which the JSON's `field` records), else trained and saved
+    /// there.
+    #[arg(long)]
+    pub field_dir: Option<PathBuf>,
+    /// With `--photometric`: skip the run with the photometric term off (for exploring the coupled run; the
+    /// comparison needs both).
+    #[arg(long)]
+    pub coupled_only: bool,
+    /// Print only the JSON line.
+    #[arg(long)]
+    pub json: bool,
+}
+
+impl From<BenchMvcgArgs> for nevstereo_bench::mvcg::Options {
+    fn from(a: BenchMvcgArgs) -> Self {
+        Self {
+            views: a.views,
+            width: a.width,
+            height: a.height,
+            schedule_div: a.schedule_div,
+            preset: a.preset,
+            config: a.config,
+            sets: a.sets,
+            photometric: a.photometric,
+            field_preset: a.field_preset,
+            field_dir: a.field_dir,
+            coupled_only: a.coupled_only,
+            json: a.json,
+        }
+    }
+}
+
+/// Arguments of `bench fusion`.
+#[derive(Args, Debug)]
+pub struct BenchFusionArgs {
+    /// Print one JSON object on the last line.
+    #[arg(long)]
+    json: bool,
+    /// Number of room frames.
+    #[arg(long, default_value_t = 100)]
+    frames: usize,
+    /// Frame width.
+    #[arg(long, default_value_t = 320)]
+    width: u32,
+    /// Frame height.
+    #[arg(long, default_value_t = 240)]
+    height: u32,
+    /// Room size the voxel is derived from (voxel = room / 256 m).
+    #[arg(long, default_value_t = 4.0)]
+    room: f64,
+    /// Timing repeats (best of).
+    #[arg(long, default_value_t = 3)]
+    repeats: usize,
+    /// Dense marching-cubes grid size.
+    #[arg(long, default_value_t = 256)]
+    grid: usize,
+    /// Only the dense marching-cubes comparison.
+    #[arg(long)]
+    mc_only: bool,
+    /// Skip the 640x480 / 1 cm memory measurement.
+    #[arg(long)]
+    skip_memory: bool,
+    /// Python with Open3D and scikit-image (default: $NEVSTEREO_PYTHON, else `python3` on the PATH).
+    #[arg(long)]
+    python: Option<PathBuf>,
+    /// Folder for the frames and meshes (default: a temporary folder, removed afterwards).
+    #[arg(long)]
+    work: Option<PathBuf>,
+}
+
+impl From<BenchFusionArgs> for nevstereo_bench::fusion::Options {
+    fn from(a: BenchFusionArgs) -> Self {
+        Self {
+            json: a.json,
+            frames: a.frames,
+            width: a.width,
+            height: a.height,
+            room: a.room,
+            repeats: a.repeats,
+            grid: a.grid,
+            mc_only: a.mc_only,
+            skip_memory: a.skip_memory,
+            python: a.python,
+            work: a.work,
+        }
     }
 }

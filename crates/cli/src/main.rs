@@ -3,12 +3,9 @@
 use clap::{Parser, Subcommand};
 
 mod bench;
-mod bench_field;
-mod bench_fusion;
-mod bench_mvcg;
-mod bench_stereo;
 mod complete;
 mod convert;
+mod demo;
 mod eval;
 mod fuse;
 mod info;

@@ -1,8 +1,9 @@
 //! `nevstereo run` and `nevstereo demo`.
 
+use crate::demo;
 use anyhow::Result;
 use clap::Args;
-use nevstereo_pipeline::{RunOptions, demo, resolve};
+use nevstereo_pipeline::{RunOptions, resolve};
 use std::path::PathBuf;
 
 /// Arguments of `nevstereo run`.
@@ -51,10 +52,10 @@ pub struct DemoArgs {
     pub sets: Vec<String>,
     /// RMS rotation noise of the demo scene's input poses, degrees (default: the order of an SfM
     /// reconstruction's error, about a pixel at the demo's size).
-    #[arg(long, default_value_t = nevstereo_pipeline::demo::DEMO_POSE_NOISE_DEG)]
+    #[arg(long, default_value_t = crate::demo::DEMO_POSE_NOISE_DEG)]
     pub pose_noise_deg: f64,
     /// RMS translation noise of the demo scene's input poses, as a fraction of the spread of the camera centres.
-    #[arg(long, default_value_t = nevstereo_pipeline::demo::DEMO_POSE_NOISE_REL)]
+    #[arg(long, default_value_t = crate::demo::DEMO_POSE_NOISE_REL)]
     pub pose_noise_rel: f64,
     /// Print the report as one JSON line.
     #[arg(long)]

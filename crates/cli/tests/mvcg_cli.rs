@@ -1,8 +1,8 @@
 //! `nevstereo mvcg` end to end on a tiny synthetic data set written to disk.
 
+use nevstereo_bench::fixtures::{SynthCaseConfig, make_case};
 use nevstereo_geom::Camera;
 use nevstereo_io::{Frame, Scene, image_io};
-use nevstereo_mvcg::synthetic::{SynthCaseConfig, make_case};
 use std::process::Command;
 
 #[test]

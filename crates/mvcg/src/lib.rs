@@ -11,8 +11,7 @@
 //!    [`optimize`]).
 //!
 //! Thresholds anneal coarse to fine and votes are recomputed at every coupling interval.
-//! [`synthetic`] builds the test and benchmark cases on `nevstereo_synth`'s exact-GT room (with the stereo-like
-//! depth corruption that is specific to Mv-CG).
+//! The test and benchmark cases on `nevstereo_synth`'s exact-GT room are `nevstereo_bench::fixtures`.
 
 pub mod config;
 pub mod correction;
@@ -21,7 +20,6 @@ pub mod metrics;
 pub mod neighbours;
 pub mod optimize;
 pub mod output;
-pub mod synthetic;
 pub mod vote;
 
 pub use config::MvcgConfig;

@@ -1,10 +1,10 @@
 //! nevstereo-pipeline: the stages of SPEC.md section 1 in order (`run`), with stage folders, manifests and
 //! resume (`stage`), the SfM driver (`sfm`, COLMAP), the run configuration (`config`), the evaluation of a
-//! run against ground truth (`evaluate`), the reports (`report`) and the built-in demo (`demo`).
+//! run against ground truth (`evaluate`) and the reports (`report`); the built-in demo is the CLI's
+//! (`nevstereo demo`, on `nevstereo_synth`).
 
 pub mod config;
 pub mod data;
-pub mod demo;
 pub mod evaluate;
 pub mod ingest;
 pub mod report;

@@ -2,8 +2,8 @@
 //! two Middlebury pairs of `shared/data/stereo`, with OpenCV's StereoSGBM (`shared/peers/sgbm.py`) measured in the
 //! same run when the peer virtual environment exists.
 
-use anyhow::{Context, Result, bail};
-use clap::Args;
+use crate::peers;
+use anyhow::{Context, Result};
 use nevstereo_eval::stereo::{StereoConfig, StereoMetrics, stereo_metrics};
 use nevstereo_geom::Image;
 use nevstereo_io::image_io;
@@ -11,24 +11,26 @@ use nevstereo_stereo::{Matcher, Sgm, SgmConfig, synthetic_pair};
 use serde_json::{Value, json};
 use std::path::{Path, PathBuf};
 
-/// Arguments of `nevstereo bench stereo`.
-#[derive(Args, Debug)]
-pub struct BenchStereoArgs {
+/// Options of `nevstereo bench stereo` (the CLI's `BenchStereoArgs` documents each).
+#[derive(Clone, Debug)]
+pub struct Options {
     /// Timed runs per pair (after one warm-up); the median is reported.
-    #[arg(long, default_value_t = 5)]
     pub runs: usize,
     /// Folder holding `data/stereo` and `peers/sgbm.py` (default: NEVSTEREO_SHARED, else ../shared).
-    #[arg(long)]
     pub shared: Option<PathBuf>,
-    /// Python of the peer virtual environment (OpenCV); skipped with a warning when absent.
-    #[arg(long, default_value = "/tmp/peers-venv/bin/python")]
-    pub peer_python: PathBuf,
+    /// The peers' Python with OpenCV (`None`: `$NEVSTEREO_PYTHON`, else `python3`); skipped with a warning and
+    /// an `opencv_error` in the JSON when OpenCV is not installed there.
+    pub python: Option<PathBuf>,
     /// Only the synthetic pair (no shared data needed).
-    #[arg(long)]
     pub synthetic_only: bool,
     /// Print one JSON object on the last line.
-    #[arg(long)]
     pub json: bool,
+}
+
+impl Default for Options {
+    fn default() -> Self {
+        Self { runs: 5, shared: None, python: None, synthetic_only: false, json: false }
+    }
 }
 
 struct Case {
@@ -59,22 +61,15 @@ fn read_gt_png8(path: &Path) -> Result<Image<f32>> {
 
 fn run_opencv(python: &Path, script: &Path, c: &Case, tmp: &Path) -> Result<Value> {
     let out_pfm = tmp.join(format!("{}_opencv.pfm", c.name));
-    let threads = rayon::current_num_threads().to_string();
-    let out = std::process::Command::new(python)
-        .arg(script)
-        .arg(&c.left_path)
-        .arg(&c.right_path)
-        .arg(c.ndisp.to_string())
-        .arg(&out_pfm)
-        .args(["--threads", &threads])
-        .output()
-        .with_context(|| format!("running {} {}", python.display(), script.display()))?;
-    if !out.status.success() {
-        bail!("{} failed: {}", script.display(), String::from_utf8_lossy(&out.stderr));
-    }
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    let line = stdout.lines().last().unwrap_or("");
-    let mut peer: Value = serde_json::from_str(line).with_context(|| format!("parsing the peer output '{line}'"))?;
+    let mut peer = peers::run_opencv_sgbm(
+        python,
+        script,
+        &c.left_path,
+        &c.right_path,
+        c.ndisp,
+        &out_pfm,
+        rayon::current_num_threads(),
+    )?;
     let disp = image_io::read_pfm(&out_pfm).with_context(|| format!("reading {}", out_pfm.display()))?;
     let m = stereo_metrics(&disp, &c.gt, &StereoConfig::default())?;
     peer["metrics"] = metrics_json(&m);
@@ -82,7 +77,7 @@ fn run_opencv(python: &Path, script: &Path, c: &Case, tmp: &Path) -> Result<Valu
 }
 
 /// Runs the benchmark.
-pub fn run(a: BenchStereoArgs) -> Result<()> {
+pub fn run(a: &Options) -> Result<()> {
     let shared = a.shared.clone().unwrap_or_else(nevstereo_io::shared::shared_dir);
     let tmp = std::env::temp_dir().join(format!("nevstereo-bench-stereo-{}", std::process::id()));
     std::fs::create_dir_all(&tmp).with_context(|| format!("creating {}", tmp.display()))?;
@@ -118,15 +113,10 @@ pub fn run(a: BenchStereoArgs) -> Result<()> {
             cases.push(Case { name: name.into(), left_path: lp, right_path: rp, left, right, gt, ndisp: nd });
         }
     }
-    let script = shared.join("peers/sgbm.py");
-    let peer_ok = a.peer_python.is_file() && script.is_file();
-    if !peer_ok {
-        tracing::warn!(
-            "OpenCV peer skipped: {} or {} missing (run shared/peers/setup.sh)",
-            a.peer_python.display(),
-            script.display()
-        );
-    }
+    let script = peers::scripts_dir(Some(&shared)).join("sgbm.py");
+    let python = peers::python(a.python.as_deref());
+    let peer_error = peers::check_and_warn("OpenCV", &python, &script, peers::modules::OPENCV).err();
+    let peer_ok = peer_error.is_none();
     let sgm = Sgm::new(SgmConfig::default());
     let mut results = Vec::new();
     for c in &cases {
@@ -150,13 +140,16 @@ pub fn run(a: BenchStereoArgs) -> Result<()> {
                     "metrics": metrics_json(&raw), "metrics_with_filled": metrics_json(&filled)},
         });
         if peer_ok {
-            match run_opencv(&a.peer_python, &script, c, &tmp) {
+            match run_opencv(&python, &script, c, &tmp) {
                 Ok(peer) => {
                     let ps = peer["median_s"].as_f64().unwrap_or(f64::NAN);
                     r["time_ratio_vs_opencv"] = json!(med / ps);
                     r["opencv"] = peer;
                 }
-                Err(e) => tracing::warn!("OpenCV peer failed on {}: {e:#}", c.name),
+                Err(e) => {
+                    tracing::warn!("OpenCV peer failed on {}: {e:#}", c.name);
+                    r["opencv_error"] = json!(format!("{e:#}"));
+                }
             }
         }
         if !a.json {
@@ -184,10 +177,12 @@ pub fn run(a: BenchStereoArgs) -> Result<()> {
     }
     let _ = std::fs::remove_dir_all(&tmp);
     if a.json {
-        println!(
-            "{}",
-            json!({"bench": "stereo", "threads": rayon::current_num_threads(), "runs": a.runs, "cases": results})
-        );
+        let mut j =
+            json!({"bench": "stereo", "threads": rayon::current_num_threads(), "runs": a.runs, "cases": results});
+        if let Some(e) = peer_error {
+            j["opencv_error"] = json!(e);
+        }
+        println!("{j}");
     }
     Ok(())
 }

@@ -1,12 +1,12 @@
-//! The Mv-CG benchmark and test case on the project's exact-GT generator [`nevstereo_synth::SynthScene`]:
+//! The Mv-CG benchmark and test fixture on the project's exact-GT generator [`nevstereo_synth::SynthScene`]:
 //! the furnished room, an orbit of views, poses perturbed with `nevstereo_synth::dataset::perturb_poses` (the
 //! `synth --pose-noise-*` options), exact depth from the ray tracer, and the Mv-CG-specific stereo-like
 //! corruption of that depth ([`corrupt_depth`]: relative noise, gross outliers, a smooth low-frequency warp on
 //! some views). [`evaluate_case`] compares a Mv-CG output with the ground truth.
 
-use crate::ViewInput;
-use crate::metrics::{abs_rel_sum, pose_errors};
 use nevstereo_geom::{DepthMap, Pose, ViewRenderer};
+use nevstereo_mvcg::ViewInput;
+use nevstereo_mvcg::metrics::{abs_rel_sum, pose_errors};
 use nevstereo_synth::{SceneKind, SynthConfig, SynthScene, Trajectory};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -227,7 +227,7 @@ pub fn evaluate(
     gt_poses: &[Pose],
     gt_depth: &[DepthMap],
     outlier: Option<&[Vec<bool>]>,
-    out: &crate::MvcgOutput,
+    out: &nevstereo_mvcg::MvcgOutput,
 ) -> Result<CaseFigures, nevstereo_geom::GeomError> {
     let init: Vec<Pose> = input.iter().map(|v| v.pose).collect();
     let e0 = pose_errors(&init, gt_poses)?;
@@ -282,7 +282,10 @@ pub fn evaluate(
 }
 
 /// Compares a Mv-CG output with the ground truth of its case.
-pub fn evaluate_case(case: &SynthCase, out: &crate::MvcgOutput) -> Result<CaseFigures, nevstereo_geom::GeomError> {
+pub fn evaluate_case(
+    case: &SynthCase,
+    out: &nevstereo_mvcg::MvcgOutput,
+) -> Result<CaseFigures, nevstereo_geom::GeomError> {
     evaluate(&case.views, &case.gt_poses, &case.gt_depth, Some(&case.outlier), out)
 }
 

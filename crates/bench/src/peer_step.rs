@@ -1,13 +1,15 @@
 //! The canonical hash-grid NeRF training step of `../shared/PEERS.md`: exactly the work of
 //! `../shared/peers/nerf_jax.py` (B rays x S stratified samples, L-level hash grid with instant-ngp primes,
 //! density MLP L*F -> 64 -> 16 without biases, colour MLP (15 + 16) -> 64 -> 64 -> 3, alpha compositing,
-//! MSE, backward, Adam over every parameter), built from the kernels of [`crate::backend::cpu`].
+//! MSE, backward, Adam over every parameter), built from the kernels of [`nevstereo_field::backend::cpu`].
 
-use crate::backend::cpu::adam::{AdamHyper, Segment, adam_step};
-use crate::backend::cpu::composite::{composite_backward, composite_forward};
-use crate::backend::cpu::encode::{EncodeBatch, GridLayout, INSTANT_NGP_PRIMES, encode_backward, encode_forward};
-use crate::backend::cpu::mlp::{MlpLayout, mlp_backward, mlp_forward};
-use crate::backend::cpu::pages::advise_huge;
+use nevstereo_field::backend::cpu::adam::{AdamHyper, Segment, adam_step};
+use nevstereo_field::backend::cpu::composite::{composite_backward, composite_forward};
+use nevstereo_field::backend::cpu::encode::{
+    EncodeBatch, GridLayout, INSTANT_NGP_PRIMES, encode_backward, encode_forward,
+};
+use nevstereo_field::backend::cpu::mlp::{MlpLayout, mlp_backward, mlp_forward};
+use nevstereo_field::backend::cpu::pages::advise_huge;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;

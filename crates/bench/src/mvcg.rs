@@ -1,56 +1,69 @@
 //! `nevstereo bench mvcg`: Mv-CG on the synthetic room with exact GT.
 
+use crate::fixtures::{ExactPhotometric, SynthCaseConfig, evaluate_case, make_case};
 use anyhow::{Context, Result};
-use clap::Args;
-use nevstereo_mvcg::MvcgConfig;
-use nevstereo_mvcg::synthetic::{SynthCaseConfig, evaluate_case, make_case};
+use nevstereo_pipeline::config::resolve;
+use std::path::PathBuf;
 
-/// Arguments of `nevstereo bench mvcg`.
-#[derive(Args, Debug)]
-pub struct BenchMvcgArgs {
+/// Options of `nevstereo bench mvcg` (the CLI's `BenchMvcgArgs` documents each).
+#[derive(Clone, Debug)]
+pub struct Options {
     /// Number of views.
-    #[arg(long, default_value_t = 48)]
     pub views: usize,
     /// Image width.
-    #[arg(long, default_value_t = 160)]
     pub width: u32,
     /// Image height.
-    #[arg(long, default_value_t = 120)]
     pub height: u32,
-    /// Divide the default schedule (500 warm-up, interval 100, 1000 steps) by this.
-    #[arg(long, default_value_t = 1)]
+    /// Divide the resolved schedule (the defaults: 500 warm-up, interval 100, 1000 steps) by this.
     pub schedule_div: usize,
-    /// Also run with the photometric term through the synthetic renderer (exact geometry, finite-difference
-    /// pose gradients).
-    #[arg(long)]
+    /// The run-configuration preset whose `[mvcg]` table configures Mv-CG (`paper`: Mv-CG's defaults).
+    pub preset: String,
+    /// A TOML file of overrides (`[mvcg]`, and `[field]` for the field of `field_preset`).
+    pub config: Option<PathBuf>,
+    /// `stage.key=value` overrides (`mvcg.total_steps=200`, `field.iters=1500`).
+    pub sets: Vec<String>,
+    /// Also run with the photometric term (through the exact ray tracer unless `field_preset`).
     pub photometric: bool,
-    /// With `--photometric`: the photometric term renders through a radiance field trained with this preset
-    /// (`cpu`, `test`, ...) on the case's images at the perturbed input poses, as in the pipeline, instead of the
-    /// exact ray tracer.
-    #[arg(long)]
+    /// With `photometric`: render the photometric term through a radiance field trained with `[field]` of this
+    /// preset (resolved with the same `config` and `sets`) on the case's images at the perturbed poses.
     pub field_preset: Option<String>,
-    /// Override one value of the field preset, `--field-set iters=1500` (repeatable).
-    #[arg(long = "field-set")]
-    pub field_sets: Vec<String>,
-    /// With `--field-preset`: a folder for the trained field's checkpoint: loaded when it holds one (trained by
-    /// an earlier run of the same case and preset, which the JSON's `field` records), else trained and saved
-    /// there.
-    #[arg(long)]
-    pub field_dir: Option<std::path::PathBuf>,
-    /// With `--photometric`: skip the run with the photometric term off (for exploring the coupled run; the
-    /// comparison needs both).
-    #[arg(long)]
+    /// With `field_preset`: the trained field's checkpoint folder (loaded when it holds one, else saved there).
+    pub field_dir: Option<PathBuf>,
+    /// With `photometric`: skip the run with the photometric term off.
     pub coupled_only: bool,
-    /// Mv-CG configuration overrides as a JSON object of `MvcgConfig` fields (applied after the schedule).
-    #[arg(long)]
-    pub mvcg_json: Option<String>,
     /// Print only the JSON line.
-    #[arg(long)]
     pub json: bool,
 }
 
+impl Default for Options {
+    fn default() -> Self {
+        Self {
+            views: 48,
+            width: 160,
+            height: 120,
+            schedule_div: 1,
+            preset: "paper".into(),
+            config: None,
+            sets: vec![],
+            photometric: false,
+            field_preset: None,
+            field_dir: None,
+            coupled_only: false,
+            json: false,
+        }
+    }
+}
+
+/// Mv-CG's configuration: `[mvcg]` of `preset` resolved with `config` and `sets`, its schedule divided by
+/// `schedule_div`.
+pub fn mvcg_config(o: &Options) -> Result<nevstereo_mvcg::MvcgConfig> {
+    let cfg = resolve(&o.preset, o.config.as_deref(), &o.sets)?.mvcg.scaled_schedule(o.schedule_div);
+    cfg.validate()?;
+    Ok(cfg)
+}
+
 /// Runs `nevstereo bench mvcg`.
-pub fn run(a: BenchMvcgArgs) -> Result<()> {
+pub fn run(a: &Options) -> Result<()> {
     // the photometric run needs the images (rendered at the true poses); the depth-only run ignores them
     let sc = SynthCaseConfig {
         num_views: a.views,
@@ -60,22 +73,11 @@ pub fn run(a: BenchMvcgArgs) -> Result<()> {
         ..Default::default()
     };
     let case = make_case(&sc);
-    let mut cfg = MvcgConfig::default().scaled_schedule(a.schedule_div);
-    if let Some(j) = &a.mvcg_json {
-        let mut v = serde_json::to_value(&cfg)?;
-        let o: serde_json::Map<String, serde_json::Value> =
-            serde_json::from_str(j).context("--mvcg-json is not a JSON object")?;
-        for (k, x) in o {
-            v[k] = x;
-        }
-        cfg = serde_json::from_value(v).context("--mvcg-json: not MvcgConfig fields")?;
-        cfg.validate()?;
-    }
+    let cfg = mvcg_config(a)?;
     let mut field_info = serde_json::Value::Null;
     let field = match (&a.field_preset, a.photometric) {
         (Some(p), true) => {
-            let sets: Vec<String> = a.field_sets.iter().map(|s| format!("field.{s}")).collect();
-            let fcfg = nevstereo_pipeline::resolve(p, None, &sets)?.field;
+            let fcfg = resolve(p, a.config.as_deref(), &a.sets)?.field;
             let views: Vec<nevstereo_field::TrainView> = case
                 .views
                 .iter()
@@ -125,7 +127,7 @@ pub fn run(a: BenchMvcgArgs) -> Result<()> {
         (false, true) => anyhow::bail!("--coupled-only needs --photometric"),
     };
     for &photo in modes {
-        let exact = nevstereo_mvcg::synthetic::ExactPhotometric(&case.scene);
+        let exact = ExactPhotometric(&case.scene);
         let rend: Option<&dyn nevstereo_geom::ViewRenderer> = match (photo, &field) {
             (false, _) => None,
             (true, Some(f)) => Some(f),

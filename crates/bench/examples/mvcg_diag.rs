@@ -1,6 +1,6 @@
 //! Diagnostics: Mv-CG on a synthetic case with config overrides from the environment.
-//! `MVCG_CASE='{"num_views":24,...}' MVCG_CFG='{"total_steps":100}' cargo run --release -p nevstereo-mvcg --example diag`
-use nevstereo_mvcg::synthetic::{SynthCaseConfig, evaluate_case, make_case};
+//! `MVCG_CASE='{"num_views":24,...}' MVCG_CFG='{"total_steps":100}' cargo run --release -p nevstereo-bench --example mvcg_diag`
+use nevstereo_bench::fixtures::{SynthCaseConfig, evaluate_case, make_case};
 use nevstereo_mvcg::{MvcgConfig, run};
 
 fn main() {

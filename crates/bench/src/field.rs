@@ -1,41 +1,47 @@
 //! `nevstereo bench field`: training throughput of the radiance field, with the JAX peer in the same run.
 
+use crate::field_step::{StepBench, bench_peer, bench_preset};
+use crate::peer_step::PeerConfig;
+use crate::peers;
 use anyhow::{Context, Result};
-use clap::Args;
-use nevstereo_field::bench::{StepBench, bench_peer};
-use nevstereo_field::peer::PeerConfig;
 use std::path::PathBuf;
-use std::process::Command;
 
-/// Arguments of `bench field`.
-#[derive(Args, Debug)]
-pub struct BenchFieldArgs {
-    /// Preset to benchmark: `peer` (the canonical step of PEERS.md, with the JAX peer), `cpu`, `paper`,
-    /// `nerfacto`, `test`, or `all` (peer + cpu + paper).
-    #[arg(long, default_value = "peer")]
+/// Options of `bench field` (the CLI's `BenchFieldArgs` documents each).
+#[derive(Clone, Debug)]
+pub struct Options {
+    /// `peer` (the canonical step of PEERS.md, with the JAX peer), a preset of the run configuration (`cpu`,
+    /// `paper`, `nerfacto`, `test`: its `[field]` table through `nevstereo_pipeline::config::resolve`), or `all`
+    /// (peer + cpu + paper).
     pub preset: String,
     /// Timed steps per workload.
-    #[arg(long, default_value_t = 5)]
     pub steps: usize,
-    /// Python interpreter with JAX for the peer.
-    #[arg(long, default_value = "/tmp/peers-venv/bin/python")]
-    pub python: PathBuf,
-    /// The peer script (default: <shared>/peers/nerf_jax.py).
-    #[arg(long)]
+    /// The peers' Python (`None`: `$NEVSTEREO_PYTHON`, else `python3`; see [`crate::peers::python`]).
+    pub python: Option<PathBuf>,
+    /// The peer script (default: `<shared>/peers/nerf_jax.py`).
     pub peer_script: Option<PathBuf>,
     /// Skip the JAX peer.
-    #[arg(long)]
     pub no_peer: bool,
-    /// Largest batch timed for a preset (the paper's 65536-ray batch needs many GiB of activations).
-    #[arg(long, default_value_t = 4096)]
+    /// Largest batch timed for a preset.
     pub max_batch: usize,
-    /// Runs of the peer workload, each followed by a JAX run (alternating, so both see the same load); the
-    /// median of each and the median of the per-pair ratios are reported, with every run's figures.
-    #[arg(long, default_value_t = 1)]
+    /// Runs of the peer workload, each followed by a JAX run.
     pub repeats: usize,
     /// Print one JSON object on the last line.
-    #[arg(long)]
     pub json: bool,
+}
+
+impl Default for Options {
+    fn default() -> Self {
+        Self {
+            preset: "peer".into(),
+            steps: 5,
+            python: None,
+            peer_script: None,
+            no_peer: false,
+            max_batch: 4096,
+            repeats: 1,
+            json: false,
+        }
+    }
 }
 
 /// The 1-, 5- and 15-minute load averages (Linux `/proc/loadavg`), or `None` elsewhere.
@@ -50,35 +56,18 @@ fn median_of(mut v: Vec<f64>) -> f64 {
     if v.is_empty() { f64::NAN } else { v[v.len() / 2] }
 }
 
-fn run_jax_peer(args: &BenchFieldArgs, steps: usize) -> Result<Option<serde_json::Value>> {
-    if args.no_peer {
-        return Ok(None);
+/// The JAX peer's JSON, or why it was not run (`Err`, not installed: the sentence for the JSON); `Ok(None)`
+/// with `--no-peer`.
+fn run_jax_peer(o: &Options, steps: usize) -> Result<Result<Option<serde_json::Value>, String>> {
+    if o.no_peer {
+        return Ok(Ok(None));
     }
-    let has_jax =
-        Command::new(&args.python).args(["-c", "import jax"]).output().map(|o| o.status.success()).unwrap_or(false);
-    if !has_jax {
-        tracing::warn!(
-            "JAX peer not run: `{} -c 'import jax'` failed (install with /tmp/peers-venv/bin/pip install \"jax[cpu]\")",
-            args.python.display()
-        );
-        return Ok(None);
+    let python = peers::python(o.python.as_deref());
+    let script = o.peer_script.clone().unwrap_or_else(|| peers::scripts_dir(None).join("nerf_jax.py"));
+    if let Err(e) = peers::check_and_warn("JAX", &python, &script, peers::modules::JAX) {
+        return Ok(Err(e));
     }
-    let script =
-        args.peer_script.clone().unwrap_or_else(|| nevstereo_io::shared::shared_dir().join("peers/nerf_jax.py"));
-    anyhow::ensure!(
-        script.exists(),
-        "peer script {} not found (set NEVSTEREO_SHARED or --peer-script)",
-        script.display()
-    );
-    let out = Command::new(&args.python)
-        .arg(&script)
-        .args(["--steps", &steps.to_string()])
-        .output()
-        .with_context(|| format!("running {}", script.display()))?;
-    anyhow::ensure!(out.status.success(), "JAX peer failed: {}", String::from_utf8_lossy(&out.stderr));
-    let text = String::from_utf8_lossy(&out.stdout);
-    let line = text.lines().rev().find(|l| l.trim_start().starts_with('{')).context("JAX peer printed no JSON")?;
-    Ok(Some(serde_json::from_str(line).context("parsing the JAX peer's JSON")?))
+    Ok(Ok(Some(peers::run_jax(&python, &script, steps).context("the JAX peer")?)))
 }
 
 fn print_bench(b: &StepBench) {
@@ -89,7 +78,7 @@ fn print_bench(b: &StepBench) {
 }
 
 /// Runs the benchmark.
-pub fn run(args: BenchFieldArgs) -> Result<()> {
+pub fn run(args: &Options) -> Result<()> {
     let mut out = serde_json::Map::new();
     let presets: Vec<&str> =
         if args.preset == "all" { vec!["peer", "cpu", "paper"] } else { vec![args.preset.as_str()] };
@@ -98,11 +87,18 @@ pub fn run(args: BenchFieldArgs) -> Result<()> {
             anyhow::ensure!(args.repeats >= 1, "--repeats must be at least 1");
             let mut runs = vec![];
             let mut benches = vec![];
+            let mut jax_error = None;
             for _ in 0..args.repeats {
                 let load = loadavg();
                 let b = bench_peer(&PeerConfig::default(), args.steps);
                 print_bench(&b);
-                let jax = run_jax_peer(&args, args.steps.max(3))?;
+                let jax = match run_jax_peer(args, args.steps.max(3))? {
+                    Ok(j) => j,
+                    Err(e) => {
+                        jax_error = Some(e);
+                        None
+                    }
+                };
                 let js = jax.as_ref().and_then(|j| j.get("samples_per_s")).and_then(|v| v.as_f64());
                 if let (Some(j), Some(js)) = (&jax, js) {
                     eprintln!(
@@ -128,6 +124,9 @@ pub fn run(args: BenchFieldArgs) -> Result<()> {
             let (b, jax) = &benches[order[order.len() / 2]];
             let mut entry = serde_json::to_value(b)?;
             entry["jax_peer"] = jax.clone().unwrap_or(serde_json::Value::Null);
+            if let Some(e) = jax_error {
+                entry["jax_peer_error"] = serde_json::json!(e);
+            }
             if jax.is_some() {
                 let ratios: Vec<f64> = runs.iter().filter_map(|r| r["ratio_vs_jax"].as_f64()).collect();
                 let jaxs: Vec<f64> = runs.iter().filter_map(|r| r["jax_samples_per_s"].as_f64()).collect();
@@ -148,8 +147,8 @@ pub fn run(args: BenchFieldArgs) -> Result<()> {
             }
             out.insert("peer".into(), entry);
         } else {
-            let cfg = nevstereo_field::FieldConfig::preset(p)?;
-            let b = nevstereo_field::bench::bench_preset(p, &cfg, args.steps, args.max_batch)?;
+            let cfg = nevstereo_pipeline::config::resolve(p, None, &[])?.field;
+            let b = bench_preset(p, &cfg, args.steps, args.max_batch)?;
             print_bench(&b.step);
             eprintln!(
                 "          render {:.0} rays/s; params+grad+Adam {:.1} MiB (fits 2 GiB: {})",

@@ -2,7 +2,8 @@
 //! room frames (same files, same run), dense marching cubes against scikit-image, and the memory of a
 //! 640x480 room at 1 cm voxels.
 
-use anyhow::{Context, Result, bail};
+use crate::peers;
+use anyhow::{Context, Result};
 use nevstereo_fusion::{DepthFrame, MeshConfig, TsdfConfig, TsdfVolume, extract_mesh, marching_cubes_dense};
 use nevstereo_geom::{DepthMap, Image, Pinhole, Pose};
 use nevstereo_io::image_io;
@@ -11,42 +12,49 @@ use serde_json::json;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-/// Arguments of `bench fusion`.
-#[derive(clap::Args)]
-pub struct BenchFusionArgs {
+/// Options of `bench fusion` (the CLI's `Options` documents each).
+#[derive(Clone, Debug)]
+pub struct Options {
     /// Print one JSON object on the last line.
-    #[arg(long)]
-    json: bool,
+    pub json: bool,
     /// Number of room frames.
-    #[arg(long, default_value_t = 100)]
-    frames: usize,
+    pub frames: usize,
     /// Frame width.
-    #[arg(long, default_value_t = 320)]
-    width: u32,
+    pub width: u32,
     /// Frame height.
-    #[arg(long, default_value_t = 240)]
-    height: u32,
+    pub height: u32,
     /// Room size the voxel is derived from (voxel = room / 256 m).
-    #[arg(long, default_value_t = 4.0)]
-    room: f64,
+    pub room: f64,
     /// Timing repeats (best of).
-    #[arg(long, default_value_t = 3)]
-    repeats: usize,
+    pub repeats: usize,
     /// Dense marching-cubes grid size.
-    #[arg(long, default_value_t = 256)]
-    grid: usize,
+    pub grid: usize,
     /// Only the dense marching-cubes comparison.
-    #[arg(long)]
-    mc_only: bool,
+    pub mc_only: bool,
     /// Skip the 640x480 / 1 cm memory measurement.
-    #[arg(long)]
-    skip_memory: bool,
-    /// Python with Open3D and scikit-image (default: $NEVSTEREO_PEERS_PYTHON, else /tmp/peers-venv/bin/python).
-    #[arg(long)]
-    python: Option<PathBuf>,
+    pub skip_memory: bool,
+    /// The peers' Python with Open3D and scikit-image (`None`: `$NEVSTEREO_PYTHON`, else `python3`).
+    pub python: Option<PathBuf>,
     /// Folder for the frames and meshes (default: a temporary folder, removed afterwards).
-    #[arg(long)]
-    work: Option<PathBuf>,
+    pub work: Option<PathBuf>,
+}
+
+impl Default for Options {
+    fn default() -> Self {
+        Self {
+            json: false,
+            frames: 100,
+            width: 320,
+            height: 240,
+            room: 4.0,
+            repeats: 3,
+            grid: 256,
+            mc_only: false,
+            skip_memory: false,
+            python: None,
+            work: None,
+        }
+    }
 }
 
 /// The synthetic room (`nevstereo_synth`, exact depth) and its trajectory.
@@ -67,26 +75,6 @@ impl Room {
         let v = self.scene.render_view(cam, pose);
         (v.depth, v.rgb)
     }
-}
-
-fn peers_python(a: &BenchFusionArgs) -> PathBuf {
-    a.python
-        .clone()
-        .or_else(|| std::env::var_os("NEVSTEREO_PEERS_PYTHON").map(PathBuf::from))
-        .unwrap_or_else(|| PathBuf::from("/tmp/peers-venv/bin/python"))
-}
-
-fn run_peer(python: &Path, args: &[&str]) -> Result<serde_json::Value> {
-    let out = std::process::Command::new(python)
-        .args(args)
-        .output()
-        .with_context(|| format!("running the peer {} {}", python.display(), args.join(" ")))?;
-    if !out.status.success() {
-        bail!("peer {} failed: {}", args.first().copied().unwrap_or(""), String::from_utf8_lossy(&out.stderr));
-    }
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    let line = stdout.lines().rev().find(|l| l.trim_start().starts_with('{')).context("peer printed no JSON")?;
-    serde_json::from_str(line).with_context(|| format!("peer JSON: {line}"))
 }
 
 struct Frame {
@@ -198,24 +186,24 @@ fn best(ts: &[f64]) -> f64 {
 }
 
 /// Runs the benchmark.
-pub fn run(a: BenchFusionArgs) -> Result<()> {
+pub fn run(a: &Options) -> Result<()> {
     let (work, remove) = match &a.work {
         Some(w) => (w.clone(), false),
         None => (std::env::temp_dir().join(format!("nevstereo-bench-fusion-{}", std::process::id())), true),
     };
     std::fs::create_dir_all(&work).with_context(|| format!("creating {}", work.display()))?;
-    let res = run_in(&a, &work);
+    let res = run_in(a, &work);
     if remove {
         let _ = std::fs::remove_dir_all(&work);
     }
     res
 }
 
-fn run_in(a: &BenchFusionArgs, work: &Path) -> Result<()> {
-    let python = peers_python(a);
-    let peers = nevstereo_io::shared::shared_dir().join("peers");
+fn run_in(a: &Options, work: &Path) -> Result<()> {
+    let python = peers::python(a.python.as_deref());
+    let peer_dir = peers::scripts_dir(None);
     if a.mc_only {
-        let mc = bench_mc(a, work, &python, &peers)?;
+        let mc = bench_mc(a, work, &python, &peer_dir)?;
         println!("{mc}");
         return Ok(());
     }
@@ -274,17 +262,12 @@ fn run_in(a: &BenchFusionArgs, work: &Path) -> Result<()> {
     let mut o3d_int = Vec::new();
     let mut o3d_ext = Vec::new();
     let o3d_ply = work.join("open3d_mesh.ply");
-    for _ in 0..a.repeats.max(1) {
-        let script = peers.join("tsdf_open3d.py");
-        let args = [
-            script.to_string_lossy().into_owned(),
-            fdir.to_string_lossy().into_owned(),
-            format!("{voxel}"),
-            format!("{trunc}"),
-            format!("{max_depth}"),
-            o3d_ply.to_string_lossy().into_owned(),
-        ];
-        match run_peer(&python, &args.iter().map(|s| s.as_str()).collect::<Vec<_>>()) {
+    let o3d_script = peer_dir.join("tsdf_open3d.py");
+    if let Err(e) = peers::check_and_warn("Open3D", &python, &o3d_script, peers::modules::OPEN3D) {
+        o3d_err = Some(e);
+    }
+    for _ in 0..if o3d_err.is_none() { a.repeats.max(1) } else { 0 } {
+        match peers::run_open3d_tsdf(&python, &o3d_script, &fdir, voxel, trunc, max_depth, &o3d_ply) {
             Ok(v) => {
                 o3d_int.push(v["integrate_s"].as_f64().unwrap_or(f64::NAN));
                 o3d_ext.push(v["extract_s"].as_f64().unwrap_or(f64::NAN));
@@ -308,7 +291,7 @@ fn run_in(a: &BenchFusionArgs, work: &Path) -> Result<()> {
     };
     let o3d_acc = o3d_ray.0;
 
-    let mc = bench_mc(a, work, &python, &peers)?;
+    let mc = bench_mc(a, work, &python, &peer_dir)?;
 
     // 5. Memory: 640x480 room at 1 cm.
     let memory = if a.skip_memory {
@@ -388,7 +371,7 @@ fn run_in(a: &BenchFusionArgs, work: &Path) -> Result<()> {
 }
 
 /// Dense marching cubes on a `grid`^3 field against scikit-image (best of 3 each).
-fn bench_mc(a: &BenchFusionArgs, work: &Path, python: &Path, peers: &Path) -> Result<serde_json::Value> {
+fn bench_mc(a: &Options, work: &Path, python: &Path, peer_dir: &Path) -> Result<serde_json::Value> {
     let n = a.grid;
     let grid = dense_field(n);
     let mut t_mc = Vec::new();
@@ -405,13 +388,16 @@ fn bench_mc(a: &BenchFusionArgs, work: &Path, python: &Path, peers: &Path) -> Re
         &npy,
         &Image { width: n as u32, height: n as u32, channels: n as u32, data: grid.data.clone() },
     )?;
-    let sk = run_peer(python, &[&peers.join("mc_skimage.py").to_string_lossy(), &npy.to_string_lossy()]);
-    let (sk, sk_err) = match sk {
-        Ok(v) => (v, None),
-        Err(e) => {
-            tracing::warn!("scikit-image peer not measured: {e:#}");
-            (serde_json::Value::Null, Some(format!("{e:#}")))
-        }
+    let sk_script = peer_dir.join("mc_skimage.py");
+    let (sk, sk_err) = match peers::check_and_warn("scikit-image", python, &sk_script, peers::modules::SKIMAGE) {
+        Err(e) => (serde_json::Value::Null, Some(e)),
+        Ok(()) => match peers::run_skimage_mc(python, &sk_script, &npy) {
+            Ok(v) => (v, None),
+            Err(e) => {
+                tracing::warn!("scikit-image peer not measured: {e:#}");
+                (serde_json::Value::Null, Some(format!("{e:#}")))
+            }
+        },
     };
     let _ = std::fs::remove_file(&npy);
 

@@ -1,6 +1,7 @@
-//! Throughput benchmarks of the field (used by `nevstereo bench field`).
+//! Throughput benchmarks of the field's training step: the canonical peer step ([`bench_peer`]) and a preset's full
+//! step ([`bench_preset`]), used by [`crate::field`] (`nevstereo bench field`).
 
-use crate::peer::{PeerConfig, PeerTrainer};
+use crate::peer_step::{PeerConfig, PeerTrainer};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
@@ -104,12 +105,12 @@ pub struct PresetBench {
 /// timed batch so the paper preset fits in memory; throughput is per ray and per sample).
 pub fn bench_preset(
     name: &str,
-    cfg: &crate::config::FieldConfig,
+    cfg: &nevstereo_field::FieldConfig,
     steps: usize,
     max_batch: usize,
-) -> Result<PresetBench, crate::field::FieldError> {
-    use crate::backend::cpu::adam::{AdamHyper, adam_step};
-    use crate::model::{Mode, Model, Rays, Workspace};
+) -> Result<PresetBench, nevstereo_field::FieldError> {
+    use nevstereo_field::backend::cpu::adam::{AdamHyper, adam_step};
+    use nevstereo_field::model::{Mode, Model, Rays, Workspace};
     use rand::Rng;
     cfg.validate()?;
     let model = Model::new(cfg);
@@ -118,7 +119,7 @@ pub fn bench_preset(
     let n = model.n_params;
     let (mut grad, mut m, mut v) = (vec![0.0f32; n], vec![0.0f32; n], vec![0.0f32; n]);
     for buf in [&mut params, &mut grad, &mut m, &mut v] {
-        crate::backend::cpu::pages::advise_huge(buf);
+        nevstereo_field::backend::cpu::pages::advise_huge(buf);
     }
     let segs = model.segments();
     let hyper = AdamHyper { beta1: cfg.beta1, beta2: cfg.beta2, eps: cfg.adam_eps };

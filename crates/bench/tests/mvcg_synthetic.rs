@@ -1,7 +1,7 @@
 //! Mv-CG on the project's synthetic room (exact GT, `nevstereo_synth`), small size for CI.
 
+use nevstereo_bench::fixtures::{SynthCaseConfig, evaluate_case, make_case, make_case_with_poses};
 use nevstereo_geom::{DepthMap, Vector3};
-use nevstereo_mvcg::synthetic::{SynthCaseConfig, evaluate_case, make_case, make_case_with_poses};
 use nevstereo_mvcg::{MvcgConfig, run};
 use nevstereo_synth::{SceneKind, SynthScene, Trajectory, look_at};
 
@@ -125,7 +125,7 @@ fn photometric_coupling_with_the_exact_renderer_does_not_hurt() {
     let mut sc = small(true);
     sc.images = true;
     let case = make_case(&sc);
-    let exact = nevstereo_mvcg::synthetic::ExactPhotometric(&case.scene);
+    let exact = nevstereo_bench::fixtures::ExactPhotometric(&case.scene);
     let cfg = MvcgConfig::default().scaled_schedule(10);
     let off = run(&case.views, None, None, &cfg).unwrap();
     let on = run(&case.views, None, Some(&exact), &cfg).unwrap();
@@ -164,7 +164,7 @@ fn photometric_coupling_with_the_exact_renderer_does_not_hurt() {
 /// input pose `P_i` exactly as the truth renders it at the true pose `T_i` (`W(p) = E(T_i P_i^-1 p)` for the view
 /// whose input centre is nearest, `E` the exact ray tracer), so its photometric optimum is at the input poses.
 struct MemorisingRenderer<'a> {
-    exact: nevstereo_mvcg::synthetic::ExactPhotometric<'a>,
+    exact: nevstereo_bench::fixtures::ExactPhotometric<'a>,
     input: Vec<nevstereo_geom::Pose>,
     truth: Vec<nevstereo_geom::Pose>,
 }
@@ -219,7 +219,7 @@ fn a_renderer_that_fitted_the_input_poses_is_switched_off() {
     sc.images = true;
     let case = make_case(&sc);
     let mem = MemorisingRenderer {
-        exact: nevstereo_mvcg::synthetic::ExactPhotometric(&case.scene),
+        exact: nevstereo_bench::fixtures::ExactPhotometric(&case.scene),
         input: case.views.iter().map(|v| v.pose).collect(),
         truth: case.gt_poses.clone(),
     };

@@ -1,8 +1,8 @@
 //! `nevstereo demo`: the built-in synthetic scene (with perturbed poses), the whole pipeline, and its
 //! evaluation against the exact ground truth.
 
-use crate::report::Report;
 use anyhow::{Context, Result};
+use nevstereo_pipeline::report::Report;
 use nevstereo_synth::dataset::{DatasetConfig, write_dataset};
 use nevstereo_synth::{SceneKind, Trajectory};
 use std::path::Path;
@@ -39,8 +39,8 @@ pub fn demo_dataset(preset: &str, (noise_deg, noise_rel): (f64, f64)) -> Dataset
 /// perturbed copy `out/data/noisy` into `out/run`, and evaluates it against `out/data`.
 pub fn demo(
     out: &Path,
-    cfg: &crate::config::RunConfig,
-    opts: &crate::run::RunOptions,
+    cfg: &nevstereo_pipeline::RunConfig,
+    opts: &nevstereo_pipeline::RunOptions,
     pose_noise: (f64, f64),
 ) -> Result<Report> {
     let data = out.join("data");
@@ -62,8 +62,8 @@ pub fn demo(
         nevstereo_io::write_atomic(&marker, &serde_json::to_vec_pretty(&dcfg)?)?;
     }
     let run_dir = out.join("run");
-    let mut report = crate::run::run(&data.join("noisy"), &run_dir, cfg, opts)?;
-    let (metrics, figures) = crate::evaluate::evaluate_run(&run_dir, &data)?;
+    let mut report = nevstereo_pipeline::run(&data.join("noisy"), &run_dir, cfg, opts)?;
+    let (metrics, figures) = nevstereo_pipeline::evaluate::evaluate_run(&run_dir, &data)?;
     report.metrics = metrics;
     report.figures.extend(figures);
     report.write(&run_dir)?;
