@@ -55,9 +55,12 @@ impl Default for Options {
 }
 
 /// Mv-CG's configuration: `[mvcg]` of `preset` resolved with `config` and `sets`, its schedule divided by
-/// `schedule_div`.
+/// `schedule_div` when that is above 1 ([`nevstereo_mvcg::MvcgConfig::scaled_schedule`]).
 pub fn mvcg_config(o: &Options) -> Result<nevstereo_mvcg::MvcgConfig> {
-    let cfg = resolve(&o.preset, o.config.as_deref(), &o.sets)?.mvcg.scaled_schedule(o.schedule_div);
+    let mut cfg = resolve(&o.preset, o.config.as_deref(), &o.sets)?.mvcg;
+    if o.schedule_div > 1 {
+        cfg = cfg.scaled_schedule(o.schedule_div);
+    }
     cfg.validate()?;
     Ok(cfg)
 }
@@ -178,4 +181,21 @@ pub fn run(a: &Options) -> Result<()> {
     });
     println!("{j}");
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The default preset's `[mvcg]` is Mv-CG's defaults, so `bench mvcg`'s default figures are the same as
+    /// before it read the run configuration.
+    #[test]
+    fn the_default_preset_is_mvcg_defaults() {
+        let o = Options { schedule_div: 4, ..Default::default() };
+        let got = serde_json::to_value(mvcg_config(&o).unwrap()).unwrap();
+        let want = serde_json::to_value(nevstereo_mvcg::MvcgConfig::default().scaled_schedule(4)).unwrap();
+        assert_eq!(got, want);
+        let o = Options { sets: vec!["mvcg.total_steps=300".into()], ..Default::default() };
+        assert_eq!(mvcg_config(&o).unwrap().total_steps, 300);
+    }
 }
