@@ -49,6 +49,9 @@ const BLOCK_CHUNKS: usize = 32;
 const GEO: usize = 15;
 const DIRENC: usize = 16;
 
+/// A batch of rays: origins, unit directions, target colours.
+pub type RayBatch = (Vec<[f32; 3]>, Vec<[f32; 3]>, Vec<[f32; 3]>);
+
 /// Per-chunk scratch buffers, allocated once.
 struct Chunk {
     feat: Vec<f32>,
@@ -176,7 +179,7 @@ impl PeerTrainer {
     }
 
     /// A random batch like the peer's: origins near (0, 0, -1.5), directions around +z, random targets.
-    pub fn random_batch(&self, rng: &mut ChaCha8Rng) -> (Vec<[f32; 3]>, Vec<[f32; 3]>, Vec<[f32; 3]>) {
+    pub fn random_batch(&self, rng: &mut ChaCha8Rng) -> RayBatch {
         let b = self.cfg.rays;
         let mut o = Vec::with_capacity(b);
         let mut d = Vec::with_capacity(b);
