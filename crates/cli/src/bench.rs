@@ -12,10 +12,19 @@ use std::path::PathBuf;
 #[derive(Subcommand)]
 pub enum BenchCmd {
     /// Radiance-field training throughput (the canonical peer step, presets), with the JAX peer.
+    ///
+    /// The peers run with `--python`, else $NEVSTEREO_PYTHON, else `python3` on the PATH; a peer that is not
+    /// installed there is skipped with a warning and an `*_error` entry in the JSON (`bash
+    /// ../shared/peers/setup.sh` installs them).
     Field(BenchFieldArgs),
     /// SGM on a synthetic pair and the Middlebury pairs, against OpenCV's StereoSGBM.
     Stereo(BenchStereoArgs),
     /// Mv-CG on the synthetic room with exact GT: pose and depth figures before and after, time per step.
+    ///
+    /// Mv-CG is configured like `nevstereo run`: `[mvcg]` of `--preset` (default `paper`, whose `[mvcg]` is
+    /// Mv-CG's defaults), then `--config FILE.toml`, then `--set mvcg.key=value`; `--schedule-div` divides the
+    /// result's schedule. With `--field-preset P`, the field is `[field]` of preset P resolved with the same
+    /// `--config` and `--set` (so `--set field.iters=1500` configures it).
     Mvcg(BenchMvcgArgs),
     /// TSDF integration and mesh extraction vs Open3D, dense marching cubes vs scikit-image.
     Fusion(BenchFusionArgs),
@@ -105,12 +114,7 @@ impl From<BenchStereoArgs> for nevstereo_bench::stereo::Options {
     }
 }
 
-/// Arguments of `nevstereo bench mvcg`.
-///
-/// Mv-CG is configured like `nevstereo run`: `[mvcg]` of `--preset` (default `paper`, whose `[mvcg]` is Mv-CG's
-/// defaults), then `--config FILE.toml`, then `--set mvcg.key=value`; `--schedule-div` divides the result's
-/// schedule. With `--field-preset P`, the field is `[field]` of preset P resolved with the same `--config` and
-/// `--set` (so `--set field.iters=1500` configures it).
+/// Arguments of `nevstereo bench mvcg` (configuration: see `BenchCmd::Mvcg`).
 #[derive(Args, Debug)]
 pub struct BenchMvcgArgs {
     /// Number of views.
