@@ -1,11 +1,10 @@
 //! nevstereo-pipeline: the stages of docs/method.md section 1 as a table, one module each (`stages`), with
 //! stage folders, manifests and resume (`stage`), the SfM driver (`sfm`, COLMAP), the one run configuration
-//! and its resolver (`config`), the evaluation of a run against ground truth (`evaluate`), the reports
-//! (`report`) and the built-in demo (`demo`).
+//! and its resolver (`config`), the evaluation of a run against ground truth (`evaluate`) and the reports
+//! (`report`); the built-in demo is the CLI's (`nevstereo demo`, on `nevstereo_synth`).
 
 pub mod config;
 pub mod data;
-pub mod demo;
 pub mod evaluate;
 pub mod ingest;
 mod outputs;

@@ -1,13 +1,15 @@
 //! The canonical hash-grid NeRF training step of `../shared/PEERS.md`: exactly the work of
 //! `../shared/peers/nerf_jax.py` (B rays x S stratified samples, L-level hash grid with instant-ngp primes,
 //! density MLP L*F -> 64 -> 16 without biases, colour MLP (15 + 16) -> 64 -> 64 -> 3, alpha compositing,
-//! MSE, backward, Adam over every parameter), built from the kernels of [`crate::backend::cpu`].
+//! MSE, backward, Adam over every parameter), built from the kernels of [`nevstereo_field::backend::cpu`].
 
-use crate::backend::cpu::adam::{AdamHyper, Segment, adam_step};
-use crate::backend::cpu::composite::{composite_backward, composite_forward};
-use crate::backend::cpu::encode::{EncodeBatch, GridLayout, INSTANT_NGP_PRIMES, encode_backward, encode_forward};
-use crate::backend::cpu::mlp::{MlpLayout, mlp_backward, mlp_forward};
-use crate::backend::cpu::pages::advise_huge;
+use nevstereo_field::backend::cpu::adam::{AdamHyper, Segment, adam_step};
+use nevstereo_field::backend::cpu::composite::{composite_backward, composite_forward};
+use nevstereo_field::backend::cpu::encode::{
+    EncodeBatch, GridLayout, INSTANT_NGP_PRIMES, encode_backward, encode_forward,
+};
+use nevstereo_field::backend::cpu::mlp::{MlpLayout, mlp_backward, mlp_forward};
+use nevstereo_field::backend::cpu::pages::advise_huge;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
@@ -46,6 +48,9 @@ const RAYS_PER_CHUNK: usize = 32;
 const BLOCK_CHUNKS: usize = 32;
 const GEO: usize = 15;
 const DIRENC: usize = 16;
+
+/// A batch of rays: origins, unit directions, target colours.
+pub type RayBatch = (Vec<[f32; 3]>, Vec<[f32; 3]>, Vec<[f32; 3]>);
 
 /// Per-chunk scratch buffers, allocated once.
 struct Chunk {
@@ -174,7 +179,7 @@ impl PeerTrainer {
     }
 
     /// A random batch like the peer's: origins near (0, 0, -1.5), directions around +z, random targets.
-    pub fn random_batch(&self, rng: &mut ChaCha8Rng) -> (Vec<[f32; 3]>, Vec<[f32; 3]>, Vec<[f32; 3]>) {
+    pub fn random_batch(&self, rng: &mut ChaCha8Rng) -> RayBatch {
         let b = self.cfg.rays;
         let mut o = Vec::with_capacity(b);
         let mut d = Vec::with_capacity(b);
