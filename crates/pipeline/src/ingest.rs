@@ -15,9 +15,9 @@ pub struct Ingested {
     pub scale: f64,
 }
 
-/// Writes every image of `sources` into `out` (same file name, PNG or JPEG kept), downscaled with a
-/// Lanczos filter so that its width is at most `max_width` (0 = keep the size). Fails on the first image that
-/// does not decode, naming it.
+/// Writes every image of `sources` into `out` (same file name, PNG or JPEG kept), downscaled by the area
+/// average of [`nevstereo_geom::Image::resize_area`] so that its width is at most `max_width` (0 = keep the
+/// size). Fails on the first image that does not decode, naming it.
 pub fn ingest_images(sources: &[PathBuf], out: &Path, max_width: u32) -> Result<Vec<Ingested>> {
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     sources
@@ -31,18 +31,31 @@ pub fn ingest_images(sources: &[PathBuf], out: &Path, max_width: u32) -> Result<
                 .decode()
                 .with_context(|| format!("{}: cannot decode image", src.display()))?;
             let (w, h) = (img.width(), img.height());
-            let (img, scale) = if max_width > 0 && w > max_width {
+            let mut rgb = img.into_rgb8();
+            let mut scale = 1.0;
+            if max_width > 0 && w > max_width {
                 let nh = ((h as f64) * max_width as f64 / w as f64).round().max(1.0) as u32;
-                (img.resize_exact(max_width, nh, image::imageops::FilterType::Lanczos3), max_width as f64 / w as f64)
-            } else {
-                (img, 1.0)
-            };
+                rgb = resize_rgb8(&rgb, max_width, nh);
+                scale = max_width as f64 / w as f64;
+            }
             let dst = out.join(&name);
-            let rgb = img.into_rgb8();
             write_rgb8_keep_format(&dst, &rgb)?;
             Ok(Ingested { name, source: src.clone(), width: rgb.width(), height: rgb.height(), scale })
         })
         .collect()
+}
+
+/// Area-average resize of an 8-bit RGB image (through [`nevstereo_geom::Image::resize_area`]).
+fn resize_rgb8(rgb: &image::RgbImage, w: u32, h: u32) -> image::RgbImage {
+    let f = nevstereo_geom::Image {
+        width: rgb.width(),
+        height: rgb.height(),
+        channels: 3,
+        data: rgb.as_raw().iter().map(|&v| v as f32 / 255.0).collect(),
+    };
+    let r = f.resize_area(w, h);
+    let data = r.data.iter().map(|&v| (v * 255.0).round().clamp(0.0, 255.0) as u8).collect();
+    image::RgbImage::from_raw(w, h, data).expect("the resized buffer has w * h * 3 values")
 }
 
 /// Writes an 8-bit RGB image atomically, encoded as its file extension says (PNG if unknown), so that an
