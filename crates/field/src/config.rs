@@ -126,8 +126,8 @@ pub struct FieldConfig {
     /// other rays sample the proposals as in the coarse training **[defined here]**. With 1.0 the NeRF network
     /// never sees a sample in the free space in front of d^ (only d^ +- 3 sigma), its density there is
     /// unconstrained, and renders without a prior (novel views) show floaters. Rendering with a prior always
-    /// samples around it. On the cpu demo (refined field, held-out PSNR / median-depth AbsRel): 1.0 21.76 dB /
-    /// 0.0588, 0.5 23.49 / 0.0395, 0.25 23.58 / 0.0386 (coarse field 23.40 / 0.0738).
+    /// samples around it. The default 0.25 was chosen against 1.0 and 0.5 by the refined field's held-out PSNR
+    /// and median-depth AbsRel (BENCHMARKS.md, History, Pipeline).
     pub guided_share: f32,
 }
 

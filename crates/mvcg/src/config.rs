@@ -48,7 +48,7 @@ pub struct MvcgConfig {
     /// Total number of optimisation steps (each one damped Gauss-Newton step) [defined here: 1000].
     pub total_steps: usize,
     /// Pixels sampled per view for the geometric and for the vote term, redrawn at every coupling interval
-    /// [defined here: 1024; with 256 the sampling noise of the solution is about as large as the 1-degree input
+    /// [defined here: 1024; fewer samples leave a sampling noise of the solution comparable to the input pose
     /// error along the directions depth determines weakly].
     pub samples_per_view: usize,
     /// Huber threshold of the geometric residual (point-to-plane distance relative to depth) [defined here].
@@ -90,7 +90,7 @@ pub struct MvcgConfig {
     /// At every vote after the warm-up, the poses and corrections of the ending interval are kept only when they
     /// keep at least as many pixels (multi-view consistency at the current thresholds) as the state at the start
     /// of the interval; else the interval is reverted (logged as `interval_reverted`). Depth-only BA on poor depth
-    /// (e.g. 13% AbsRel stereo at 64x48) is nearly flat in the poses and would otherwise let them wander by
+    /// (e.g. the coarse stereo depth of the 64x48 CI case) is nearly flat in the poses and would otherwise let them wander by
     /// degrees; the vote is the method's own, ground-truth-free measure of consistency [defined here: true].
     pub revert_inconsistent_intervals: bool,
     /// An interval is reverted only when its start state keeps more than this fraction of the valid pixels above
@@ -124,10 +124,9 @@ pub struct MvcgConfig {
     /// The photometric pixels are drawn among the pixels whose image gradient magnitude (of the real image's
     /// luminance) is at or above this quantile of the view's; 0 draws from all interior pixels [defined here: 0].
     /// The pose signal of a photometric residual is the image gradient, but the steepest pixels also have the
-    /// least linear colour. Measured on the room bench with the exact ray tracer as the renderer (250 steps): all
-    /// pixels ATE 0.1175x / rotation 0.1648x, the upper half (0.5) 0.1372x / 0.2459x, photometric off 0.1265x /
-    /// 0.1956x. On the cpu demo's field 0.5 was slightly better (ATE 0.001409 / 0.137 deg against 0.001430 /
-    /// 0.140 deg), so the `cpu` and `test` presets keep 0.5.
+    /// least linear colour. With the exact ray tracer as the renderer all pixels did better than the upper half;
+    /// on the cpu demo's field the upper half did slightly better, so the `cpu` and `test` presets keep 0.5
+    /// (BENCHMARKS.md, History, Mv-CG).
     pub nerf_edge_quantile: f64,
     /// A photometric pixel is used only where the field's accumulated opacity is at least this [defined here:
     /// 0.5]: where the field is empty its colour is the background's and carries no pose information.
@@ -164,12 +163,10 @@ pub struct MvcgConfig {
     /// [`MvcgConfig::nerf_input_pose_ratio`], the field is judged to have fitted the input poses and the
     /// photometric term is switched off for the rest of the run (logged, and said in the output's note). A field
     /// trained on the input poses may fit each view at its own input pose; its pull then only undoes the depth's
-    /// correction. Measured: on the synthetic room with 1-degree noise (`bench mvcg --field-preset cpu`) the term
-    /// alone returns every view to its input pose and the ratios are 0.27-0.75 (median 0.46) with the upper-half
-    /// pixels, median 0.30 with all pixels; with the exact ray tracer as the renderer (no memory of the input
-    /// poses) on the small CI case, where the depth-only poses are no better than the input yet, 0.70-1.39
-    /// (median 0.94), on the room bench 1.12-1.31; the cpu demo's coarse field (a consensus of
-    /// the views, whose photometric term improves the rotations 2x) 1.27-1.40. A single view cannot tell the
+    /// correction. A field trained on the perturbed poses of the synthetic room gives median ratios well below 1
+    /// (its term alone returns every view to its input pose); unbiased renderers (the exact ray tracer, the cpu
+    /// demo's coarse field, a consensus of the views) give ratios around or above 1 (BENCHMARKS.md, History,
+    /// Mv-CG). A single view cannot tell the
     /// cases apart (an unbiased renderer also prefers the input pose of a view the depth made worse), so the
     /// decision is taken over all views.
     pub nerf_input_pose_test: bool,

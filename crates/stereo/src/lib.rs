@@ -182,8 +182,8 @@ pub fn disparity_to_depth(disp: &Disparity, fx: f64, baseline: f64, with_filled:
 /// Marks as [`PixelState::Invalid`] the left-view pixels whose correspondence, by an expected depth of the
 /// left view (for a rendered pair: the renderer's own depth), lies left of the right image's first column
 /// (`x + 0.5 < f_x b / z`). No matcher can see those matches: near the left border the search range is cut
-/// at `d <= x`, and the best disparity inside it is a small one, that is a far, wrong depth (on the cpu demo
-/// these pixels, 0.5% of all, carried 40% of the stereo depth's mean AbsRel). Pixels without a valid expected
+/// at `d <= x`, and the best disparity inside it is a small one, that is a far, wrong depth (a small share of
+/// the pixels carrying a large share of the error, BENCHMARKS.md, History, Stereo). Pixels without a valid expected
 /// depth are left as they are. Returns how many matched ([`PixelState::Valid`]) pixels were invalidated
 /// (filled ones are invalidated too, and not counted).
 pub fn invalidate_outside_right(disp: &mut Disparity, expected_depth: &Image<f32>, fx: f64, baseline: f64) -> usize {

@@ -27,8 +27,8 @@ pub const MEDIAN_MIN_ACC: f64 = 1e-3;
 /// The median distance of [`Composited::median`] as a surface depth [defined here]: invalid (NaN) when it
 /// lies inside the ray's last interval and that interval reaches the far bound (`t[n] >= far (1 - 1e-6)`). Such an
 /// interval stands for everything beyond the last sample up to "infinity" (the contracted background); a
-/// median inside it is an interpolation across that whole span (one edge pixel of a tabletop view had 2.4e5 m
-/// against about 1 m of GT), not a measured surface.
+/// median inside it is an interpolation across that whole span (BENCHMARKS.md, History, Radiance field), not a
+/// measured surface.
 pub fn surface_median<R: Real>(median: R, t: &[R], far: R) -> R {
     let n = t.len() - 1;
     if median.is_finite() && n >= 1 && t[n] >= far * R::from_f64(1.0 - 1e-6) && median > t[n - 1] {
