@@ -63,28 +63,7 @@ pub fn ingest_scene(input: &Path, out: &Path, max_width: u32) -> Result<(Scene, 
             );
         }
         if cams[f.camera].is_none() {
-            let mut nc = c.clone();
-            if i.scale != 1.0 {
-                let (sx, sy) = (i.width as f64 / c.width as f64, i.height as f64 / c.height as f64);
-                let p = &mut nc.params;
-                match nc.model {
-                    nevstereo_geom::CameraModel::SimplePinhole
-                    | nevstereo_geom::CameraModel::SimpleRadial
-                    | nevstereo_geom::CameraModel::Radial => {
-                        p[0] *= sx;
-                        p[1] *= sx;
-                        p[2] *= sy;
-                    }
-                    _ => {
-                        p[0] *= sx;
-                        p[1] *= sy;
-                        p[2] *= sx;
-                        p[3] *= sy;
-                    }
-                }
-                nc.width = i.width;
-                nc.height = i.height;
-            }
+            let nc = if i.scale != 1.0 { c.scaled(i.width, i.height) } else { c.clone() };
             cams[f.camera] = Some(nc);
         }
     }
