@@ -167,3 +167,69 @@ pub fn run(input: &Path, out: &Path, cfg: &RunConfig, opts: &RunOptions) -> Resu
     report.write(out)?;
     Ok(report)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::resolve;
+
+    /// The keys of every stage for a configuration, chained through the inputs as `run` chains them.
+    fn keys(cfg: &RunConfig) -> Vec<String> {
+        let mut keys: BTreeMap<String, String> = BTreeMap::new();
+        keys.insert("input".into(), "data".into());
+        STAGES
+            .iter()
+            .enumerate()
+            .map(|(index, def)| {
+                let inputs =
+                    def.inputs.iter().map(|i| (i.to_string(), keys.get(*i).cloned().unwrap_or_default())).collect();
+                let k = StageSpec { index, name: def.name, config: (def.config)(cfg), inputs }.key();
+                keys.insert(def.name.to_string(), k.clone());
+                k
+            })
+            .collect()
+    }
+
+    #[test]
+    fn a_stage_config_change_reruns_that_stage_and_the_later_ones_only() {
+        let base = resolve("test", None, &[]).unwrap();
+        let k0 = keys(&base);
+        for (set, first) in [
+            ("ingest.max_width=100", "ingest"),
+            ("sfm.camera_model=\"PINHOLE\"", "sfm"),
+            ("field.iters=7", "coarse_field"),
+            ("field.guided_share=0.5", "refined_field"),
+            ("pairs.disparity_frac=0.2", "r1_pairs"),
+            ("matcher.use_filled=true", "r1_stereo"),
+            ("mvcg.total_steps=7", "mvcg"),
+            ("completion.voxels_per_extent=99.0", "completion"),
+            ("completion_depth.align.max_iters=3", "completion"),
+            ("final_confidence.min_votes=3", "r2_stereo"),
+            ("mesh.voxels_per_extent=99.0", "tsdf_mesh"),
+        ] {
+            let k1 = keys(&resolve("test", None, &[set.to_string()]).unwrap());
+            let i = stage_index(first).unwrap();
+            for (j, def) in STAGES.iter().enumerate() {
+                if j < i {
+                    assert_eq!(k0[j], k1[j], "{set}: {} must not re-run", def.name);
+                } else {
+                    assert_ne!(k0[j], k1[j], "{set}: {} must re-run", def.name);
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn stage_names_and_order_are_checked() {
+        let o = |f: Option<&str>, u: Option<&str>| RunOptions {
+            from: f.map(String::from),
+            until: u.map(String::from),
+            progress: false,
+        };
+        assert!(o(Some("mvcg"), Some("tsdf_mesh")).validate().is_ok());
+        let e = o(Some("tsdf_mesh"), Some("ingest")).validate().unwrap_err().to_string();
+        assert!(e.contains("comes before"), "{e}");
+        let e = o(Some("nope"), None).validate().unwrap_err().to_string();
+        assert!(e.contains("unknown stage 'nope'") && e.contains("r2_stereo"), "{e}");
+    }
+}
