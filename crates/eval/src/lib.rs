@@ -1,7 +1,8 @@
 //! nevstereo-eval: the paper's metrics (SPEC.md section 12) as library functions on in-memory data.
 //!
 //! - [`stereo`]: bad-0.5/1/2/4 (invalid predictions counted as bad and reported apart), EPE;
-//! - [`mesh`]: accuracy, completeness, Chamfer, precision / recall / F1 from uniform area-weighted samples;
+//! - [`mesh`]: accuracy, completeness, Chamfer, precision / recall / F1 from uniform area-weighted samples measured
+//!   to the other mesh's triangles ([`bvh`]), optionally over the GT surface the cameras see;
 //! - [`depth`]: AbsRel, RMSE, delta thresholds, unaligned and per-frame median-scaled;
 //! - [`pose`]: ATE after Sim(3) / SE(3) Umeyama alignment, RPE, per-view rotation error, AUC@30;
 //! - [`nvs`]: PSNR, SSIM (11x11 Gaussian window, sigma 1.5, as scikit-image);
@@ -10,6 +11,7 @@
 //!
 //! Every result struct serialises to lower-case snake_case keys (the `--json` output of `nevstereo eval`).
 
+pub mod bvh;
 pub mod depth;
 pub mod dist;
 pub mod figures;
