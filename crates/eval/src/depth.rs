@@ -151,6 +151,136 @@ pub fn depth_metrics(pairs: &[(String, DepthMap, DepthMap)], cfg: &DepthConfig) 
     aggregate(frames)
 }
 
+/// The grid on which a prediction and a GT depth map of different sizes are compared.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum EvalGrid {
+    /// The prediction's grid; the GT is reduced to it by [`reduce_depth_median`] (the default).
+    #[default]
+    Pred,
+    /// The GT's grid; the prediction is upsampled to it by [`resize_depth_nearest`].
+    Gt,
+}
+
+/// How one frame was brought to a common grid (absent when the sizes agree).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Resampling {
+    /// The grid of the evaluation.
+    pub at: EvalGrid,
+    /// Prediction size `WxH`.
+    pub pred_size: String,
+    /// GT size `WxH`.
+    pub gt_size: String,
+    /// What was done, in words.
+    pub method: String,
+}
+
+/// The source pixel range `[a, b)` of target pixel `i` when `n_src` pixels map onto `n_dst`: the footprint
+/// `[i, i + 1) * n_src / n_dst` with its ends rounded to pixel boundaries (non-integer ratios included); when the
+/// footprint rounds to nothing (the target is finer than the source), the source pixel under the target's centre.
+fn footprint(i: u32, n_dst: u32, n_src: u32) -> (u32, u32) {
+    let r = n_src as f64 / n_dst as f64;
+    let a = ((i as f64 * r).round() as u32).min(n_src);
+    let b = (((i + 1) as f64 * r).round() as u32).min(n_src);
+    if b > a {
+        (a, b)
+    } else {
+        let c = (((i as f64 + 0.5) * r) as u32).min(n_src - 1);
+        (c, c + 1)
+    }
+}
+
+/// `d` reduced (or enlarged) to `width x height`: each target pixel takes the median of the valid source pixels
+/// in its footprint (see [`footprint`]), the lower median for an even count so that the value is a depth of the
+/// footprint: at a depth edge it is the depth of one of the two surfaces, never a blend as a mean would give.
+/// A footprint without a valid pixel is invalid (0).
+pub fn reduce_depth_median(d: &DepthMap, width: u32, height: u32) -> DepthMap {
+    let mut out = Image::new(width, height, 1);
+    let mut buf: Vec<f32> = Vec::new();
+    for y in 0..height {
+        let (y0, y1) = footprint(y, height, d.height);
+        for x in 0..width {
+            let (x0, x1) = footprint(x, width, d.width);
+            buf.clear();
+            for sy in y0..y1 {
+                for sx in x0..x1 {
+                    let v = d.get(sx, sy, 0);
+                    if Image::valid_depth(v) {
+                        buf.push(v);
+                    }
+                }
+            }
+            if !buf.is_empty() {
+                let k = (buf.len() - 1) / 2;
+                let (_, m, _) = buf.select_nth_unstable_by(k, |a, b| a.total_cmp(b));
+                out.set(x, y, 0, *m);
+            }
+        }
+    }
+    out
+}
+
+/// `d` resampled to `width x height` by nearest neighbour (the source pixel under each target pixel's centre).
+pub fn resize_depth_nearest(d: &DepthMap, width: u32, height: u32) -> DepthMap {
+    let mut out = Image::new(width, height, 1);
+    for y in 0..height {
+        let sy = (((y as f64 + 0.5) * d.height as f64 / height as f64) as u32).min(d.height - 1);
+        for x in 0..width {
+            let sx = (((x as f64 + 0.5) * d.width as f64 / width as f64) as u32).min(d.width - 1);
+            out.set(x, y, 0, d.get(sx, sy, 0));
+        }
+    }
+    out
+}
+
+/// Brings a prediction and its GT to one grid: unchanged when the sizes agree; else on the prediction's grid with
+/// the GT reduced to the median of its valid pixels per footprint ([`EvalGrid::Pred`]), or on the GT's grid with
+/// the prediction upsampled nearest ([`EvalGrid::Gt`]). The two must show the same field of view: aspect ratios
+/// that differ by more than 2% are an error (a crop, not a resolution change).
+pub fn common_grid(
+    name: &str,
+    pred: &DepthMap,
+    gt: &DepthMap,
+    at: EvalGrid,
+) -> Result<(DepthMap, DepthMap, Option<Resampling>)> {
+    let size = |d: &DepthMap| format!("{}x{}x{}", d.width, d.height, d.channels);
+    if pred.channels != 1 || gt.channels != 1 || pred.data.is_empty() || gt.data.is_empty() {
+        return Err(EvalError::Size {
+            what: format!("depth of frame '{name}' (prediction vs GT; one channel each, not empty)"),
+            a: size(pred),
+            b: size(gt),
+        });
+    }
+    if pred.same_size(gt) {
+        return Ok((pred.clone(), gt.clone(), None));
+    }
+    let ar = |d: &DepthMap| d.width as f64 / d.height as f64;
+    if (ar(pred) / ar(gt) - 1.0).abs() > 0.02 {
+        return Err(EvalError::Size {
+            what: format!(
+                "depth of frame '{name}' (prediction vs GT: the aspect ratios differ, not only the resolution)"
+            ),
+            a: size(pred),
+            b: size(gt),
+        });
+    }
+    let (ps, gs) = (format!("{}x{}", pred.width, pred.height), format!("{}x{}", gt.width, gt.height));
+    Ok(match at {
+        EvalGrid::Pred => {
+            let method = format!(
+                "on the prediction's grid ({ps}): GT ({gs}) reduced to the median of its valid pixels per footprint"
+            );
+            let g = reduce_depth_median(gt, pred.width, pred.height);
+            (pred.clone(), g, Some(Resampling { at, pred_size: ps, gt_size: gs, method }))
+        }
+        EvalGrid::Gt => {
+            let method = format!("on the GT's grid ({gs}): prediction ({ps}) upsampled nearest");
+            let p = resize_depth_nearest(pred, gt.width, gt.height);
+            (p, gt.clone(), Some(Resampling { at, pred_size: ps, gt_size: gs, method }))
+        }
+    })
+}
+
 /// Per-pixel |d - d_gt| / d_gt (NaN where GT or prediction is invalid), for heat maps.
 pub fn absrel_map(pred: &DepthMap, gt: &DepthMap) -> Result<Image<f32>> {
     if !pred.same_size(gt) || pred.channels != 1 || gt.channels != 1 {
@@ -196,6 +326,58 @@ mod tests {
         assert!((m.metric.absrel - 0.05).abs() < 1e-6 && m.n_frames == 2);
         let j = serde_json::to_value(&m).unwrap();
         assert!(j.get("absrel").is_some() && j.get("delta_1_05").is_some() && j["frames"][0].get("absrel").is_some());
+    }
+
+    #[test]
+    fn median_reduction_at_integer_ratio() {
+        // 4x2 GT -> 2x1: each footprint is 2x2; left: 1, 1, 3, invalid -> median 1; right: two surfaces (2, 2 and
+        // 5, 5): the lower median 2, a depth of the footprint, never the blend 3.5
+        let gt = Image::from_vec(4, 2, 1, vec![1.0, 1.0, 2.0, 5.0, 3.0, 0.0, 2.0, 5.0]).unwrap();
+        let r = reduce_depth_median(&gt, 2, 1);
+        assert_eq!(r.data, vec![1.0, 2.0]);
+        // all invalid -> invalid
+        let z = reduce_depth_median(&Image::<f32>::new(4, 4, 1), 2, 2);
+        assert!(z.data.iter().all(|&v| v == 0.0));
+        // a 640x480 GT against a 320x240 prediction of the same plane: exact, and reported
+        let gt = Image::<f32>::filled(640, 480, 1, 2.0);
+        let pred = Image::<f32>::filled(320, 240, 1, 2.2);
+        let (p, g, how) = common_grid("f", &pred, &gt, EvalGrid::Pred).unwrap();
+        assert!(p.same_size(&g) && g.width == 320);
+        let how = how.unwrap();
+        assert!(how.method.contains("median") && how.gt_size == "640x480", "{how:?}");
+        let m = frame_depth_metrics("f", &p, &g, &DepthConfig::default()).unwrap();
+        assert!((m.metric.absrel - 0.1).abs() < 1e-6 && m.gt_pixels == 320 * 240);
+        // on the GT's grid
+        let (p, g, how) = common_grid("f", &pred, &gt, EvalGrid::Gt).unwrap();
+        assert!(p.same_size(&g) && g.width == 640 && how.unwrap().at == EvalGrid::Gt);
+        // same size: untouched
+        assert!(common_grid("f", &gt, &gt, EvalGrid::Pred).unwrap().2.is_none());
+        // a crop is not a resolution change
+        let e = common_grid("f", &Image::<f32>::filled(320, 180, 1, 1.0), &gt, EvalGrid::Pred).unwrap_err();
+        assert!(e.to_string().contains("aspect"), "{e}");
+    }
+
+    #[test]
+    fn median_reduction_at_non_integer_ratio() {
+        // 10 -> 4 columns (ratio 2.5): footprints [0,3) [3,5) [5,8) [8,10) by rounding the ends (2.5 -> 3,
+        // 7.5 -> 8), covering every source pixel once
+        assert_eq!((0..4).map(|i| footprint(i, 4, 10)).collect::<Vec<_>>(), vec![(0, 3), (3, 5), (5, 8), (8, 10)]);
+        // GT = column index + 1: medians 2, 4 (lower of 4, 5), 7, 9
+        let gt = Image::from_vec(10, 1, 1, (1..=10).map(|v| v as f32).collect()).unwrap();
+        assert_eq!(reduce_depth_median(&gt, 4, 1).data, vec![2.0, 4.0, 7.0, 9.0]);
+        // 640x480 GT against a 256x192 prediction (ratio 2.5): a step edge stays a step, no blended depth
+        let mut gt = Image::<f32>::filled(640, 480, 1, 1.0);
+        for y in 0..480 {
+            for x in 321..640 {
+                gt.set(x, y, 0, 4.0);
+            }
+        }
+        let r = reduce_depth_median(&gt, 256, 192);
+        assert!(r.data.iter().all(|&v| v == 1.0 || v == 4.0));
+        // enlarging (GT coarser than the prediction): the GT pixel under each centre
+        let g = Image::from_vec(2, 1, 1, vec![1.0, 2.0]).unwrap();
+        assert_eq!(reduce_depth_median(&g, 5, 1).data, vec![1.0, 1.0, 2.0, 2.0, 2.0]);
+        assert_eq!(resize_depth_nearest(&g, 4, 1).data, vec![1.0, 1.0, 2.0, 2.0]);
     }
 
     #[test]
