@@ -90,12 +90,25 @@ pub struct DepthArgs {
     /// Ignore GT depths above this (metres).
     #[arg(long, default_value_t = f64::INFINITY)]
     pub max_depth: f64,
+    /// Grid of the evaluation when a prediction's size differs from its GT's: `pred` (the GT reduced to the median
+    /// of its valid pixels in each prediction pixel's footprint) or `gt` (the prediction upsampled nearest).
+    #[arg(long, value_enum, default_value = "pred")]
+    pub at: AtGrid,
     /// Write AbsRel heat maps per view and the histogram of per-frame AbsRel into this folder.
     #[arg(long)]
     pub figures: Option<PathBuf>,
     /// Print one JSON object on the last line of stdout.
     #[arg(long)]
     pub json: bool,
+}
+
+/// The grid of `eval depth --at`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum AtGrid {
+    /// The prediction's grid.
+    Pred,
+    /// The GT's grid.
+    Gt,
 }
 
 /// `eval pose`.
@@ -133,9 +146,35 @@ pub struct MeshArgs {
     /// Seed of the sampling.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// Score completeness and recall only over the GT surface that some camera of this data set sees (the
+    /// visibility mask of scene-scale benchmarks); accuracy and precision stay against the whole GT.
+    #[arg(long)]
+    pub visible_from: Option<PathBuf>,
+    /// How `--visible-from` finds the visible GT surface: `depth` (a GT sample is seen when it projects into a
+    /// frame and agrees with that frame's GT depth), `raycast` (when no GT surface lies before it on the ray from
+    /// the camera; needs no depth maps), or `auto` (depth when every posed frame has GT depth of its camera's size).
+    #[arg(long, value_enum, default_value = "auto")]
+    pub visibility: VisibilityMode,
+    /// Absolute part of the depth tolerance of the visibility test (metres).
+    #[arg(long, default_value_t = 0.0)]
+    pub visible_tol: f64,
+    /// Part of the depth tolerance of the visibility test relative to the depth.
+    #[arg(long, default_value_t = 0.01)]
+    pub visible_tol_rel: f64,
     /// Print one JSON object on the last line of stdout.
     #[arg(long)]
     pub json: bool,
+}
+
+/// The visibility test of `eval mesh --visible-from`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum VisibilityMode {
+    /// `depth` when every posed frame has GT depth, else `raycast`.
+    Auto,
+    /// The frames' GT depth maps.
+    Depth,
+    /// Ray casts of the GT mesh.
+    Raycast,
 }
 
 /// `eval nvs`.
@@ -260,6 +299,11 @@ fn run_depth(a: &DepthArgs) -> anyhow::Result<()> {
         );
     }
     let cfg = depth::DepthConfig { min_depth: a.min_depth, max_depth: a.max_depth };
+    let at = match a.at {
+        AtGrid::Pred => depth::EvalGrid::Pred,
+        AtGrid::Gt => depth::EvalGrid::Gt,
+    };
+    let mut resampled: Vec<depth::Resampling> = Vec::new();
     let mut frames = Vec::new();
     for &i in &idx {
         let f = &scene.frames[i];
@@ -272,6 +316,8 @@ fn run_depth(a: &DepthArgs) -> anyhow::Result<()> {
             let p = image_io::find_depth(&pred_dir, &f.stem()).context("depth map vanished")?;
             image_io::read_depth(&p, a.pred_png_scale).with_context(|| format!("reading {}", p.display()))?
         };
+        let (pred, gt, how) = depth::common_grid(&f.stem(), &pred, &gt, at)?;
+        resampled.extend(how);
         let m = depth::frame_depth_metrics(&f.stem(), &pred, &gt, &cfg)?;
         if let Some(dir) = &a.figures {
             let map = depth::absrel_map(&pred, &gt)?;
@@ -288,13 +334,39 @@ fn run_depth(a: &DepthArgs) -> anyhow::Result<()> {
         let p = dir.join("absrel_hist.png");
         image_io::write_png8(&p, &img).with_context(|| format!("writing {}", p.display()))?;
     }
-    let v = serde_json::to_value(&m)?;
+    let mut v = serde_json::to_value(&m)?;
+    let grid = match resampled.first() {
+        None => "every prediction has its GT's size".to_string(),
+        Some(r) => {
+            let sizes: std::collections::BTreeSet<(&str, &str)> =
+                resampled.iter().map(|r| (r.pred_size.as_str(), r.gt_size.as_str())).collect();
+            let line = format!(
+                "{} of {} frames evaluated {}{}",
+                resampled.len(),
+                m.n_frames,
+                r.method,
+                if sizes.len() > 1 {
+                    format!(" (sizes differ between frames: {} pairs)", sizes.len())
+                } else {
+                    String::new()
+                }
+            );
+            eprintln!("eval depth: {line}");
+            line
+        }
+    };
+    v["grid"] = json!({
+        "at": if resampled.is_empty() { "same size" } else if at == depth::EvalGrid::Pred { "pred" } else { "gt" },
+        "resampled_frames": resampled.len(),
+        "method": grid,
+    });
     let s = &m.median_scaled;
     emit(
         a.json,
         &v,
         &[
             ("frames", m.n_frames.to_string()),
+            ("grid", grid.clone()),
             ("absrel", format!("{:.5}   (median-scaled {:.5})", m.metric.absrel, s.absrel)),
             ("rmse", format!("{:.5} m (median-scaled {:.5})", m.metric.rmse, s.rmse)),
             ("delta_1_05", format!("{:.4}   (median-scaled {:.4})", m.metric.delta_1_05, s.delta_1_05)),
@@ -360,9 +432,60 @@ fn run_mesh(a: &MeshArgs) -> anyhow::Result<()> {
     let pred = ply::read_mesh(&a.pred).with_context(|| format!("reading the predicted mesh {}", a.pred.display()))?;
     let gt = ply::read_mesh(&gt_path).with_context(|| format!("reading the GT mesh {}", gt_path.display()))?;
     let cfg = mesh::MeshConfig { samples: a.samples, thresholds: a.thresholds.clone(), seed: a.seed };
-    let m = mesh::mesh_metrics(&pred, &gt, &cfg)
-        .with_context(|| format!("evaluating {} against {}", a.pred.display(), gt_path.display()))?;
-    let v = serde_json::to_value(&m)?;
+    let what = || format!("evaluating {} against {}", a.pred.display(), gt_path.display());
+    let (m, vis_info) = match &a.visible_from {
+        None => (mesh::mesh_metrics(&pred, &gt, &cfg).with_context(what)?, None),
+        Some(data) => {
+            let scene = load_scene(data)?;
+            let tol = mesh::VisibilityTolerance { abs: a.visible_tol, rel: a.visible_tol_rel };
+            let mut cams = vec![];
+            let mut depths = vec![];
+            for (i, f) in scene.frames.iter().enumerate() {
+                let Some(pose) = f.pose else { continue };
+                let cam = scene.pinhole(i);
+                let d = if a.visibility == VisibilityMode::Raycast {
+                    None
+                } else {
+                    nevstereo_io::load_depth_gt(&scene, i)
+                        .with_context(|| format!("reading the GT depth of frame {}", f.name))?
+                        .filter(|d| d.width == cam.width && d.height == cam.height)
+                };
+                cams.push((cam, pose));
+                depths.push(d);
+            }
+            if cams.is_empty() {
+                bail!("--visible-from {}: no frame has a pose", data.display());
+            }
+            let all_depth = depths.iter().all(|d| d.is_some());
+            let use_depth = match a.visibility {
+                VisibilityMode::Depth if !all_depth => bail!(
+                    "--visible-from {} --visibility depth: {} of {} posed frames have no GT depth of their camera's size",
+                    data.display(),
+                    depths.iter().filter(|d| d.is_none()).count(),
+                    depths.len()
+                ),
+                VisibilityMode::Depth => true,
+                VisibilityMode::Auto => all_depth,
+                VisibilityMode::Raycast => false,
+            };
+            let views: Vec<mesh::VisibilityView> = if use_depth {
+                cams.iter()
+                    .zip(&depths)
+                    .filter_map(|((cam, pose), d)| d.as_ref().map(|depth| mesh::VisibilityView { cam, pose, depth }))
+                    .collect()
+            } else {
+                vec![]
+            };
+            let vis = if use_depth { mesh::Visibility::Depth(&views) } else { mesh::Visibility::Raycast(&cams) };
+            let m = mesh::mesh_metrics_visible(&pred, &gt, vis, tol, &cfg).with_context(what)?;
+            let info = json!({
+                "visible_from": data, "visibility": if use_depth { "depth" } else { "raycast" },
+                "cameras": cams.len(), "visible_tol": a.visible_tol, "visible_tol_rel": a.visible_tol_rel,
+            });
+            (m, Some(info))
+        }
+    };
+    let mut v = serde_json::to_value(&m)?;
     let mut table = vec![
         ("accuracy", format!("{:.6}", m.accuracy)),
         ("completeness", format!("{:.6}", m.completeness)),
@@ -370,6 +493,26 @@ fn run_mesh(a: &MeshArgs) -> anyhow::Result<()> {
     ];
     for (k, f) in &m.f1 {
         table.push(("f1", format!("{f:.4} at {k} (precision {:.4}, recall {:.4})", m.precision[k], m.recall[k])));
+    }
+    table.push((
+        "samples",
+        format!("{} predicted, {} GT, measured to the other mesh's triangles", m.pred_samples, m.gt_samples),
+    ));
+    if let (Some(info), Some(vf)) = (vis_info, m.gt_visible_fraction) {
+        table.push((
+            "visible_gt",
+            format!(
+                "{:.2}% of the GT samples, seen by {} cameras ({}, tolerance {} m + {} x depth)",
+                100.0 * vf,
+                info["cameras"],
+                info["visibility"].as_str().unwrap_or_default(),
+                a.visible_tol,
+                a.visible_tol_rel
+            ),
+        ));
+        if let (Some(o), Value::Object(i)) = (v.as_object_mut(), info) {
+            o.extend(i);
+        }
     }
     emit(a.json, &v, &table);
     Ok(())

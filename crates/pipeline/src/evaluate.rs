@@ -27,7 +27,8 @@ fn depth_product(dir: &Path, run_scene: &Scene, gt: &Scene) -> Result<Option<(Va
             continue;
         }
         let d: DepthMap = image_io::read_depth(&p, None)?;
-        let g = if g.same_size(&d) { g } else { crate::data::resize_depth_nearest(&g, d.width, d.height) };
+        // at the run's working size: the GT reduced to the median of its valid pixels per footprint
+        let g = if g.same_size(&d) { g } else { nevstereo_eval::depth::reduce_depth_median(&g, d.width, d.height) };
         pairs.push((f.stem(), d, g));
     }
     if pairs.is_empty() {
@@ -131,7 +132,11 @@ pub fn evaluate_run(out: &Path, gt_path: &Path) -> Result<(Map<String, Value>, F
             let Some(pose) = f.pose else { continue };
             let inv = pose.inverse();
             let cam = scene.pinhole(fi);
-            let g = if g.width == cam.width { g } else { crate::data::resize_depth_nearest(&g, cam.width, cam.height) };
+            let g = if g.width == cam.width && g.height == cam.height {
+                g
+            } else {
+                nevstereo_eval::depth::reduce_depth_median(&g, cam.width, cam.height)
+            };
             let (mut s, mut n) = (0.0, 0usize);
             for p in &pts.points {
                 if !p.track.iter().any(|(i, _)| *i == fi) {
@@ -271,7 +276,8 @@ fn mesh_product(
         (nevstereo_eval::mesh::mesh_metrics(&pred, gt, &cfg)?, "the whole GT surface")
     } else {
         let tol = 0.005 * extent;
-        (nevstereo_eval::mesh::mesh_metrics_visible(&pred, gt, views, tol, &cfg)?, "the GT surface the GT views see")
+        let vis = nevstereo_eval::mesh::Visibility::Depth(views);
+        (nevstereo_eval::mesh::mesh_metrics_visible(&pred, gt, vis, tol, &cfg)?, "the GT surface the GT views see")
     };
     let mut v = serde_json::to_value(&mm)?;
     if let Some(o) = v.as_object_mut() {
