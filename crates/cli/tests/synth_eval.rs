@@ -149,8 +149,30 @@ fn synth_data_set_and_every_eval_kind() {
         os("0.05,0.1"),
         os("--json"),
     ]);
-    // 20k samples on ~70 m2 of studio walls: the self-distance is the sample spacing (~3 cm)
-    assert!(v["f1"]["0.1"].as_f64().unwrap() > 0.99 && v["chamfer"].as_f64().unwrap() < 0.1, "{v}");
+    // measured to the other mesh's triangles: a mesh against itself is perfect, at any threshold
+    assert!(v["chamfer"].as_f64().unwrap() < 1e-9 && v["distance_to"] == "surface", "{v}");
+    assert!(v["f1"]["0.05"] == 1.0 && v["f1"]["0.1"] == 1.0, "{v}");
+    // over the GT surface the data set's cameras see (by GT depth, and by ray casting the GT mesh)
+    for (mode, n) in [("depth", 6), ("raycast", 6)] {
+        let v = ok_json(&[
+            os("eval"),
+            os("mesh"),
+            os("--pred"),
+            mesh.as_os_str(),
+            os("--gt"),
+            data.as_os_str(),
+            os("--samples"),
+            os("20000"),
+            os("--visible-from"),
+            data.as_os_str(),
+            os("--visibility"),
+            os(mode),
+            os("--json"),
+        ]);
+        let vf = v["gt_visible_fraction"].as_f64().unwrap();
+        assert!(vf > 0.05 && vf < 1.0 && v["visibility"] == mode && v["cameras"] == n, "{v}");
+        assert!(v["f1"]["0.0025"] == 1.0 && v["gt_samples"].as_u64().unwrap() < 20000, "{v}");
+    }
 
     // nvs: darkened copies of the validation views
     let renders = tmp.path().join("renders");
@@ -184,11 +206,32 @@ fn synth_data_set_and_every_eval_kind() {
         &[os("eval"), os("mesh"), os("--pred"), empty.as_os_str(), os("--gt"), mesh.as_os_str()],
         &["empty.ply", "no surface"],
     );
-    let small = Image::<f32>::filled(24, 18, 1, 2.0);
+    // a prediction at half the GT's resolution: evaluated on its grid against the median-reduced GT, and said
+    let gt2 = image_io::read_depth(&data.join("depth/0002.exr"), None).unwrap();
+    let half = nevstereo_eval::depth::reduce_depth_median(&gt2, 24, 18);
+    let half = Image { data: half.data.iter().map(|v| v * 1.1).collect(), ..half };
+    image_io::write_depth_exr(&pred.join("0002.exr"), &half).unwrap();
+    let args = [os("eval"), os("depth"), os("--pred"), pred.as_os_str(), os("--gt"), data.as_os_str(), os("--json")];
+    let out = nevstereo(&args);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("1 of 6 frames") && err.contains("median") && err.contains("24x18"), "{err}");
+    let v: serde_json::Value =
+        serde_json::from_str(String::from_utf8_lossy(&out.stdout).lines().last().unwrap()).unwrap();
+    assert_eq!((v["grid"]["at"].as_str(), v["grid"]["resampled_frames"].as_u64()), (Some("pred"), Some(1)), "{v}");
+    assert!((v["absrel"].as_f64().unwrap() - 0.1).abs() < 1e-5, "{v}");
+    // or on the GT's grid
+    let mut args_gt = args.to_vec();
+    args_gt.extend([os("--at"), os("gt")]);
+    let v = ok_json(&args_gt);
+    assert_eq!(v["grid"]["at"], "gt", "{v}");
+    assert!((v["absrel"].as_f64().unwrap() - 0.1).abs() < 0.02, "{v}");
+    // another aspect ratio is a crop, not a resolution: an error
+    let small = Image::<f32>::filled(24, 12, 1, 2.0);
     image_io::write_depth_exr(&pred.join("0002.exr"), &small).unwrap();
     fails_with(
         &[os("eval"), os("depth"), os("--pred"), pred.as_os_str(), os("--gt"), data.as_os_str()],
-        &["0002", "24x18"],
+        &["0002", "24x12", "aspect"],
     );
 }
 
