@@ -161,6 +161,10 @@ pub struct MeshArgs {
     /// Part of the depth tolerance of the visibility test relative to the depth.
     #[arg(long, default_value_t = 0.01)]
     pub visible_tol_rel: f64,
+    /// A GT sample counts as visible when at least this many cameras see it (1 = any camera; a TSDF mesh keeps
+    /// only surface observed about 3 times, `fuse`'s default weight threshold).
+    #[arg(long, default_value_t = 1)]
+    pub visible_min_views: usize,
     /// Print one JSON object on the last line of stdout.
     #[arg(long)]
     pub json: bool,
@@ -477,10 +481,11 @@ fn run_mesh(a: &MeshArgs) -> anyhow::Result<()> {
                 vec![]
             };
             let vis = if use_depth { mesh::Visibility::Depth(&views) } else { mesh::Visibility::Raycast(&cams) };
-            let m = mesh::mesh_metrics_visible(&pred, &gt, vis, tol, &cfg).with_context(what)?;
+            let m = mesh::mesh_metrics_visible(&pred, &gt, vis, tol, a.visible_min_views, &cfg).with_context(what)?;
             let info = json!({
                 "visible_from": data, "visibility": if use_depth { "depth" } else { "raycast" },
                 "cameras": cams.len(), "visible_tol": a.visible_tol, "visible_tol_rel": a.visible_tol_rel,
+                "visible_min_views": a.visible_min_views,
             });
             (m, Some(info))
         }
@@ -502,8 +507,9 @@ fn run_mesh(a: &MeshArgs) -> anyhow::Result<()> {
         table.push((
             "visible_gt",
             format!(
-                "{:.2}% of the GT samples, seen by {} cameras ({}, tolerance {} m + {} x depth)",
+                "{:.2}% of the GT samples, seen by at least {} of {} cameras ({}, tolerance {} m + {} x depth)",
                 100.0 * vf,
+                a.visible_min_views.max(1),
                 info["cameras"],
                 info["visibility"].as_str().unwrap_or_default(),
                 a.visible_tol,

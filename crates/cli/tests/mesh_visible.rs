@@ -32,20 +32,24 @@ fn fused_room_within_a_voxel_of_the_visible_gt() {
     let mc = MeshConfig { samples: 200_000, thresholds: vec![voxel, 0.5 * voxel], seed: 0 };
     let vv: Vec<VisibilityView> = views.iter().map(|(cam, pose, depth)| VisibilityView { cam, pose, depth }).collect();
     let tol = VisibilityTolerance { abs: 0.0, rel: 0.01 };
-    let vis = mesh_metrics_visible(&fused, &gt, Visibility::Depth(&vv), tol, &mc).unwrap();
+    let vis = mesh_metrics_visible(&fused, &gt, Visibility::Depth(&vv), tol, 1, &mc).unwrap();
     let cams: Vec<_> = views.iter().map(|(c, p, _)| (*c, *p)).collect();
-    let ray = mesh_metrics_visible(&fused, &gt, Visibility::Raycast(&cams), tol, &mc).unwrap();
+    let ray = mesh_metrics_visible(&fused, &gt, Visibility::Raycast(&cams), tol, 1, &mc).unwrap();
     let whole = mesh_metrics(&fused, &gt, &mc).unwrap();
+    // the surface at least 3 cameras see (the TSDF mesh keeps voxels observed about 3 times)
+    let three = mesh_metrics_visible(&fused, &gt, Visibility::Raycast(&cams), tol, 3, &mc).unwrap();
     let k = nevstereo_eval::mesh::threshold_key(voxel);
     eprintln!("visible (depth maps):  {vis:?}");
     eprintln!("visible (ray casts):   {ray:?}");
     eprintln!("whole GT:              {whole:?}");
+    eprintln!("seen by >= 3 cameras:  {three:?}");
     assert!(vis.f1[&k] >= 0.95, "F1 at 3 cm against the visible GT {}: {vis:?}", vis.f1[&k]);
     assert!(ray.f1[&k] >= 0.95, "F1 at 3 cm against the ray-cast visible GT {}: {ray:?}", ray.f1[&k]);
     // the mask only removes GT the cameras do not see: precision is the same, recall not lower
     assert_eq!(vis.precision, whole.precision);
     assert!(vis.recall[&k] >= whole.recall[&k]);
+    assert!(three.recall[&k] >= ray.recall[&k] && three.gt_visible_fraction < ray.gt_visible_fraction, "{three:?}");
     // the GT mesh against itself: perfect, through the visibility mask too
-    let s = mesh_metrics_visible(&gt, &gt, Visibility::Depth(&vv), tol, &mc).unwrap();
+    let s = mesh_metrics_visible(&gt, &gt, Visibility::Depth(&vv), tol, 1, &mc).unwrap();
     assert!(s.chamfer < 1e-9 && s.f1.values().all(|&f| f == 1.0), "{s:?}");
 }

@@ -366,15 +366,17 @@ pub fn visible_samples_raycast(
         .collect()
 }
 
-/// [`mesh_metrics`] where completeness and recall count only the GT surface some camera observes (the part a
-/// reconstruction from those views can recover: the visibility mask of scene-scale benchmarks such as ScanNet
-/// or Replica), found by `vis` with the depth tolerance `tol`; accuracy and precision are measured against the
-/// whole GT surface. `gt_visible_fraction` tells the share of the GT samples kept.
+/// [`mesh_metrics`] where completeness and recall count only the GT surface that at least `min_views` cameras
+/// observe (the part a reconstruction from those views can recover: the visibility mask of scene-scale
+/// benchmarks such as ScanNet or Replica; 1 = any camera), found by `vis` with the depth tolerance `tol`;
+/// accuracy and precision are measured against the whole GT surface. `gt_visible_fraction` tells the share of the
+/// GT samples kept.
 pub fn mesh_metrics_visible(
     pred: &Mesh,
     gt: &Mesh,
     vis: Visibility,
     tol: impl Into<VisibilityTolerance>,
+    min_views: usize,
     cfg: &MeshConfig,
 ) -> Result<MeshMetrics> {
     let tol = tol.into();
@@ -386,11 +388,15 @@ pub fn mesh_metrics_visible(
     }
     let (p, g, bp, bg) = prepare(pred, gt, cfg)?;
     let gv = match vis {
-        Visibility::Depth(views) => visible_samples(&g, views, tol, 1),
-        Visibility::Raycast(cams) => visible_samples_raycast(&g, &bg, cams, tol, 1),
+        Visibility::Depth(views) => visible_samples(&g, views, tol, min_views.max(1)),
+        Visibility::Raycast(cams) => visible_samples_raycast(&g, &bg, cams, tol, min_views.max(1)),
     };
     if gv.is_empty() {
-        return Err(EvalError::Empty(format!("no GT surface sample is visible from the {} cameras", vis.len())));
+        return Err(EvalError::Empty(format!(
+            "no GT surface sample is visible from {} of the {} cameras",
+            min_views.max(1),
+            vis.len()
+        )));
     }
     let (d_pred, d_gt) = rayon::join(|| bg.distances(&p), || bp.distances(&gv));
     let mut m = metrics_from_distances(&d_pred, &d_gt, &cfg.thresholds, "surface");
@@ -620,7 +626,7 @@ mod tests {
         }
         let cfg = MeshConfig { samples: 30_000, thresholds: vec![0.01], seed: 0 };
         let views = [VisibilityView { cam: &cam, pose: &pose, depth: &depth }];
-        let v = mesh_metrics_visible(&pred, &gt, Visibility::Depth(&views), 0.02, &cfg).unwrap();
+        let v = mesh_metrics_visible(&pred, &gt, Visibility::Depth(&views), 0.02, 1, &cfg).unwrap();
         let a = mesh_metrics(&pred, &gt, &cfg).unwrap();
         assert_eq!((v.recall["0.01"], v.precision["0.01"], v.f1["0.01"]), (1.0, 1.0, 1.0), "{v:?}");
         // the image shows x, y in [0, 0.25) of the front square: 0.0625 of the 0.27 m^2 of GT
@@ -628,17 +634,20 @@ mod tests {
         assert!((a.recall["0.01"] - 1.0 / 3.0).abs() < 0.02, "{a:?}");
         // the same by ray casting the GT mesh (no depth maps)
         let cams = [(cam, pose)];
-        let r = mesh_metrics_visible(&pred, &gt, Visibility::Raycast(&cams), 0.02, &cfg).unwrap();
+        let r = mesh_metrics_visible(&pred, &gt, Visibility::Raycast(&cams), 0.02, 1, &cfg).unwrap();
         assert_eq!(r.f1["0.01"], 1.0, "{r:?}");
         assert!((r.gt_visible_fraction.unwrap() - v.gt_visible_fraction.unwrap()).abs() < 0.005, "{r:?} {v:?}");
         // a relative tolerance works the same here (2% of 1 m)
         let t = VisibilityTolerance { abs: 0.0, rel: 0.02 };
-        let w = mesh_metrics_visible(&pred, &gt, Visibility::Depth(&views), t, &cfg).unwrap();
+        let w = mesh_metrics_visible(&pred, &gt, Visibility::Depth(&views), t, 1, &cfg).unwrap();
         assert_eq!(w.gt_visible_fraction, v.gt_visible_fraction);
+        // one camera cannot give two views of anything
+        let e = mesh_metrics_visible(&pred, &gt, Visibility::Depth(&views), 0.02, 2, &cfg).unwrap_err();
+        assert!(e.to_string().contains("from 2 of the 1 cameras"), "{e}");
         // a camera that sees nothing: a clear error
         let none = nevstereo_geom::DepthMap::new(40, 40, 1);
         let views = [VisibilityView { cam: &cam, pose: &pose, depth: &none }];
-        assert!(mesh_metrics_visible(&pred, &gt, Visibility::Depth(&views), 0.02, &cfg).is_err());
+        assert!(mesh_metrics_visible(&pred, &gt, Visibility::Depth(&views), 0.02, 1, &cfg).is_err());
     }
 
     #[test]

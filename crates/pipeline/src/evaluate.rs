@@ -277,7 +277,7 @@ fn mesh_product(
     } else {
         let tol = 0.005 * extent;
         let vis = nevstereo_eval::mesh::Visibility::Depth(views);
-        (nevstereo_eval::mesh::mesh_metrics_visible(&pred, gt, vis, tol, &cfg)?, "the GT surface the GT views see")
+        (nevstereo_eval::mesh::mesh_metrics_visible(&pred, gt, vis, tol, 1, &cfg)?, "the GT surface the GT views see")
     };
     let mut v = serde_json::to_value(&mm)?;
     if let Some(o) = v.as_object_mut() {
