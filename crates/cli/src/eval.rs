@@ -146,6 +146,10 @@ pub struct MeshArgs {
     /// Seed of the sampling.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// Object-centric (MobileBrick-style) evaluation: only the predicted triangles whose centroid lies inside the
+    /// GT mesh's bounding box, enlarged on every side by this fraction of its diagonal (e.g. 0.02), are scored.
+    #[arg(long)]
+    pub crop_to_gt: Option<f64>,
     /// Score completeness and recall only over the GT surface that some camera of this data set sees (the
     /// visibility mask of scene-scale benchmarks); accuracy and precision stay against the whole GT.
     #[arg(long)]
@@ -433,8 +437,30 @@ fn run_mesh(a: &MeshArgs) -> anyhow::Result<()> {
     } else {
         a.gt.clone()
     };
-    let pred = ply::read_mesh(&a.pred).with_context(|| format!("reading the predicted mesh {}", a.pred.display()))?;
+    let mut pred =
+        ply::read_mesh(&a.pred).with_context(|| format!("reading the predicted mesh {}", a.pred.display()))?;
     let gt = ply::read_mesh(&gt_path).with_context(|| format!("reading the GT mesh {}", gt_path.display()))?;
+    let mut crop_info = None;
+    if let Some(margin) = a.crop_to_gt {
+        if !(margin.is_finite() && margin >= 0.0) {
+            bail!("--crop-to-gt {margin}: the margin must be a fraction >= 0 of the GT's bounding-box diagonal");
+        }
+        let (lo, hi) = mesh::mesh_bounds(&gt);
+        let m = margin * (hi - lo).norm();
+        let (lo, hi) = (lo.add_scalar(-m), hi.add_scalar(m));
+        let before = pred.faces.len();
+        pred = mesh::crop_to_box(&pred, lo, hi);
+        if pred.faces.is_empty() {
+            bail!(
+                "{}: no predicted triangle lies inside the GT's bounding box (--crop-to-gt {margin})",
+                a.pred.display()
+            );
+        }
+        crop_info = Some(json!({
+            "crop_to_gt": margin, "crop_box": [[lo.x, lo.y, lo.z], [hi.x, hi.y, hi.z]],
+            "pred_faces": before, "pred_faces_in_box": pred.faces.len(),
+        }));
+    }
     let cfg = mesh::MeshConfig { samples: a.samples, thresholds: a.thresholds.clone(), seed: a.seed };
     let what = || format!("evaluating {} against {}", a.pred.display(), gt_path.display());
     let (m, vis_info) = match &a.visible_from {
@@ -518,6 +544,15 @@ fn run_mesh(a: &MeshArgs) -> anyhow::Result<()> {
         ));
         if let (Some(o), Value::Object(i)) = (v.as_object_mut(), info) {
             o.extend(i);
+        }
+    }
+    if let Some(Value::Object(c)) = crop_info {
+        table.push((
+            "crop",
+            format!("{} of {} predicted faces inside the GT's bounding box", c["pred_faces_in_box"], c["pred_faces"]),
+        ));
+        if let Some(o) = v.as_object_mut() {
+            o.extend(c);
         }
     }
     emit(a.json, &v, &table);

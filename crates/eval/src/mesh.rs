@@ -116,6 +116,32 @@ pub fn sample_surface(mesh: &Mesh, n: usize, seed: u64) -> Result<Vec<[f64; 3]>>
     Ok(out)
 }
 
+/// Axis-aligned bounds (lower, upper corner) of the vertices of `mesh`; infinite (inverted) when it has none.
+pub fn mesh_bounds(mesh: &Mesh) -> (Vector3<f64>, Vector3<f64>) {
+    mesh.vertices.iter().fold((Vector3::repeat(f64::INFINITY), Vector3::repeat(f64::NEG_INFINITY)), |(lo, hi), v| {
+        (lo.inf(&v.cast::<f64>()), hi.sup(&v.cast::<f64>()))
+    })
+}
+
+/// `mesh` with only the faces whose centroid lies inside the box `[lo, hi]` (vertices kept as they are): the
+/// object-centric evaluation of MobileBrick-style benchmarks, where the prediction is cropped to the bounding box
+/// of the object's GT mesh.
+pub fn crop_to_box(mesh: &Mesh, lo: Vector3<f64>, hi: Vector3<f64>) -> Mesh {
+    let vs = &mesh.vertices;
+    let faces = mesh
+        .faces
+        .iter()
+        .filter(|f| {
+            f.iter().all(|&i| (i as usize) < vs.len()) && {
+                let c = f.iter().map(|&i| vs[i as usize].cast::<f64>()).sum::<Vector3<f64>>() / 3.0;
+                (0..3).all(|k| c[k] >= lo[k] && c[k] <= hi[k])
+            }
+        })
+        .copied()
+        .collect();
+    Mesh { faces, ..mesh.clone() }
+}
+
 /// Distance from each query to its nearest neighbour in `points` (parallel, order kept): the sample-to-sample
 /// distance of [`point_metrics`]; for meshes, [`mesh_metrics`] measures to the triangles instead.
 pub fn nearest_distances(points: &[[f64; 3]], queries: &[[f64; 3]]) -> Vec<f64> {
@@ -648,6 +674,20 @@ mod tests {
         let none = nevstereo_geom::DepthMap::new(40, 40, 1);
         let views = [VisibilityView { cam: &cam, pose: &pose, depth: &none }];
         assert!(mesh_metrics_visible(&pred, &gt, Visibility::Depth(&views), 0.02, 1, &cfg).is_err());
+    }
+
+    #[test]
+    fn crop_keeps_the_faces_inside_the_box() {
+        let mut m = square(0.0, 1.0);
+        let b = square(5.0, 1.0);
+        let off = m.vertices.len() as u32;
+        m.vertices.extend(b.vertices);
+        m.faces.extend(b.faces.iter().map(|f| f.map(|v| v + off)));
+        let (lo, hi) = mesh_bounds(&square(0.0, 1.0));
+        let c = crop_to_box(&m, lo.add_scalar(-0.01), hi.add_scalar(0.01));
+        assert_eq!(c.faces, vec![[0, 1, 2], [0, 2, 3]]);
+        let r = mesh_metrics(&c, &square(0.0, 1.0), &MeshConfig { samples: 5000, ..Default::default() }).unwrap();
+        assert_eq!(r.f1["0.0025"], 1.0);
     }
 
     #[test]

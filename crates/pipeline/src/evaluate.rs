@@ -211,29 +211,44 @@ pub fn evaluate_run(out: &Path, gt_path: &Path) -> Result<(Map<String, Value>, F
                 *v = s.transform_point(&v.cast::<f64>()).cast::<f32>();
             }
         }
-        // completeness and recall over the GT surface the GT views observe (when the GT has depth)
+        // completeness and recall over the GT surface the GT views observe: by their GT depth when every posed
+        // frame has it, else by ray casting the GT mesh from the posed frames' cameras
         let mut gt_views = vec![];
+        let mut cams = vec![];
         for gi in 0..gt.frames.len() {
-            if let (Some(d), Some(p)) = (nevstereo_io::load_depth_gt(&gt, gi)?, gt.frames[gi].pose) {
-                gt_views.push((gt.pinhole(gi), p, d));
+            let Some(p) = gt.frames[gi].pose else { continue };
+            let cam = gt.pinhole(gi);
+            cams.push((cam, p));
+            if let Some(d) = nevstereo_io::load_depth_gt(&gt, gi)?
+                && d.width == cam.width
+                && d.height == cam.height
+            {
+                gt_views.push((cam, p, d));
             }
         }
         let views: Vec<nevstereo_eval::mesh::VisibilityView> = gt_views
             .iter()
             .map(|(cam, pose, depth)| nevstereo_eval::mesh::VisibilityView { cam, pose, depth })
             .collect();
+        let vis = if !views.is_empty() && views.len() == cams.len() {
+            Some(nevstereo_eval::mesh::Visibility::Depth(&views))
+        } else if !cams.is_empty() {
+            Some(nevstereo_eval::mesh::Visibility::Raycast(&cams))
+        } else {
+            None
+        };
         let whole = nevstereo_io::ply::read_mesh(gm)?;
-        m.insert("mesh_whole_scene".into(), mesh_product(&pred, &whole, &views, None, "whole GT mesh")?);
+        m.insert("mesh_whole_scene".into(), mesh_product(&pred, &whole, vis, None, "whole GT mesh")?);
         // The scene's content (the objects without the enclosing floor, walls and ceiling, as the synthetic data
         // sets write it): the object-centric evaluation of multi-view benchmarks, inside the content's bounding
         // box; this is the `mesh` product when the GT has it.
         let content = gm.with_file_name("gt_mesh_content.ply");
         let primary = if content.is_file() {
             let c = nevstereo_io::ply::read_mesh(&content)?;
-            let (lo, hi) = bounds(&c);
+            let (lo, hi) = nevstereo_eval::mesh::mesh_bounds(&c);
             let margin = 0.02 * (hi - lo).norm();
             let bx = (lo.add_scalar(-margin), hi.add_scalar(margin));
-            mesh_product(&pred, &c, &views, Some(bx), "GT content mesh (objects), inside its bounding box")?
+            mesh_product(&pred, &c, vis, Some(bx), "GT content mesh (objects), inside its bounding box")?
         } else {
             m["mesh_whole_scene"].clone()
         };
@@ -242,42 +257,37 @@ pub fn evaluate_run(out: &Path, gt_path: &Path) -> Result<(Map<String, Value>, F
     Ok((m, figures))
 }
 
-fn bounds(mesh: &nevstereo_io::Mesh) -> (Vector3<f64>, Vector3<f64>) {
-    mesh.vertices.iter().fold((Vector3::repeat(f64::INFINITY), Vector3::repeat(f64::NEG_INFINITY)), |(lo, hi), v| {
-        (lo.inf(&v.cast::<f64>()), hi.sup(&v.cast::<f64>()))
-    })
-}
-
 /// Mesh metrics of `pred` against `gt` at 0.5% and 1% of the GT's extent (bounding-box diagonal), recall over
-/// the GT surface the `views` observe; with `crop`, only the predicted triangles whose centroid lies in the box.
+/// the GT surface `vis` tells (the whole GT without); with `crop`, only the predicted triangles whose centroid
+/// lies in the box. Distances to the other mesh's triangles (exact).
 fn mesh_product(
     pred: &nevstereo_io::Mesh,
     gt: &nevstereo_io::Mesh,
-    views: &[nevstereo_eval::mesh::VisibilityView],
+    vis: Option<nevstereo_eval::mesh::Visibility>,
     crop: Option<(Vector3<f64>, Vector3<f64>)>,
     what: &str,
 ) -> Result<Value> {
-    let (lo, hi) = bounds(gt);
+    let (lo, hi) = nevstereo_eval::mesh::mesh_bounds(gt);
     let extent = (hi - lo).norm();
     let mut pred = pred.clone();
     if let Some((a, b)) = crop {
-        let vs = &pred.vertices;
-        pred.faces.retain(|f| {
-            let c = f.iter().map(|&i| vs[i as usize].cast::<f64>()).sum::<Vector3<f64>>() / 3.0;
-            (0..3).all(|k| c[k] >= a[k] && c[k] <= b[k])
-        });
+        pred = nevstereo_eval::mesh::crop_to_box(&pred, a, b);
         if pred.faces.is_empty() {
             bail!("the fused mesh has no triangle inside the evaluation box of the {what}");
         }
     }
     let cfg =
         nevstereo_eval::mesh::MeshConfig { samples: 100_000, thresholds: vec![0.005 * extent, 0.01 * extent], seed: 0 };
-    let (mm, recall_over) = if views.is_empty() {
-        (nevstereo_eval::mesh::mesh_metrics(&pred, gt, &cfg)?, "the whole GT surface")
-    } else {
-        let tol = 0.005 * extent;
-        let vis = nevstereo_eval::mesh::Visibility::Depth(views);
-        (nevstereo_eval::mesh::mesh_metrics_visible(&pred, gt, vis, tol, 1, &cfg)?, "the GT surface the GT views see")
+    let (mm, recall_over) = match vis {
+        None => (nevstereo_eval::mesh::mesh_metrics(&pred, gt, &cfg)?, "the whole GT surface"),
+        Some(vis) => {
+            let tol = 0.005 * extent;
+            let over = match vis {
+                nevstereo_eval::mesh::Visibility::Depth(_) => "the GT surface the GT views see (by their GT depth)",
+                nevstereo_eval::mesh::Visibility::Raycast(_) => "the GT surface the GT views see (by ray casts)",
+            };
+            (nevstereo_eval::mesh::mesh_metrics_visible(&pred, gt, vis, tol, 1, &cfg)?, over)
+        }
     };
     let mut v = serde_json::to_value(&mm)?;
     if let Some(o) = v.as_object_mut() {
