@@ -324,3 +324,31 @@ impl MvcgConfig {
         )
     }
 }
+
+/// The thresholds of a multi-view confidence vote at fixed thresholds ([`crate::confidence`]) and its `min_votes`
+/// rule ([`crate::min_votes_mask`]) **[defined here]**. The defaults are the pipeline's for the final stereo depth
+/// (its `[final_confidence]` table): the depth of a 2-core run is a few pixels of disparity at the far surfaces, its
+/// noise a few percent, which Mv-CG's final thresholds (1%, 1 px) would mostly reject.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct VoteThresholds {
+    /// Relative depth test of a vote.
+    pub tau_depth: f64,
+    /// Forward-backward reprojection test of a vote (pixels).
+    pub tau_reproj: f64,
+    /// A pixel is kept (e.g. fused into the mesh) with at least this many votes.
+    pub min_votes: u32,
+}
+
+impl Default for VoteThresholds {
+    fn default() -> Self {
+        Self { tau_depth: 0.05, tau_reproj: 2.0, min_votes: 2 }
+    }
+}
+
+impl VoteThresholds {
+    /// The confidence (`votes / num_neighbors`) at and above which a pixel has at least `min_votes` votes.
+    pub fn min_confidence(&self, num_neighbors: usize) -> f32 {
+        self.min_votes as f32 / num_neighbors.max(1) as f32 - 1e-4
+    }
+}

@@ -1,8 +1,8 @@
 //! nevstereo-mvcg: multi-view confidence-guided pose and depth optimisation (Mv-CG, SPEC.md section 7).
 //!
 //! Given per-view stereo depth maps and initial poses, Mv-CG
-//! 1. selects N neighbours per view ([`neighbours`]),
-//! 2. votes per pixel across the neighbours (depth test + forward-backward reprojection test, [`vote`]),
+//! 1. selects N neighbours per view (`neighbours`),
+//! 2. votes per pixel across the neighbours (depth test + forward-backward reprojection test, `vote`),
 //!    giving confidence maps `votes / N` and keeping pixels with `votes >= m_vote`,
 //! 3. jointly optimises per-view pose increments (one view per connected component fixed as the gauge) and
 //!    per-view depth corrections (affine + coarse bilinear grid, [`correction`]) with a dense bundle adjustment
@@ -13,21 +13,27 @@
 //! Thresholds anneal coarse to fine and votes are recomputed at every coupling interval.
 //! [`synthetic`] builds the test and benchmark cases on `nevstereo_synth`'s exact-GT room (with the stereo-like
 //! depth corruption that is specific to Mv-CG).
+//!
+//! Stage-level API: [`run`] (the optimisation), [`confidence`] (the multi-view confidence of depth maps with given
+//! poses at fixed [`VoteThresholds`]) with [`min_votes_mask`] / [`keep_min_votes`] (its `min_votes` rule).
 
+mod confidence;
 pub mod config;
 pub mod correction;
 pub mod geo;
 pub mod metrics;
-pub mod neighbours;
+mod neighbours;
 pub mod optimize;
 pub mod output;
 pub mod synthetic;
-pub mod vote;
+mod vote;
 
-pub use config::MvcgConfig;
+pub use confidence::{confidence, keep_min_votes, min_votes_mask};
+pub use config::{MvcgConfig, VoteThresholds};
 pub use correction::DepthCorrection;
 pub use neighbours::NeighbourSource;
 pub use optimize::{MvcgOutput, StepLog, ViewReport, run};
+pub use vote::VoteView;
 
 use nevstereo_geom::{DepthMap, Image, Pinhole, Pose};
 

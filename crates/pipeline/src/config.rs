@@ -67,23 +67,9 @@ impl Default for FusionStageConfig {
 /// Multi-view confidence of the final depth maps and which pixels the mesh fuses **[defined here]**: the
 /// voting of Mv-CG (SPEC.md section 7) run once on the R2 stereo depth with the refined poses, with its own
 /// thresholds. The final depth of a 2-core run is a few pixels of disparity at the far surfaces, its noise is a
-/// few percent; Mv-CG's final thresholds (1%, 1 px) would reject most of it.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct FinalConfidenceConfig {
-    /// Relative depth test of a vote.
-    pub tau_depth: f64,
-    /// Forward-backward reprojection test of a vote (pixels).
-    pub tau_reproj: f64,
-    /// The mesh fuses the pixels with at least this many votes.
-    pub min_votes: u32,
-}
-
-impl Default for FinalConfidenceConfig {
-    fn default() -> Self {
-        Self { tau_depth: 0.05, tau_reproj: 2.0, min_votes: 2 }
-    }
-}
+/// few percent; Mv-CG's final thresholds (1%, 1 px) would reject most of it. The `[final_confidence]` table is
+/// Mv-CG's stage-level vote thresholds and `min_votes` rule ([`nevstereo_mvcg::confidence`]).
+pub type FinalConfidenceConfig = nevstereo_mvcg::VoteThresholds;
 
 /// The whole run.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

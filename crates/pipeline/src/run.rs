@@ -308,38 +308,6 @@ fn match_pairs(scene: &Scene, pairs_dir: &Path, cfg: &RunConfig, dir: &Path, not
     Ok(())
 }
 
-/// Multi-view confidence of the final depth maps (the voting of Mv-CG, SPEC.md section 7, with the refined
-/// poses and the thresholds of `fc`): `votes / N` per pixel. The TSDF mesh fuses the pixels with at least
-/// `fc.min_votes` votes **[defined here]**: the dense maps stay complete, the mesh is not built from the
-/// outliers a matcher leaves on textureless or occluded pixels.
-fn final_confidence(
-    scene: &Scene,
-    depths: &[DepthMap],
-    cfg: &nevstereo_mvcg::MvcgConfig,
-    fc: &crate::config::FinalConfidenceConfig,
-) -> Vec<Image<f32>> {
-    let cams: Vec<Pinhole> = (0..scene.frames.len()).map(|i| scene.pinhole(i)).collect();
-    let poses = poses_of(scene);
-    let usable: Vec<bool> = depths.iter().map(|d| d.data.iter().any(|&z| DepthMap::valid_depth(z))).collect();
-    let (nb, _) = nevstereo_mvcg::neighbours::select_neighbours(
-        &poses,
-        &usable,
-        scene.points.as_ref(),
-        cfg.num_neighbors,
-        cfg.max_axis_angle_deg,
-        cfg.min_shared_points,
-    );
-    let views: Vec<nevstereo_mvcg::vote::VoteView> = (0..depths.len())
-        .map(|i| nevstereo_mvcg::vote::VoteView { cam: &cams[i], pose: &poses[i], depth: &depths[i] })
-        .collect();
-    let votes = nevstereo_mvcg::vote::vote_all(&views, &nb, fc.tau_depth, fc.tau_reproj);
-    votes
-        .iter()
-        .zip(depths)
-        .map(|(v, d)| nevstereo_mvcg::vote::confidence_map(v, d.width, d.height, cfg.num_neighbors))
-        .collect()
-}
-
 /// Robust scene extent: diagonal of the 2-98 percentile box of back-projected depth points (subsampled).
 fn depth_extent(scene: &Scene, depths: &[DepthMap]) -> Option<(f64, f64, f64)> {
     let mut xs = [vec![], vec![], vec![]];
@@ -614,24 +582,34 @@ pub fn run(input: &Path, out: &Path, cfg: &RunConfig, opts: &RunOptions) -> Resu
         }
     ));
     let r2_pairs = cx.dir("r2_pairs").to_path_buf();
-    let vote_cfg = (cfg.mvcg.num_neighbors, &cfg.final_confidence);
-    let min_conf = cfg.final_confidence.min_votes as f32 / cfg.mvcg.num_neighbors.max(1) as f32 - 1e-4;
+    // the multi-view confidence of the final depth (the voting of Mv-CG, SPEC.md section 7, with the refined poses
+    // and the thresholds of `final_confidence`): the TSDF mesh fuses the pixels with at least `min_votes` votes
+    // **[defined here]**: the dense maps stay complete, the mesh is not built from the outliers a matcher leaves on
+    // textureless or occluded pixels
+    let fc = &cfg.final_confidence;
+    let vote_cfg = (cfg.mvcg.num_neighbors, fc);
     stop_if!(cx.stage("r2_stereo", json(&(&cfg.matcher, vote_cfg)), &["r2_pairs"], |dir, notes| {
         match_pairs(&refined_scene, &r2_pairs, cfg, dir, notes)?;
         let depth = read_depths(dir, &scene)?;
-        let conf = final_confidence(&refined_scene, &depth, &cfg.mvcg, &cfg.final_confidence);
+        let cams: Vec<Pinhole> = (0..scene.frames.len()).map(|i| refined_scene.pinhole(i)).collect();
+        let poses = poses_of(&refined_scene);
+        let views: Vec<nevstereo_mvcg::VoteView> = (0..depth.len())
+            .map(|i| nevstereo_mvcg::VoteView { cam: &cams[i], pose: &poses[i], depth: &depth[i] })
+            .collect();
+        let conf = nevstereo_mvcg::confidence(&views, refined_scene.points.as_ref(), &cfg.mvcg, fc);
         let (mut kept, mut valid) = (0usize, 0usize);
         for ((f, c), d) in scene.frames.iter().zip(&conf).zip(&depth) {
             let stem = f.stem();
             image_io::write_exr(&dir.join("confidence").join(format!("{stem}.exr")), c)?;
             image_io::write_preview(&dir.join("confidence").join(format!("{stem}.png")), c, Some(0.0), Some(1.0))?;
             valid += d.data.iter().filter(|&&z| DepthMap::valid_depth(z)).count();
-            kept += d.data.iter().zip(&c.data).filter(|(z, c)| DepthMap::valid_depth(**z) && **c >= min_conf).count();
+            let mask = nevstereo_mvcg::min_votes_mask(c, &cfg.mvcg, fc);
+            kept += d.data.iter().zip(&mask).filter(|(z, m)| DepthMap::valid_depth(**z) && **m).count();
         }
         notes.push(format!(
             "multi-view confidence: {:.1}% of the depth pixels have >= {} votes (fused into the mesh)",
             100.0 * kept as f64 / valid.max(1) as f64,
-            cfg.final_confidence.min_votes
+            fc.min_votes
         ));
         Ok(())
     }));
@@ -646,10 +624,7 @@ pub fn run(input: &Path, out: &Path, cfg: &RunConfig, opts: &RunOptions) -> Resu
             if !c.same_size(d) {
                 bail!("{}: confidence map {}x{} but depth {}x{}", f.name, c.width, c.height, d.width, d.height);
             }
-            Ok(DepthMap {
-                data: d.data.iter().zip(&c.data).map(|(&z, &c)| if c >= min_conf { z } else { 0.0 }).collect(),
-                ..d.clone()
-            })
+            Ok(nevstereo_mvcg::keep_min_votes(d, &c, &cfg.mvcg, fc))
         })
         .collect::<Result<_>>()?;
 
