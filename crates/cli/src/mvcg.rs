@@ -89,7 +89,7 @@ pub fn run(a: MvcgArgs) -> Result<()> {
     }
     let rend = field.as_ref().map(|f| f as &dyn nevstereo_geom::ViewRenderer);
     let out = nevstereo_mvcg::run(&views, scene.points.as_ref(), rend, &cfg).context("Mv-CG")?;
-    nevstereo_mvcg::output::write_outputs(&a.out, &scene, &out, &cfg)
+    nevstereo_mvcg::write_outputs(&a.out, &scene, &out, &cfg)
         .with_context(|| format!("writing the outputs to {}", a.out.display()))?;
     let flagged: Vec<_> = out.views.iter().filter(|v| !v.flags.is_empty()).map(|v| (&v.name, &v.flags)).collect();
     let last = out.log.last();

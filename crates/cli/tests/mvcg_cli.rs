@@ -60,13 +60,23 @@ fn mvcg_command_writes_a_data_set() {
     for f in [
         "depth/view_0000.exr",
         "depth/view_0000.png",
+        "depth/preview/view_0000.png",
         "confidence/view_0000.exr",
-        "previews/confidence_view_0000.png",
+        "confidence/view_0000.png",
         "mvcg_log.jsonl",
+        "views.json",
         "mvcg_report.json",
     ] {
         assert!(out.join(f).is_file(), "{f} missing");
     }
+    // the image paths of transforms.json are relative (the images are copied into the output)
+    let tj: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("transforms.json")).unwrap()).unwrap();
+    assert_eq!(tj["frames"][0]["file_path"], "images/view_0000.png");
+    let views: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("views.json")).unwrap()).unwrap();
+    assert_eq!(views.as_array().unwrap().len(), 12);
+    assert_eq!(views[2]["flags"][0], "no_valid_depth");
     let log = std::fs::read_to_string(out.join("mvcg_log.jsonl")).unwrap();
     assert_eq!(log.lines().count(), 15);
     // a missing field checkpoint is an error that names it

@@ -325,7 +325,7 @@ impl MvcgConfig {
     }
 }
 
-/// The thresholds of a multi-view confidence vote at fixed thresholds ([`crate::confidence`]) and its `min_votes`
+/// The thresholds of a multi-view confidence vote at fixed thresholds ([`crate::confidence()`]) and its `min_votes`
 /// rule ([`crate::min_votes_mask`]) **[defined here]**. The defaults are the pipeline's for the final stereo depth
 /// (its `[final_confidence]` table): the depth of a 2-core run is a few pixels of disparity at the far surfaces, its
 /// noise a few percent, which Mv-CG's final thresholds (1%, 1 px) would mostly reject.

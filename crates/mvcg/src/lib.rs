@@ -14,8 +14,9 @@
 //! [`synthetic`] builds the test and benchmark cases on `nevstereo_synth`'s exact-GT room (with the stereo-like
 //! depth corruption that is specific to Mv-CG).
 //!
-//! Stage-level API: [`run`] (the optimisation), [`confidence`] (the multi-view confidence of depth maps with given
-//! poses at fixed [`VoteThresholds`]) with [`min_votes_mask`] / [`keep_min_votes`] (its `min_votes` rule).
+//! Stage-level API: [`run`] (the optimisation), [`write_outputs`] (the one writer of its results, a data set, with
+//! the run's [`notes`]), [`confidence()`] (the multi-view confidence of depth maps with given poses at fixed
+//! [`VoteThresholds`]) with [`min_votes_mask`] / [`keep_min_votes`] (its `min_votes` rule).
 
 mod confidence;
 pub mod config;
@@ -33,6 +34,7 @@ pub use config::{MvcgConfig, VoteThresholds};
 pub use correction::DepthCorrection;
 pub use neighbours::NeighbourSource;
 pub use optimize::{MvcgOutput, StepLog, ViewReport, run};
+pub use output::{notes, write_outputs};
 pub use vote::VoteView;
 
 use nevstereo_geom::{DepthMap, Image, Pinhole, Pose};

@@ -1,14 +1,27 @@
-//! Writing the Mv-CG results as a data set: refined poses (COLMAP text `sparse/0/` and `transforms.json`),
-//! the images (copied), filtered depth maps (EXR + 16-bit PNG), confidence maps (EXR + PNG previews), the step log (JSON lines)
-//! and a report.
+//! Writing the Mv-CG results as a data set, the one writer of them (the `nevstereo mvcg` command and the
+//! pipeline's `mvcg` stage):
+//! - `sparse/0/` (COLMAP text) and `transforms.json` with the refined poses, the image paths relative to the
+//!   folder: the images are copied to `images/`;
+//! - `depth/<stem>.exr` (filtered, corrected depth in metres, 0 where rejected), `depth/<stem>.png` (16-bit, mm)
+//!   and `depth/preview/<stem>.png`;
+//! - `confidence/<stem>.exr` (`votes / N`) and `confidence/<stem>.png` (preview over 0..1);
+//! - `mvcg_log.jsonl` (one [`StepLog`](crate::StepLog) a line), `views.json` (the [`ViewReport`](crate::ViewReport)s)
+//!   and `mvcg_report.json` (the summary with the configuration).
 
 use crate::{MvcgConfig, MvcgOutput};
 use nevstereo_io::{IoError, Scene, image_io, write_atomic};
 use std::path::Path;
 
-/// Writes everything into `out_dir`. `scene` is the input scene (same frame order as the Mv-CG views);
-/// the written scene is it with the refined poses, without depth GT and sparse points (those belong to the input).
-pub fn write_outputs(out_dir: &Path, scene: &Scene, out: &MvcgOutput, cfg: &MvcgConfig) -> Result<(), IoError> {
+/// Writes everything into `out_dir` and returns the run's [`notes`]. `scene` is the input scene (same frame order as
+/// the Mv-CG views); the written scene is it with the refined poses, without depth GT and sparse points (those
+/// belong to the input).
+pub fn write_outputs(
+    out_dir: &Path,
+    scene: &Scene,
+    out: &MvcgOutput,
+    cfg: &MvcgConfig,
+) -> Result<Vec<String>, IoError> {
+    let json_err = |e: serde_json::Error| IoError::format(out_dir, e.to_string());
     let mut s = scene.clone();
     for (f, p) in s.frames.iter_mut().zip(&out.poses) {
         f.pose = Some(*p);
@@ -29,30 +42,22 @@ pub fn write_outputs(out_dir: &Path, scene: &Scene, out: &MvcgOutput, cfg: &Mvcg
     }
     nevstereo_io::colmap::write_text(&s, &out_dir.join("sparse").join("0"))?;
     nevstereo_io::transforms::write(&s, &out_dir.join("transforms.json"))?;
+    let (depth_dir, conf_dir) = (out_dir.join("depth"), out_dir.join("confidence"));
     for (i, f) in s.frames.iter().enumerate() {
         let stem = f.stem();
-        image_io::write_depth_exr(&out_dir.join("depth").join(format!("{stem}.exr")), &out.depth[i])?;
-        image_io::write_depth_png16(&out_dir.join("depth").join(format!("{stem}.png")), &out.depth[i])?;
-        image_io::write_exr(&out_dir.join("confidence").join(format!("{stem}.exr")), &out.confidence[i])?;
-        image_io::write_preview(
-            &out_dir.join("previews").join(format!("confidence_{stem}.png")),
-            &out.confidence[i],
-            Some(0.0),
-            Some(1.0),
-        )?;
-        image_io::write_preview(
-            &out_dir.join("previews").join(format!("depth_{stem}.png")),
-            &out.depth[i],
-            None,
-            None,
-        )?;
+        image_io::write_depth_exr(&depth_dir.join(format!("{stem}.exr")), &out.depth[i])?;
+        image_io::write_depth_png16(&depth_dir.join(format!("{stem}.png")), &out.depth[i])?;
+        image_io::write_preview(&depth_dir.join("preview").join(format!("{stem}.png")), &out.depth[i], None, None)?;
+        image_io::write_exr(&conf_dir.join(format!("{stem}.exr")), &out.confidence[i])?;
+        image_io::write_preview(&conf_dir.join(format!("{stem}.png")), &out.confidence[i], Some(0.0), Some(1.0))?;
     }
     let mut log = String::new();
     for l in &out.log {
-        log.push_str(&serde_json::to_string(l).map_err(|e| IoError::format(out_dir, e.to_string()))?);
+        log.push_str(&serde_json::to_string(l).map_err(json_err)?);
         log.push('\n');
     }
     write_atomic(&out_dir.join("mvcg_log.jsonl"), log.as_bytes())?;
+    write_atomic(&out_dir.join("views.json"), &serde_json::to_vec_pretty(&out.views).map_err(json_err)?)?;
     let report = serde_json::json!({
         "photometric": out.photometric,
         "photometric_note": out.photometric_note,
@@ -63,6 +68,16 @@ pub fn write_outputs(out_dir: &Path, scene: &Scene, out: &MvcgOutput, cfg: &Mvcg
         "config": cfg,
         "views": out.views,
     });
-    let txt = serde_json::to_string_pretty(&report).map_err(|e| IoError::format(out_dir, e.to_string()))?;
-    write_atomic(&out_dir.join("mvcg_report.json"), txt.as_bytes())
+    write_atomic(&out_dir.join("mvcg_report.json"), &serde_json::to_vec_pretty(&report).map_err(json_err)?)?;
+    Ok(notes(out))
+}
+
+/// The notes of a run (for a stage manifest or a terminal): the kept fraction with the photometric note, and one
+/// `warning: view NAME: flags` line per flagged view.
+pub fn notes(out: &MvcgOutput) -> Vec<String> {
+    let mut n = vec![format!("kept {:.1}% of the stereo pixels; {}", 100.0 * out.kept_fraction, out.photometric_note)];
+    for v in out.views.iter().filter(|v| !v.flags.is_empty()) {
+        n.push(format!("warning: view {}: {}", v.name, v.flags.join(", ")));
+    }
+    n
 }

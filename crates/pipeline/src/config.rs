@@ -68,7 +68,7 @@ impl Default for FusionStageConfig {
 /// voting of Mv-CG (SPEC.md section 7) run once on the R2 stereo depth with the refined poses, with its own
 /// thresholds. The final depth of a 2-core run is a few pixels of disparity at the far surfaces, its noise is a
 /// few percent; Mv-CG's final thresholds (1%, 1 px) would reject most of it. The `[final_confidence]` table is
-/// Mv-CG's stage-level vote thresholds and `min_votes` rule ([`nevstereo_mvcg::confidence`]).
+/// Mv-CG's stage-level vote thresholds and `min_votes` rule ([`nevstereo_mvcg::confidence()`]).
 pub type FinalConfidenceConfig = nevstereo_mvcg::VoteThresholds;
 
 /// The whole run.

@@ -484,29 +484,8 @@ pub fn run(input: &Path, out: &Path, cfg: &RunConfig, opts: &RunOptions) -> Resu
             })
             .collect::<Result<_>>()?;
         let o = nevstereo_mvcg::run(&views, scene.points.as_ref(), Some(&coarse as &dyn ViewRenderer), &cfg.mvcg)?;
-        notes.push(format!("kept {:.1}% of the stereo pixels; {}", 100.0 * o.kept_fraction, o.photometric_note));
-        let mut refined = scene.clone();
-        for (f, p) in refined.frames.iter_mut().zip(&o.poses) {
-            f.pose = Some(*p);
-        }
-        crate::data::write_layout(&refined, dir)?;
-        for (i, f) in scene.frames.iter().enumerate() {
-            write_depth_set(&dir.join("depth"), &f.name, &o.depth[i], true)?;
-            let stem = f.stem();
-            image_io::write_exr(&dir.join("confidence").join(format!("{stem}.exr")), &o.confidence[i])?;
-            image_io::write_preview(
-                &dir.join("confidence").join(format!("{stem}.png")),
-                &o.confidence[i],
-                Some(0.0),
-                Some(1.0),
-            )?;
-        }
-        for v in o.views.iter().filter(|v| !v.flags.is_empty()) {
-            notes.push(format!("warning: view {}: {}", v.name, v.flags.join(", ")));
-        }
-        let log: Vec<String> = o.log.iter().filter_map(|l| serde_json::to_string(l).ok()).collect();
-        nevstereo_io::write_atomic(&dir.join("log.jsonl"), log.join("\n").as_bytes())?;
-        write_json(&dir.join("views.json"), &o.views)
+        notes.extend(nevstereo_mvcg::write_outputs(dir, &scene, &o, &cfg.mvcg)?);
+        Ok(())
     }));
     let mvcg_dir = cx.dir("mvcg").to_path_buf();
     let mut refined_scene = scene.clone();
