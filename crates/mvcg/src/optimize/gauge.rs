@@ -143,9 +143,10 @@ pub(super) fn add_pose_prior(
 }
 
 /// The pose prior's residual `(sqrt(f) (c - c0) / scale, log(R R0^T))`: the camera centre's offset relative to the
-/// scene scale (median depth), weighted by the centre factor `f`, and the rotation offset in radians. Not `log(T T0^-1)`: its translation part of a camera
-/// turned about its own centre is `-phi x c`, so that a prior on it prefers turning the camera about the world
-/// origin, which moves the centre (by 0.5 phi at a distance of 0.5 from the origin).
+/// scene scale (median depth), weighted by the centre factor `f`, and the rotation offset in radians. Not
+/// `log(T T0^-1)`: its translation part of a camera turned about its own centre is `-phi x c`, so that a prior on it
+/// prefers turning the camera about the world origin, which moves the centre (by 0.5 phi at a distance of 0.5 from
+/// the origin).
 fn prior_residual(p: &Pose, q: &Pose, scale: f64, f: f64) -> Vector6<f64> {
     let dc = (p.t - q.t) * (f.sqrt() / scale);
     let dr = nevstereo_geom::so3::log(&(p.r * q.r.transpose()));
