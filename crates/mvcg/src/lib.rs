@@ -1,8 +1,8 @@
 //! nevstereo-mvcg: multi-view confidence-guided pose and depth optimisation (Mv-CG, docs/method.md section 7).
 //!
 //! Given per-view stereo depth maps and initial poses, Mv-CG
-//! 1. selects N neighbours per view ([`neighbours`]),
-//! 2. votes per pixel across the neighbours (depth test + forward-backward reprojection test, [`vote`]),
+//! 1. selects N neighbours per view (`neighbours`),
+//! 2. votes per pixel across the neighbours (depth test + forward-backward reprojection test, `vote`),
 //!    giving confidence maps `votes / N` and keeping pixels with `votes >= m_vote`,
 //! 3. jointly optimises per-view pose increments (one view per connected component fixed as the gauge) and
 //!    per-view depth corrections (affine + coarse bilinear grid, [`correction`]) with a dense bundle adjustment
@@ -12,20 +12,28 @@
 //!
 //! Thresholds anneal coarse to fine and votes are recomputed at every coupling interval.
 //! The test and benchmark cases on `nevstereo_synth`'s exact-GT room are `nevstereo_bench::fixtures`.
+//!
+//! Stage-level API: [`run`] (the optimisation), [`write_outputs`] (the one writer of its results, a data set, with
+//! the run's [`notes`]), [`confidence()`] (the multi-view confidence of depth maps with given poses at fixed
+//! [`VoteThresholds`]) with [`min_votes_mask`] / [`keep_min_votes`] (its `min_votes` rule).
 
+mod confidence;
 pub mod config;
 pub mod correction;
 pub mod geo;
 pub mod metrics;
-pub mod neighbours;
+mod neighbours;
 pub mod optimize;
 pub mod output;
-pub mod vote;
+mod vote;
 
-pub use config::MvcgConfig;
+pub use confidence::{confidence, keep_min_votes, min_votes_mask};
+pub use config::{MvcgConfig, VoteThresholds};
 pub use correction::DepthCorrection;
 pub use neighbours::NeighbourSource;
 pub use optimize::{MvcgOutput, StepLog, ViewReport, run};
+pub use output::{notes, write_outputs};
+pub use vote::VoteView;
 
 use nevstereo_geom::{DepthMap, Image, Pinhole, Pose};
 

@@ -3,7 +3,6 @@
 
 use super::completion::tsdf_config;
 use super::context::{cameras_of, poses_of};
-use super::r2_stereo::min_confidence;
 use super::{Outcome, StageCtx, StageDef, json};
 use anyhow::{Result, bail};
 use nevstereo_geom::{DepthMap, Image};
@@ -21,7 +20,6 @@ pub const STAGE: StageDef = StageDef {
 fn confident_depth(cx: &StageCtx) -> Result<Vec<DepthMap>> {
     let scene = cx.scene()?;
     let final_depth = cx.depths("r2_stereo", "")?;
-    let min_conf = min_confidence(cx.cfg);
     let conf_dir = cx.dir("r2_stereo")?.join("confidence");
     scene
         .frames
@@ -32,10 +30,7 @@ fn confident_depth(cx: &StageCtx) -> Result<Vec<DepthMap>> {
             if !c.same_size(d) {
                 bail!("{}: confidence map {}x{} but depth {}x{}", f.name, c.width, c.height, d.width, d.height);
             }
-            Ok(DepthMap {
-                data: d.data.iter().zip(&c.data).map(|(&z, &c)| if c >= min_conf { z } else { 0.0 }).collect(),
-                ..d.clone()
-            })
+            Ok(nevstereo_mvcg::keep_min_votes(d, &c, &cx.cfg.mvcg, &cx.cfg.final_confidence))
         })
         .collect()
 }
