@@ -158,6 +158,23 @@ mod tests {
         assert!(d.sources.iter().all(|(k, s)| k == "preset" || *s == Source::Default));
     }
 
+    /// Each default is written once, in its stage's config type: a preset sets only what it changes (a grid table
+    /// is given whole, its type has no defaults of its own).
+    #[test]
+    fn presets_set_only_what_differs_from_the_defaults() {
+        let defaults = serde_json::to_value(RunConfig::default()).unwrap();
+        for p in PRESETS {
+            let r = resolve_with_sources(Some(p), None, &[]).unwrap();
+            let values = serde_json::to_value(&r.config).unwrap();
+            for (k, s) in &r.sources {
+                let ptr = format!("/{}", k.replace('.', "/"));
+                if *s == Source::Preset && k != "preset" && !k.contains("_grid") {
+                    assert_ne!(values.pointer(&ptr), defaults.pointer(&ptr), "preset {p} repeats the default of {k}");
+                }
+            }
+        }
+    }
+
     #[test]
     fn every_value_has_its_source() {
         let dir = tempfile::tempdir().unwrap();
