@@ -158,7 +158,7 @@ pub enum EvalGrid {
     /// The prediction's grid; the GT is reduced to it by [`reduce_depth_median`] (the default).
     #[default]
     Pred,
-    /// The GT's grid; the prediction is upsampled to it by [`resize_depth_nearest`].
+    /// The GT's grid; the prediction is upsampled to it by `Image::resize_nearest`.
     Gt,
 }
 
@@ -220,19 +220,6 @@ pub fn reduce_depth_median(d: &DepthMap, width: u32, height: u32) -> DepthMap {
     out
 }
 
-/// `d` resampled to `width x height` by nearest neighbour (the source pixel under each target pixel's centre).
-pub fn resize_depth_nearest(d: &DepthMap, width: u32, height: u32) -> DepthMap {
-    let mut out = Image::new(width, height, 1);
-    for y in 0..height {
-        let sy = (((y as f64 + 0.5) * d.height as f64 / height as f64) as u32).min(d.height - 1);
-        for x in 0..width {
-            let sx = (((x as f64 + 0.5) * d.width as f64 / width as f64) as u32).min(d.width - 1);
-            out.set(x, y, 0, d.get(sx, sy, 0));
-        }
-    }
-    out
-}
-
 /// Brings a prediction and its GT to one grid: unchanged when the sizes agree; else on the prediction's grid with
 /// the GT reduced to the median of its valid pixels per footprint ([`EvalGrid::Pred`]), or on the GT's grid with
 /// the prediction upsampled nearest ([`EvalGrid::Gt`]). The two must show the same field of view: aspect ratios
@@ -275,7 +262,7 @@ pub fn common_grid(
         }
         EvalGrid::Gt => {
             let method = format!("on the GT's grid ({gs}): prediction ({ps}) upsampled nearest");
-            let p = resize_depth_nearest(pred, gt.width, gt.height);
+            let p = pred.resize_nearest(gt.width, gt.height);
             (p, gt.clone(), Some(Resampling { at, pred_size: ps, gt_size: gs, method }))
         }
     })
@@ -377,7 +364,7 @@ mod tests {
         // enlarging (GT coarser than the prediction): the GT pixel under each centre
         let g = Image::from_vec(2, 1, 1, vec![1.0, 2.0]).unwrap();
         assert_eq!(reduce_depth_median(&g, 5, 1).data, vec![1.0, 1.0, 2.0, 2.0, 2.0]);
-        assert_eq!(resize_depth_nearest(&g, 4, 1).data, vec![1.0, 1.0, 2.0, 2.0]);
+        assert_eq!(g.resize_nearest(4, 1).data, vec![1.0, 1.0, 2.0, 2.0]);
     }
 
     #[test]

@@ -103,6 +103,21 @@ impl Image<f32> {
         }
         out
     }
+    /// Nearest-neighbour resize (the source pixel under each target pixel's centre, every channel): for depth,
+    /// which must never blend two surfaces.
+    pub fn resize_nearest(&self, w: u32, h: u32) -> Image<f32> {
+        let mut out = Image::new(w, h, self.channels);
+        for y in 0..h {
+            let sy = (((y as f64 + 0.5) * self.height as f64 / h as f64) as u32).min(self.height - 1);
+            for x in 0..w {
+                let sx = (((x as f64 + 0.5) * self.width as f64 / w as f64) as u32).min(self.width - 1);
+                for c in 0..self.channels {
+                    out.set(x, y, c, self.get(sx, sy, c));
+                }
+            }
+        }
+        out
+    }
     /// True when the depth value is valid (finite and > 0).
     #[inline]
     pub fn valid_depth(v: f32) -> bool {

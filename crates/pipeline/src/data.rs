@@ -3,22 +3,9 @@
 //! which every later stage reads with `nevstereo_io::read_scene`.
 
 use anyhow::{Context, Result, bail};
-use nevstereo_geom::{Camera, DepthMap, Image};
+use nevstereo_geom::{Camera, Image};
 use nevstereo_io::{Scene, image_io};
 use std::path::Path;
-
-/// Nearest-neighbour resampling of a depth map to a new size (no mixing across depth edges).
-pub fn resize_depth_nearest(d: &DepthMap, width: u32, height: u32) -> DepthMap {
-    let mut out = Image::new(width, height, 1);
-    for y in 0..height {
-        let sy = (((y as f64 + 0.5) * d.height as f64 / height as f64) as u32).min(d.height - 1);
-        for x in 0..width {
-            let sx = (((x as f64 + 0.5) * d.width as f64 / width as f64) as u32).min(d.width - 1);
-            out.set(x, y, 0, d.get(sx, sy, 0));
-        }
-    }
-    out
-}
 
 /// Writes the scene's posed layout into `dir`: `sparse/0/` (COLMAP text), `transforms.json`, `split.json`.
 pub fn write_layout(scene: &Scene, dir: &Path) -> Result<()> {
@@ -84,7 +71,7 @@ pub fn ingest_scene(input: &Path, out: &Path, max_width: u32) -> Result<(Scene, 
             let dm = image_io::read_depth(&d.path, Some(d.scale))
                 .with_context(|| format!("reading GT depth {}", d.path.display()))?;
             let dm = if dm.width != ing[k].width || dm.height != ing[k].height {
-                resize_depth_nearest(&dm, ing[k].width, ing[k].height)
+                dm.resize_nearest(ing[k].width, ing[k].height)
             } else {
                 dm
             };
