@@ -129,15 +129,10 @@ pub struct BenchMvcgArgs {
     /// Divide the schedule (by default 500 warm-up, interval 100, 1000 steps) by this (4 or 10: a quick run).
     #[arg(long, default_value_t = 1)]
     pub schedule_div: usize,
-    /// Preset whose `[mvcg]` table configures Mv-CG (paper = Mv-CG's defaults, cpu, test, ...).
-    #[arg(long, default_value = "paper")]
-    pub preset: String,
-    /// A TOML file whose `[mvcg]` (and, with `--field-preset`, `[field]`) tables override the presets.
-    #[arg(long)]
-    pub config: Option<PathBuf>,
-    /// Override one value: `--set mvcg.total_steps=200`, `--set field.iters=1500` (repeatable).
-    #[arg(long = "set")]
-    pub sets: Vec<String>,
+    /// The configuration: `[mvcg]` (default preset paper, whose `[mvcg]` is Mv-CG's defaults) and, with
+    /// `--field-preset`, `[field]` (e.g. `--set mvcg.total_steps=200 --set field.iters=1500`).
+    #[command(flatten)]
+    pub cfg: crate::config_args::ConfigArgs,
     /// Also run with the photometric term through the synthetic renderer (exact geometry, finite-difference
     /// pose gradients).
     #[arg(long)]
@@ -168,9 +163,9 @@ impl From<BenchMvcgArgs> for nevstereo_bench::mvcg::Options {
             width: a.width,
             height: a.height,
             schedule_div: a.schedule_div,
-            preset: a.preset,
-            config: a.config,
-            sets: a.sets,
+            preset: a.cfg.preset_or("paper").to_string(),
+            config: a.cfg.config,
+            sets: a.cfg.sets,
             photometric: a.photometric,
             field_preset: a.field_preset,
             field_dir: a.field_dir,
