@@ -222,9 +222,9 @@ impl Callbacks for Recorder<'_> {
                     val_depth_absrel: mean(m.iter().filter_map(|v| v.depth_absrel)),
                 };
                 tracing::info!(
-                    "iter {iter} ({train_seconds:.1} s): held-out PSNR {:?}, depth AbsRel {:?}",
-                    p.val_psnr,
-                    p.val_depth_absrel
+                    "iter {iter} ({train_seconds:.1} s): held-out PSNR {}, depth AbsRel {}",
+                    shown(p.val_psnr, " dB"),
+                    shown(p.val_depth_absrel, "")
                 );
                 self.eval_curve.push(p);
             }
@@ -235,6 +235,11 @@ impl Callbacks for Recorder<'_> {
     fn on_checkpoint(&mut self, field: &TrainedField) -> Result<(), String> {
         field.save(&self.ckpt).map_err(|e| e.to_string())
     }
+}
+
+/// A figure for people: 4 decimals and its unit, or "n/a" (no held-out views, no GT depth).
+fn shown(v: Option<f64>, unit: &str) -> String {
+    v.map(|x| format!("{x:.4}{unit}")).unwrap_or_else(|| "n/a".into())
 }
 
 fn mean(v: impl Iterator<Item = f64>) -> Option<f64> {
@@ -310,11 +315,11 @@ pub fn run(args: TrainArgs, quiet: bool) -> Result<()> {
     let text = serde_json::to_string_pretty(&metrics)?;
     nevstereo_io::write_atomic(&args.out.join("metrics.json"), text.as_bytes())?;
     eprintln!(
-        "trained {} iterations in {:.1} s; held-out PSNR {:?}, depth AbsRel {:?}; checkpoint {}",
+        "trained {} iterations in {:.1} s; held-out PSNR {}, depth AbsRel {}; checkpoint {}",
         cfg.iters,
         train_s,
-        metrics["val_psnr"],
-        metrics["val_depth_absrel"],
+        shown(metrics["val_psnr"].as_f64(), " dB"),
+        shown(metrics["val_depth_absrel"].as_f64(), ""),
         ckpt.display()
     );
     if args.json {

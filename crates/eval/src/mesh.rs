@@ -334,19 +334,16 @@ pub fn visible_samples(
         .par_iter()
         .filter(|p| {
             let x = Vector3::new(p[0], p[1], p[2]);
-            let mut seen = 0;
-            for (w2c, v) in inv.iter().zip(views) {
-                if seen_by(v, &w2c.transform_point(&x), tol) {
-                    seen += 1;
-                    if seen >= min_views {
-                        return true;
-                    }
-                }
-            }
-            false
+            at_least(min_views, inv.iter().zip(views).map(|(w2c, v)| seen_by(v, &w2c.transform_point(&x), tol)))
         })
         .copied()
         .collect()
+}
+
+/// True when at least `n` (and at least one) of the lazily evaluated tests hold (stops at the `n`-th).
+fn at_least(n: usize, tests: impl Iterator<Item = bool>) -> bool {
+    let n = n.max(1);
+    tests.filter(|&t| t).take(n).count() >= n
 }
 
 /// The samples of the surface of `bvh` that at least `min_views` of the cameras see: they project into the image,
@@ -365,28 +362,18 @@ pub fn visible_samples_raycast(
         .par_iter()
         .filter(|p| {
             let x = Vector3::new(p[0], p[1], p[2]);
-            let mut seen = 0;
-            for (w2c, (cam, pose)) in inv.iter().zip(cams) {
+            let seen = inv.iter().zip(cams).map(|(w2c, (cam, pose))| {
                 let c = w2c.transform_point(&x);
-                if c.z.is_nan() || c.z <= 0.0 {
-                    continue;
-                }
-                match cam.project(&c) {
-                    Some(px) if cam.in_image(&px) => {}
-                    _ => continue,
+                if c.z.is_nan() || c.z <= 0.0 || !cam.project(&c).is_some_and(|px| cam.in_image(&px)) {
+                    return false;
                 }
                 let o = pose.t;
                 let d = x - o;
                 let len = d.norm();
                 let t_max = 1.0 - tol.at(len) / len;
-                if t_max <= 0.0 || bvh.raycast([o.x, o.y, o.z], [d.x, d.y, d.z], 1e-9, t_max).is_none() {
-                    seen += 1;
-                    if seen >= min_views {
-                        return true;
-                    }
-                }
-            }
-            false
+                t_max <= 0.0 || bvh.raycast([o.x, o.y, o.z], [d.x, d.y, d.z], 1e-9, t_max).is_none()
+            });
+            at_least(min_views, seen)
         })
         .copied()
         .collect()
