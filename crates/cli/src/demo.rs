@@ -43,6 +43,9 @@ pub fn demo(
     opts: &nevstereo_pipeline::RunOptions,
     pose_noise: (f64, f64),
 ) -> Result<Report> {
+    let run_dir = out.join("run");
+    // taken before the scene is (re)generated, so a second demo on the same folder cannot clear its data
+    let lock = nevstereo_pipeline::lock_out(&run_dir)?;
     let data = out.join("data");
     let dcfg = demo_dataset(&cfg.preset, pose_noise);
     let marker = data.join("demo_dataset.json");
@@ -61,12 +64,12 @@ pub fn demo(
         write_dataset(&dcfg, &data, &|_| {})?;
         nevstereo_io::write_atomic(&marker, &serde_json::to_vec_pretty(&dcfg)?)?;
     }
-    let run_dir = out.join("run");
-    let mut report = nevstereo_pipeline::run(&data.join("noisy"), &run_dir, cfg, opts)?;
+    let mut report = nevstereo_pipeline::run_locked(&data.join("noisy"), &run_dir, cfg, opts, &lock)?;
     let (metrics, figures) = nevstereo_pipeline::evaluate::evaluate_run(&run_dir, &data)?;
     report.metrics = metrics;
     report.figures.extend(figures);
     report.write(&run_dir)?;
+    drop(lock);
     Ok(report)
 }
 

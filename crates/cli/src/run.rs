@@ -67,13 +67,16 @@ fn print_report(r: &nevstereo_pipeline::report::Report, json: bool) -> Result<()
 pub fn run(a: RunArgs, quiet: bool) -> Result<()> {
     let cfg = a.cfg.resolve(Some("cpu"))?;
     let opts = RunOptions { from: a.from.clone(), until: a.until.clone(), progress: !quiet && !a.json };
-    let mut r = nevstereo_pipeline::run(&a.data, &a.out, &cfg, &opts)?;
+    // held through the evaluation, which writes into the output folder too
+    let lock = nevstereo_pipeline::lock_out(&a.out)?;
+    let mut r = nevstereo_pipeline::run_locked(&a.data, &a.out, &cfg, &opts, &lock)?;
     if let Some(gt) = &a.gt {
         let (m, figs) = nevstereo_pipeline::evaluate::evaluate_run(&a.out, gt)?;
         r.metrics = m;
         r.figures.extend(figs);
         r.write(&a.out)?;
     }
+    drop(lock);
     eprintln!("results in {} (report.html)", a.out.display());
     print_report(&r, a.json)
 }

@@ -1,12 +1,13 @@
 //! nevstereo-pipeline: the stages of docs/method.md section 1 as a table, one module each (`stages`), with
-//! stage folders, manifests and resume (`stage`), the SfM driver (`sfm`, COLMAP), the one run configuration
-//! and its resolver (`config`), the evaluation of a run against ground truth (`evaluate`) and the reports
+//! stage folders, manifests and resume (`stage`), the exclusive lock on a run's output folder (`lock`), the SfM
+//! driver (`sfm`, COLMAP), the one run configuration and its resolver (`config`), the evaluation of a run against ground truth (`evaluate`) and the reports
 //! (`report`); the built-in demo is the CLI's (`nevstereo demo`, on `nevstereo_synth`).
 
 pub mod config;
 pub mod data;
 pub mod evaluate;
 pub mod ingest;
+pub mod lock;
 mod outputs;
 pub mod report;
 pub mod sfm;
@@ -14,4 +15,4 @@ pub mod stage;
 pub mod stages;
 
 pub use config::{RunConfig, resolve};
-pub use stages::{RunOptions, STAGES, run, stage_index, stage_names};
+pub use stages::{RunOptions, STAGES, lock_out, run, run_locked, stage_index, stage_names};

@@ -61,15 +61,25 @@ pub fn stage_key(name: &str, config: &serde_json::Value, inputs: &BTreeMap<Strin
 /// or copied with its times keeps its key), sizes and modification times of every file under `path`
 /// (recursively, sorted), not their contents, so it is cheap on large photo sets.
 pub fn data_key(path: &Path) -> String {
+    data_key_excluding(path, None)
+}
+
+/// [`data_key`] without the files under `exclude`, a folder given relative to `path` (a run's output folder
+/// inside its data set, whose products must not change the key of the data).
+pub fn data_key_excluding(path: &Path, exclude: Option<&Path>) -> String {
     let mut entries = vec![];
-    fn walk(root: &Path, p: &Path, out: &mut Vec<String>) {
+    fn walk(root: &Path, p: &Path, exclude: Option<&Path>, out: &mut Vec<String>) {
         if let Ok(rd) = std::fs::read_dir(p) {
             let mut v: Vec<_> = rd.flatten().collect();
             v.sort_by_key(|e| e.file_name());
             for e in v {
                 let path = e.path();
+                let rel = path.strip_prefix(root).unwrap_or(&path);
+                if exclude.is_some_and(|x| rel == x) {
+                    continue;
+                }
                 if path.is_dir() {
-                    walk(root, &path, out);
+                    walk(root, &path, exclude, out);
                 } else if let Ok(m) = e.metadata() {
                     let t = m
                         .modified()
@@ -77,7 +87,6 @@ pub fn data_key(path: &Path) -> String {
                         .and_then(|t| t.duration_since(std::time::UNIX_EPOCH).ok())
                         .map(|d| d.as_nanos())
                         .unwrap_or(0);
-                    let rel = path.strip_prefix(root).unwrap_or(&path);
                     out.push(format!("{}|{}|{}", rel.display(), m.len(), t));
                 }
             }
@@ -86,8 +95,53 @@ pub fn data_key(path: &Path) -> String {
             out.push(format!("{name}|{}", m.len()));
         }
     }
-    walk(path, path, &mut entries);
+    walk(path, path, exclude, &mut entries);
     sha256_hex(entries.join("\n").as_bytes())
+}
+
+/// Where the output folder `out` lies inside the data set `input`, relative to `input` (both resolved through
+/// the file system, so `data` and `./data/../data` are the same folder); `None` when it lies outside. `Some("")`
+/// means `out` is `input` itself.
+pub fn out_inside_data(input: &Path, out: &Path) -> Option<PathBuf> {
+    let input = std::fs::canonicalize(input).ok()?;
+    let out = std::fs::canonicalize(out).ok()?;
+    out.strip_prefix(&input).ok().map(Path::to_path_buf)
+}
+
+/// Whether a file name is one of the temporary files of `nevstereo_io::write_atomic`: `.<name>.<pid>.tmp`.
+fn is_atomic_temp(name: &str) -> bool {
+    name.strip_prefix('.')
+        .and_then(|n| n.strip_suffix(".tmp"))
+        .and_then(|n| n.rsplit_once('.'))
+        .is_some_and(|(file, pid)| !file.is_empty() && !pid.is_empty() && pid.bytes().all(|b| b.is_ascii_digit()))
+}
+
+/// Removes what an interrupted run leaves in `out`: every `NN_name.partial` stage folder in its top level and
+/// every temporary file of `nevstereo_io::write_atomic` (`.<name>.<pid>.tmp`) under it. Only to be called with
+/// the folder's lock held. Returns the number of folders and of files removed.
+pub fn remove_leftovers(out: &Path) -> std::io::Result<(usize, usize)> {
+    fn walk(dir: &Path, top: bool, removed: &mut (usize, usize)) -> std::io::Result<()> {
+        for e in std::fs::read_dir(dir)?.flatten() {
+            let path = e.path();
+            let name = e.file_name().to_string_lossy().into_owned();
+            let ty = e.file_type()?;
+            if ty.is_dir() {
+                if top && name.ends_with(".partial") {
+                    std::fs::remove_dir_all(&path)?;
+                    removed.0 += 1;
+                } else {
+                    walk(&path, false, removed)?;
+                }
+            } else if ty.is_file() && is_atomic_temp(&name) {
+                std::fs::remove_file(&path)?;
+                removed.1 += 1;
+            }
+        }
+        Ok(())
+    }
+    let mut removed = (0, 0);
+    walk(out, true, &mut removed)?;
+    Ok(removed)
 }
 
 /// What happened to a stage in this run.
@@ -228,6 +282,59 @@ mod tests {
         assert_eq!(data_key(&a), data_key(&b));
         std::fs::write(b.join("images/0.png"), b"abcd").unwrap();
         assert_ne!(data_key(&a), data_key(&b));
+    }
+
+    #[test]
+    fn an_excluded_sub_folder_does_not_change_the_key() {
+        let dir = tempfile::tempdir().unwrap();
+        let data = dir.path();
+        std::fs::create_dir_all(data.join("images")).unwrap();
+        std::fs::write(data.join("images/0.png"), b"abc").unwrap();
+        let out = Path::new("out");
+        let k0 = data_key_excluding(data, Some(out));
+        assert_eq!(k0, data_key(data), "a missing excluded folder changes nothing");
+        std::fs::create_dir_all(data.join("out/01_sfm")).unwrap();
+        std::fs::write(data.join("out/01_sfm/manifest.json"), b"{}").unwrap();
+        std::fs::write(data.join("out/mesh.ply"), b"ply").unwrap();
+        assert_eq!(data_key_excluding(data, Some(out)), k0);
+        assert_ne!(data_key(data), k0, "without the exclusion the outputs change the key");
+        // only that folder: a sibling with a name that starts the same still counts
+        std::fs::create_dir_all(data.join("outer")).unwrap();
+        std::fs::write(data.join("outer/x"), b"x").unwrap();
+        assert_ne!(data_key_excluding(data, Some(out)), k0);
+        assert_eq!(out_inside_data(data, &data.join("out")).as_deref(), Some(out));
+        assert_eq!(out_inside_data(&data.join("images"), &data.join("out")), None);
+    }
+
+    #[test]
+    fn leftovers_of_an_interrupted_run_are_removed_and_nothing_else() {
+        let dir = tempfile::tempdir().unwrap();
+        let out = dir.path();
+        for d in ["03_r1_pairs.partial/pairs", "07_refined_field.partial", "02_coarse_field", "depth/preview"] {
+            std::fs::create_dir_all(out.join(d)).unwrap();
+        }
+        for f in [
+            "03_r1_pairs.partial/pairs/a.png",
+            "02_coarse_field/manifest.json",
+            "02_coarse_field/.manifest.json.4242.tmp",
+            "depth/preview/.0.png.17.tmp",
+            ".report.json.99.tmp",
+            "depth/0.exr",
+            "keep.tmp",
+            ".x.tmp",
+            ".nevstereo.lock",
+        ] {
+            std::fs::write(out.join(f), b"x").unwrap();
+        }
+        assert_eq!(remove_leftovers(out).unwrap(), (2, 3));
+        for gone in ["03_r1_pairs.partial", "07_refined_field.partial", "02_coarse_field/.manifest.json.4242.tmp"] {
+            assert!(!out.join(gone).exists(), "{gone}");
+        }
+        assert!(!out.join("depth/preview/.0.png.17.tmp").exists() && !out.join(".report.json.99.tmp").exists());
+        for kept in ["02_coarse_field/manifest.json", "depth/0.exr", "keep.tmp", ".x.tmp", ".nevstereo.lock"] {
+            assert!(out.join(kept).exists(), "{kept}");
+        }
+        assert_eq!(remove_leftovers(out).unwrap(), (0, 0));
     }
 
     #[test]

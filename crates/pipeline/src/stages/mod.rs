@@ -23,8 +23,9 @@ pub use r1_pairs::{PairInfo, render_pairs};
 pub use r1_stereo::matcher;
 
 use crate::config::RunConfig;
+use crate::lock::OutLock;
 use crate::report::Report;
-use crate::stage::{StageSpec, data_key, run_stage};
+use crate::stage::{StageSpec, data_key_excluding, out_inside_data, remove_leftovers, run_stage};
 use anyhow::{Context, Result, bail};
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -114,8 +115,23 @@ impl RunOptions {
     }
 }
 
-/// Runs the pipeline on the data set `input` into `out`.
+/// Runs the pipeline on the data set `input` into `out`, holding the exclusive lock on `out` (see
+/// [`crate::lock`]) until it returns; fails at once when another run holds it.
 pub fn run(input: &Path, out: &Path, cfg: &RunConfig, opts: &RunOptions) -> Result<Report> {
+    let lock = lock_out(out)?;
+    run_locked(input, out, cfg, opts, &lock)
+}
+
+/// Creates the output folder and takes its exclusive lock, for a caller that does more in `out` after
+/// [`run_locked`] (an evaluation) and keeps the lock until then.
+pub fn lock_out(out: &Path) -> Result<OutLock> {
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    OutLock::acquire(out)
+}
+
+/// [`run`] with the lock on `out` already held by the caller (from [`lock_out`]).
+pub fn run_locked(input: &Path, out: &Path, cfg: &RunConfig, opts: &RunOptions, lock: &OutLock) -> Result<Report> {
+    debug_assert!(lock.path().parent() == Some(out), "the lock of another folder");
     opts.validate()?;
     cfg.validate()?;
     if cfg.matcher.kind == crate::config::MatcherKind::Onnx && cfg.matcher.model.is_none() {
@@ -124,11 +140,36 @@ pub fn run(input: &Path, out: &Path, cfg: &RunConfig, opts: &RunOptions) -> Resu
              FoundationStereo; `--set matcher.model=\"fs.onnx\"`), or `--set matcher.kind=sgm` for the built-in matcher"
         );
     }
-    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    // the output folder inside the data set: its products must not change the data's key
+    let out_in_data = out_inside_data(input, out);
+    if out_in_data.as_deref() == Some(Path::new("")) {
+        bail!(
+            "--out {} is the data set's own folder: the run's products (poses/, depth/, ...) would mix with and \
+             overwrite the data; choose another folder (a sub-folder such as {} is fine)",
+            out.display(),
+            input.join("out").display()
+        );
+    }
+    if out_in_data.is_some() {
+        tracing::info!(
+            "the output folder {} lies inside the data set {}: its files are left out of the data's key",
+            out.display(),
+            input.display()
+        );
+    }
+    let (folders, files) = remove_leftovers(out)
+        .with_context(|| format!("removing an interrupted run's leftovers in {}", out.display()))?;
+    if folders + files > 0 {
+        tracing::info!(
+            "removed what an interrupted run left in {}: {folders} unfinished stage folder(s) (*.partial), {files} \
+             temporary file(s) (*.tmp)",
+            out.display()
+        );
+    }
     let t0 = std::time::Instant::now();
     let mut cx = StageCtx::new(input, out, cfg, opts.progress);
     let mut keys: BTreeMap<String, String> = BTreeMap::new();
-    keys.insert("input".into(), data_key(input));
+    keys.insert("input".into(), data_key_excluding(input, out_in_data.as_deref()));
     let mut report = Report {
         nevstereo_version: env!("CARGO_PKG_VERSION").into(),
         input: input.display().to_string(),
