@@ -28,8 +28,8 @@ struct Cli {
     /// Less output (no progress bars).
     #[arg(long, global = true)]
     quiet: bool,
-    /// Worker threads (default: all cores).
-    #[arg(long, global = true)]
+    /// Worker threads (default: all cores; at most 4 per core).
+    #[arg(long, global = true, value_parser = parse_threads)]
     threads: Option<usize>,
     #[command(subcommand)]
     command: Command,
@@ -73,6 +73,20 @@ enum Command {
     Version,
 }
 
+/// `--threads`: a positive number.
+fn parse_threads(s: &str) -> Result<usize, String> {
+    match s.parse::<usize>() {
+        Ok(0) => Err("must be at least 1 (leave --threads out to use every core)".into()),
+        Ok(n) => Ok(n),
+        Err(e) => Err(format!("not a number of threads: {e}")),
+    }
+}
+
+/// The most worker threads `--threads` may ask for: 4 per available core.
+fn max_threads() -> usize {
+    4 * std::thread::available_parallelism().map_or(1, |n| n.get())
+}
+
 fn main() {
     let cli = Cli::parse();
     tracing_subscriber::fmt()
@@ -82,7 +96,12 @@ fn main() {
         )
         .with_writer(std::io::stderr)
         .init();
-    if let Some(n) = cli.threads {
+    if let Some(mut n) = cli.threads {
+        let cap = max_threads();
+        if n > cap {
+            tracing::warn!("--threads {n} is more than 4 per core; using {cap} threads");
+            n = cap;
+        }
         let _ = rayon::ThreadPoolBuilder::new().num_threads(n).build_global();
     }
     let res: anyhow::Result<()> = match cli.command {

@@ -1,6 +1,6 @@
 //! Nothing lost, nothing clobbered: the exclusive lock on a run's output folder (a second run fails at once
 //! naming the first, a dead run's lock is taken over), the leftovers of an interrupted run removed, an output
-//! folder inside the data set left out of the data's key.
+//! folder inside the data set left out of the data's key, `--threads` capped.
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
@@ -97,4 +97,18 @@ fn an_output_folder_inside_the_data_set_does_not_change_its_key() {
     let o = bin().args(["run", "--preset", "test", "--out"]).arg(&input).arg(&input).output().unwrap();
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(!o.status.success() && err.contains("is the data set's own folder"), "{err}");
+}
+
+#[test]
+fn threads_are_capped_and_zero_is_an_error() {
+    let cap = 4 * std::thread::available_parallelism().unwrap().get();
+    let t0 = Instant::now();
+    let (stdout, err) = ok(bin().args(["--threads", "5000", "config", "show"]));
+    assert!(t0.elapsed() < Duration::from_secs(10), "took {:?}", t0.elapsed());
+    assert!(stdout.contains("[field]"), "{stdout}");
+    assert!(err.contains(&format!("--threads 5000 is more than 4 per core; using {cap} threads")), "{err}");
+
+    let o = bin().args(["--threads", "0", "config", "show"]).output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && err.contains("at least 1"), "{err}");
 }
