@@ -87,7 +87,23 @@ fn max_threads() -> usize {
     4 * std::thread::available_parallelism().map_or(1, |n| n.get())
 }
 
+/// Restores the default action of SIGPIPE (end the process), which the Rust runtime sets to "ignore" so that a
+/// write to a closed pipe returns an error, and `println!` turns that error into a panic. With the default
+/// action, `nevstereo config show | head -1` ends quietly when `head` has read its line, as other Unix tools do
+/// (exit status 141 in a shell).
+#[cfg(unix)]
+fn default_sigpipe() {
+    // SAFETY: `signal` with `SIG_DFL` installs no handler (no code of ours runs in a signal context); it is
+    // called first thing in `main`, before any thread is spawned, so no other thread races on the disposition.
+    // The binary writes to no pipe of a child process, whose closing would now end it instead of failing a write.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
+}
+
 fn main() {
+    #[cfg(unix)]
+    default_sigpipe();
     let cli = Cli::parse();
     tracing_subscriber::fmt()
         .with_env_filter(

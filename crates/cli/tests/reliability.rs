@@ -1,7 +1,8 @@
 //! Nothing lost, nothing clobbered: the exclusive lock on a run's output folder (a second run fails at once
 //! naming the first, a dead run's lock is taken over), the leftovers of an interrupted run removed, an output
-//! folder inside the data set left out of the data's key, `--threads` capped.
+//! folder inside the data set left out of the data's key, `--threads` capped, a closed stdout not a panic.
 
+use std::io::Read;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
@@ -111,4 +112,22 @@ fn threads_are_capped_and_zero_is_an_error() {
     let o = bin().args(["--threads", "0", "config", "show"]).output().unwrap();
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(!o.status.success() && err.contains("at least 1"), "{err}");
+}
+
+#[test]
+fn a_closed_stdout_ends_the_program_quietly() {
+    for args in [&["config", "show"][..], &["version"][..]] {
+        let mut child = bin().args(args).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap();
+        // the reading end closed before the program writes: every write fails with EPIPE
+        drop(child.stdout.take());
+        let mut err = String::new();
+        child.stderr.take().unwrap().read_to_string(&mut err).unwrap();
+        let status = child.wait().unwrap();
+        #[cfg(unix)]
+        let by_sigpipe = std::os::unix::process::ExitStatusExt::signal(&status) == Some(13);
+        #[cfg(not(unix))]
+        let by_sigpipe = false;
+        assert!(status.success() || by_sigpipe, "{args:?}: {status}: {err}");
+        assert!(!err.contains("panicked") && !err.contains("Broken pipe"), "{args:?}: {err}");
+    }
 }
