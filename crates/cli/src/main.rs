@@ -28,8 +28,8 @@ struct Cli {
     /// Less output (no progress bars).
     #[arg(long, global = true)]
     quiet: bool,
-    /// Worker threads (default: all cores).
-    #[arg(long, global = true)]
+    /// Worker threads (default: all cores; at most 4 per core).
+    #[arg(long, global = true, value_parser = parse_threads)]
     threads: Option<usize>,
     #[command(subcommand)]
     command: Command,
@@ -73,7 +73,37 @@ enum Command {
     Version,
 }
 
+/// `--threads`: a positive number.
+fn parse_threads(s: &str) -> Result<usize, String> {
+    match s.parse::<usize>() {
+        Ok(0) => Err("must be at least 1 (leave --threads out to use every core)".into()),
+        Ok(n) => Ok(n),
+        Err(e) => Err(format!("not a number of threads: {e}")),
+    }
+}
+
+/// The most worker threads `--threads` may ask for: 4 per available core.
+fn max_threads() -> usize {
+    4 * std::thread::available_parallelism().map_or(1, |n| n.get())
+}
+
+/// Restores the default action of SIGPIPE (end the process), which the Rust runtime sets to "ignore" so that a
+/// write to a closed pipe returns an error, and `println!` turns that error into a panic. With the default
+/// action, `nevstereo config show | head -1` ends quietly when `head` has read its line, as other Unix tools do
+/// (exit status 141 in a shell).
+#[cfg(unix)]
+fn default_sigpipe() {
+    // SAFETY: `signal` with `SIG_DFL` installs no handler (no code of ours runs in a signal context); it is
+    // called first thing in `main`, before any thread is spawned, so no other thread races on the disposition.
+    // The binary writes to no pipe of a child process, whose closing would now end it instead of failing a write.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
+}
+
 fn main() {
+    #[cfg(unix)]
+    default_sigpipe();
     let cli = Cli::parse();
     tracing_subscriber::fmt()
         .with_env_filter(
@@ -82,7 +112,12 @@ fn main() {
         )
         .with_writer(std::io::stderr)
         .init();
-    if let Some(n) = cli.threads {
+    if let Some(mut n) = cli.threads {
+        let cap = max_threads();
+        if n > cap {
+            tracing::warn!("--threads {n} is more than 4 per core; using {cap} threads");
+            n = cap;
+        }
         let _ = rayon::ThreadPoolBuilder::new().num_threads(n).build_global();
     }
     let res: anyhow::Result<()> = match cli.command {
