@@ -28,7 +28,6 @@ pub fn demo_dataset(preset: &str, (noise_deg, noise_rel): (f64, f64)) -> Dataset
         height,
         trajectory: Trajectory::Orbit,
         seed: 7,
-        holdout: 8,
         pose_noise_deg: noise_deg,
         pose_noise_rel: noise_rel,
         ..Default::default()

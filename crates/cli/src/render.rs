@@ -42,10 +42,7 @@ pub fn run(args: RenderArgs) -> Result<()> {
     if !scene.has_poses() {
         bail!("{}: no camera poses to render", src.display());
     }
-    let mut scene = scene;
-    if scene.split.is_none() {
-        scene.split = Some(scene.split_every(args.cfg.resolve(None)?.ingest.holdout));
-    }
+    let scene = scene.with_split_or_every(args.cfg.resolve(None)?.ingest.holdout);
     let (ti, vi) = (scene.train_indices(), scene.val_indices());
     let idx: Vec<usize> = match args.split.as_str() {
         "val" => vi,

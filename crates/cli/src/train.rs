@@ -261,10 +261,7 @@ pub fn run(args: TrainArgs, quiet: bool) -> Result<()> {
     if !scene.has_poses() {
         bail!("{}: the data set has no camera poses for every frame (run SfM first)", args.data.display());
     }
-    let mut scene = scene;
-    if scene.split.is_none() {
-        scene.split = Some(scene.split_every(run_cfg.ingest.holdout));
-    }
+    let scene = scene.with_split_or_every(run_cfg.ingest.holdout);
     let (ti, vi) = (scene.train_indices(), scene.val_indices());
     let max_width = (run_cfg.ingest.max_width > 0).then_some(run_cfg.ingest.max_width);
     let train_v = load_views(&scene, &ti, max_width)?;

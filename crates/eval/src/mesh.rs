@@ -551,7 +551,7 @@ mod tests {
     /// The 1M-sample, 1M-triangle timing of the issue: run with
     /// `cargo test --release -p nevstereo-eval -- --ignored --nocapture timing_1m`.
     #[test]
-    #[ignore]
+    #[ignore = "a timing (benchmark figure, about 7 s on 2 cores), not a check: run it by hand"]
     fn timing_1m_samples_1m_triangles() {
         // a wavy terrain of 708 x 708 vertices (999,698 triangles) and the same terrain 1 mm higher
         let n = 708u32;

@@ -113,6 +113,13 @@ impl Scene {
     pub fn split_every(&self, holdout: usize) -> Split {
         Split::every(&self.frames.iter().map(|f| f.name.clone()).collect::<Vec<_>>(), holdout)
     }
+    /// The scene with a split: its own when it has one, else [`Scene::split_every`] with `holdout`.
+    pub fn with_split_or_every(mut self, holdout: usize) -> Scene {
+        if self.split.is_none() {
+            self.split = Some(self.split_every(holdout));
+        }
+        self
+    }
     /// Indices of the training frames (all frames without a split).
     pub fn train_indices(&self) -> Vec<usize> {
         match &self.split {

@@ -108,14 +108,6 @@ pub fn out_inside_data(input: &Path, out: &Path) -> Option<PathBuf> {
     out.strip_prefix(&input).ok().map(Path::to_path_buf)
 }
 
-/// Whether a file name is one of the temporary files of `nevstereo_io::write_atomic`: `.<name>.<pid>.tmp`.
-fn is_atomic_temp(name: &str) -> bool {
-    name.strip_prefix('.')
-        .and_then(|n| n.strip_suffix(".tmp"))
-        .and_then(|n| n.rsplit_once('.'))
-        .is_some_and(|(file, pid)| !file.is_empty() && !pid.is_empty() && pid.bytes().all(|b| b.is_ascii_digit()))
-}
-
 /// Removes what an interrupted run leaves in `out`: every `NN_name.partial` stage folder in its top level and
 /// every temporary file of `nevstereo_io::write_atomic` (`.<name>.<pid>.tmp`) under it. Only to be called with
 /// the folder's lock held. Returns the number of folders and of files removed.
@@ -132,7 +124,7 @@ pub fn remove_leftovers(out: &Path) -> std::io::Result<(usize, usize)> {
                 } else {
                     walk(&path, false, removed)?;
                 }
-            } else if ty.is_file() && is_atomic_temp(&name) {
+            } else if ty.is_file() && nevstereo_io::atomic::is_temp_name(&name) {
                 std::fs::remove_file(&path)?;
                 removed.1 += 1;
             }

@@ -140,22 +140,10 @@ fn merge(base: &mut toml::Table, over: toml::Table) {
     }
 }
 
-/// The dotted keys of a TOML table's leaves (arrays are leaves).
+/// The dotted keys of a layer's leaves (arrays are leaves).
 fn leaves(t: &toml::Table) -> BTreeMap<String, ()> {
-    fn walk(t: &toml::Table, prefix: &str, out: &mut BTreeMap<String, ()>) {
-        for (k, v) in t {
-            let key = if prefix.is_empty() { k.clone() } else { format!("{prefix}.{k}") };
-            match v {
-                toml::Value::Table(s) => walk(s, &key, out),
-                _ => {
-                    out.insert(key, ());
-                }
-            }
-        }
-    }
-    let mut out = BTreeMap::new();
-    walk(t, "", &mut out);
-    out
+    let v = serde_json::to_value(t).expect("a TOML table is JSON");
+    json_leaves(&v, "").into_iter().map(|k| (k, ())).collect()
 }
 
 /// The dotted keys of a JSON object's leaves (arrays and nulls are leaves).

@@ -73,7 +73,7 @@ pub fn train_field(
         .collect();
     for (i, r) in renders {
         let f = &scene.frames[i];
-        write_depth_set(&dir.join("depth"), &f.name, &r.depth, false)?;
+        write_depth_set(&dir.join("depth"), &f.stem(), &r.depth, false)?;
         if val_idx.contains(&i) {
             image_io::write_rgb_png(&dir.join("val").join(format!("{}.png", f.stem())), &r.rgb)?;
         }

@@ -41,7 +41,7 @@ fn body(cx: &StageCtx, dir: &Path, notes: &mut Vec<String>) -> Result<Outcome> {
     }
     for (f, c) in scene.frames.iter().zip(&done) {
         let stem = f.stem();
-        write_depth_set(&dir.join("depth"), &f.name, &c.depth, true)?;
+        write_depth_set(&dir.join("depth"), &stem, &c.depth, true)?;
         image_io::write_exr(&dir.join("sigma").join(format!("{stem}.exr")), &c.sigma)?;
         image_io::write_png8(&dir.join("source").join(format!("{stem}.png")), &c.source)?;
     }

@@ -127,18 +127,12 @@ pub fn read_depths(dir: &Path, scene: &Scene) -> Result<Vec<DepthMap>> {
 }
 
 /// Writes `<dir>/<stem>.exr` and, with `previews`, `<dir>/preview/<stem>.png`.
-pub fn write_depth_set(dir: &Path, name: &str, d: &DepthMap, previews: bool) -> Result<()> {
-    let stem = stem_of(name);
+pub fn write_depth_set(dir: &Path, stem: &str, d: &DepthMap, previews: bool) -> Result<()> {
     image_io::write_depth_exr(&dir.join(format!("{stem}.exr")), d)?;
     if previews {
         image_io::write_preview(&dir.join("preview").join(format!("{stem}.png")), d, None, None)?;
     }
     Ok(())
-}
-
-/// The stem of a frame name.
-pub fn stem_of(name: &str) -> String {
-    Path::new(name).file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| name.to_string())
 }
 
 /// Writes a value as pretty JSON, atomically.

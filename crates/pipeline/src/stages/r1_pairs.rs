@@ -78,7 +78,7 @@ pub fn render_pairs(
             let stem = f.stem();
             image_io::write_rgb_png(&dir.join(format!("{stem}_left.png")), &pair.left.rgb)?;
             image_io::write_rgb_png(&dir.join(format!("{stem}_right.png")), &pair.right)?;
-            write_depth_set(&dir.join("field_depth"), &f.name, &pair.to_view(&pair.left.depth), false)?;
+            write_depth_set(&dir.join("field_depth"), &stem, &pair.to_view(&pair.left.depth), false)?;
             Ok(PairInfo {
                 name: f.name.clone(),
                 camera: pair.camera,

@@ -79,7 +79,7 @@ pub fn match_pairs(
         }
         valid += depth.data.iter().filter(|&&d| DepthMap::valid_depth(d)).count();
         total += depth.data.len();
-        write_depth_set(dir, &f.name, &depth, true)?;
+        write_depth_set(dir, &stem, &depth, true)?;
     }
     notes.push(format!(
         "matcher {}, {:.1}% of pixels with depth ({:.1}% dropped: their match lies outside the right image)",
