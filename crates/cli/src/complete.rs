@@ -2,7 +2,7 @@
 
 use anyhow::{Context, Result, bail};
 use nevstereo_fusion::{CompletionView, complete_views};
-use nevstereo_geom::Image;
+use nevstereo_geom::{DepthMap, Image};
 use nevstereo_io::image_io;
 use serde_json::json;
 use std::path::PathBuf;
@@ -50,6 +50,17 @@ pub fn run(a: CompleteArgs) -> Result<()> {
         }
         dense.push(d);
     }
+    // as in the pipeline's completion stage: an all-empty filtered depth is an error, not an empty result
+    let valid_filtered: usize =
+        filtered.iter().map(|v| v.depth.data.iter().filter(|&&z| DepthMap::valid_depth(z)).count()).sum();
+    if valid_filtered == 0 {
+        bail!(
+            "no valid depth to complete: all {} filtered depth maps in {} are empty (every pixel invalid); the \
+             completion fuses them into a TSDF and needs valid depth",
+            filtered.len(),
+            a.filtered.display()
+        );
+    }
     let run_cfg = a.cfg.resolve(None)?;
     let mut tsdf = run_cfg.completion.tsdf.clone();
     if let Some(v) = a.voxel {
@@ -64,6 +75,15 @@ pub fn run(a: CompleteArgs) -> Result<()> {
         .map(|(v, d)| CompletionView { cam: &v.cam, pose: &v.pose, filtered: &v.depth, dense: d })
         .collect();
     let (out, vol) = complete_views(&views, &tsdf, &run_cfg.completion_depth)?;
+    let valid: u64 = out.iter().map(|c| c.counts[1] + c.counts[2] + c.counts[3]).sum();
+    if valid == 0 {
+        bail!(
+            "the completion gave no pixel a supervisory depth ({} views, {valid_filtered} valid filtered pixels, TSDF \
+             voxel {} m): check --voxel, --max-depth and the poses; nothing written",
+            out.len(),
+            tsdf.voxel_size
+        );
+    }
     let mut per_view = Vec::new();
     let mut refused = 0;
     for (v, c) in filtered.iter().zip(&out) {
@@ -85,7 +105,6 @@ pub fn run(a: CompleteArgs) -> Result<()> {
         "alignments_refused": refused, "source_png_scale": 80, "views_detail": per_view,
     });
     nevstereo_io::write_atomic(&a.out.join("completion.json"), serde_json::to_string_pretty(&summary)?.as_bytes())?;
-    let valid: u64 = out.iter().map(|c| c.counts[1] + c.counts[2] + c.counts[3]).sum();
     let total: u64 = out.iter().map(|c| c.depth.num_pixels() as u64).sum();
     let line = json!({
         "command": "complete", "views": out.len(), "alignments_refused": refused,

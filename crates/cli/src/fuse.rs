@@ -183,7 +183,12 @@ pub fn run(a: FuseArgs, quiet: bool) -> Result<()> {
     let mesh = extract_mesh(&vol, &stage.mesh);
     let t_mesh = t.elapsed().as_secs_f64();
     if mesh.faces.is_empty() {
-        tracing::warn!("the fused mesh is empty (check the depth maps, poses, --voxel and --max-depth)");
+        bail!(
+            "the fused mesh is empty (0 faces at voxel {} m): {}; nothing written (check --voxel, --max-depth, the \
+             depth maps and the poses)",
+            cfg.voxel_size,
+            nevstereo_fusion::empty_mesh_reason(&vol, &stage.mesh, &frames)
+        );
     }
     nevstereo_io::ply::write_mesh(&a.out.join("mesh.ply"), &mesh, true)?;
     let pc = PointCloud { points: mesh.vertices.clone(), colors: mesh.colors.clone(), normals: mesh.normals.clone() };

@@ -142,6 +142,10 @@ fn main() {
         }
     };
     if let Err(e) = res {
+        if let Some(i) = e.downcast_ref::<nevstereo_pipeline::interrupt::RunInterrupted>() {
+            eprintln!("{i}; resume with: {}", run::command_line());
+            std::process::exit(130);
+        }
         eprintln!("error: {e:#}");
         std::process::exit(1);
     }

@@ -52,6 +52,32 @@ pub struct DemoArgs {
     pub json: bool,
 }
 
+/// Installs the handler of SIGINT and SIGTERM (Ctrl-C on Windows) for a pipeline run: the first signal asks the
+/// run to stop at its next safe point ([`nevstereo_pipeline::interrupt`]; `main` then prints where it stopped and
+/// exits with 130), a second one ends the program at once (what it leaves is removed by the next run).
+pub fn stop_on_interrupt() {
+    let res = ctrlc::set_handler(|| {
+        if nevstereo_pipeline::interrupt::request() {
+            eprintln!("\ninterrupted again: stopping at once (the next run removes the unfinished stage)");
+            std::process::exit(130);
+        }
+        eprintln!("\ninterrupted: stopping at the next safe point (interrupt again to stop at once)");
+    });
+    if let Err(e) = res {
+        tracing::warn!("cannot install the interrupt handler (an interrupt ends the run at once): {e}");
+    }
+}
+
+/// The program's command line, quoted for a POSIX shell where needed.
+pub fn command_line() -> String {
+    std::env::args().map(|a| shell_quote(&a)).collect::<Vec<_>>().join(" ")
+}
+
+fn shell_quote(a: &str) -> String {
+    let plain = !a.is_empty() && a.bytes().all(|b| b.is_ascii_alphanumeric() || b"_-./=:,+@%".contains(&b));
+    if plain { a.to_string() } else { format!("'{}'", a.replace('\'', "'\\''")) }
+}
+
 fn print_report(r: &nevstereo_pipeline::report::Report, json: bool) -> Result<()> {
     eprintln!("\n{}", r.timing_table());
     for w in &r.warnings {
@@ -65,8 +91,10 @@ fn print_report(r: &nevstereo_pipeline::report::Report, json: bool) -> Result<()
 
 /// Runs `nevstereo run`.
 pub fn run(a: RunArgs, quiet: bool) -> Result<()> {
+    stop_on_interrupt();
     let cfg = a.cfg.resolve(Some("cpu"))?;
     let opts = RunOptions { from: a.from.clone(), until: a.until.clone(), progress: !quiet && !a.json };
+    opts.validate()?;
     // held through the evaluation, which writes into the output folder too
     let lock = nevstereo_pipeline::lock_out(&a.out)?;
     let mut r = nevstereo_pipeline::run_locked(&a.data, &a.out, &cfg, &opts, &lock)?;
@@ -83,11 +111,13 @@ pub fn run(a: RunArgs, quiet: bool) -> Result<()> {
 
 /// Runs `nevstereo demo`.
 pub fn demo(a: DemoArgs, quiet: bool) -> Result<()> {
+    stop_on_interrupt();
     let preset = a.cfg.preset_or("cpu");
     if !["cpu", "test"].contains(&preset) {
         anyhow::bail!("the demo runs with preset cpu or test, not '{preset}'");
     }
     let cfg = a.cfg.resolve(Some("cpu"))?;
+    nevstereo_pipeline::check_out_folder(&a.out)?;
     let opts = RunOptions { progress: !quiet && !a.json, ..Default::default() };
     let r = demo::demo(&a.out, &cfg, &opts, (a.pose_noise_deg, a.pose_noise_rel))?;
     print_report(&r, false)?;
@@ -101,4 +131,19 @@ pub fn demo(a: DemoArgs, quiet: bool) -> Result<()> {
         println!("{}", serde_json::to_string(&r)?);
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::shell_quote;
+
+    #[test]
+    fn arguments_are_quoted_for_a_shell_where_needed() {
+        assert_eq!(shell_quote("--set"), "--set");
+        assert_eq!(shell_quote("field.iters=7"), "field.iters=7");
+        assert_eq!(shell_quote("/tmp/a b"), "'/tmp/a b'");
+        assert_eq!(shell_quote("matcher.model=\"x\""), "'matcher.model=\"x\"'");
+        assert_eq!(shell_quote("it's"), "'it'\\''s'");
+        assert_eq!(shell_quote(""), "''");
+    }
 }

@@ -45,6 +45,14 @@ pub enum FieldError {
         /// What was not finite.
         what: String,
     },
+    /// [`crate::Callbacks::stop`] asked training to stop (an interrupt); nothing was saved.
+    #[error("field training stopped at iteration {step} of {iters}: interrupted")]
+    Stopped {
+        /// Iterations done.
+        step: u64,
+        /// Iterations asked for.
+        iters: usize,
+    },
 }
 
 /// The similarity from the input world frame to the field's normalised frame: `x_n = scale * R (x - center)`

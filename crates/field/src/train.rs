@@ -53,6 +53,11 @@ pub trait Callbacks {
     fn on_checkpoint(&mut self, _field: &TrainedField) -> Result<(), String> {
         Ok(())
     }
+    /// Asked before every iteration: `true` ends training at once with [`FieldError::Stopped`] (a run that
+    /// was interrupted).
+    fn stop(&mut self) -> bool {
+        false
+    }
 }
 
 /// No callbacks.
@@ -225,6 +230,12 @@ pub fn train(
     let mut ema: Option<StepLosses> = None;
     let start = field.step as usize;
     for it in start..cfg.iters {
+        if cb.stop() {
+            if let Some(b) = &bar {
+                b.abandon();
+            }
+            return Err(FieldError::Stopped { step: it as u64, iters: cfg.iters });
+        }
         // one RNG stream per iteration: deterministic and resumable
         let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed ^ 0xA076_1D64_78BD_642F_u64.wrapping_mul(it as u64 + 1));
         let (rays, target, bg) = sample_batch(&field, views, &cum, cfg.batch_rays, &mut rng, cfg.random_background);

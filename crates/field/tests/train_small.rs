@@ -372,3 +372,24 @@ fn guided_share_splits_the_training_rays_and_rendering_stays_guided() {
     ws.forward(&model, &params, &rays, None, Mode::Eval);
     assert!((0..n).all(|r| in_support(ws.nerf_intervals(r))));
 }
+
+/// A callback's `stop` ends training before the next iteration, saying where.
+#[test]
+fn a_stop_request_ends_training_at_once() {
+    struct StopAfter(u64, u64);
+    impl nevstereo_field::Callbacks for StopAfter {
+        fn on_step(&mut self, info: &nevstereo_field::StepInfo) {
+            self.1 = info.iter;
+        }
+        fn stop(&mut self) -> bool {
+            self.1 >= self.0
+        }
+    }
+    let views: Vec<TrainView> = (0..2).map(|i| make_view(i, 4, 16, 12).0).collect();
+    let cfg = FieldConfig { iters: 50, batch_rays: 64, ..common::test_preset() };
+    let mut cb = StopAfter(3, 0);
+    let e = train(&views, &[], &cfg, TrainOptions::default(), &mut cb).unwrap_err();
+    assert!(matches!(e, nevstereo_field::FieldError::Stopped { step: 3, iters: 50 }), "{e}");
+    assert_eq!(e.to_string(), "field training stopped at iteration 3 of 50: interrupted");
+    assert_eq!(cb.1, 3);
+}

@@ -10,6 +10,7 @@
 pub mod align;
 pub mod complete;
 pub mod dense_mc;
+pub mod empty;
 mod hash;
 pub mod mc_table;
 pub mod mesh;
@@ -19,6 +20,7 @@ pub mod tsdf;
 pub use align::{AffineAlignment, AlignConfig, align_affine};
 pub use complete::{Completion, CompletionConfig, CompletionView, DepthSource, complete_depth, complete_views};
 pub use dense_mc::{DenseGrid, marching_cubes_dense};
+pub use empty::empty_mesh_reason;
 pub use mesh::{MeshConfig, extract_mesh, extract_points};
 pub use raycast::{RaycastConfig, RaycastResult};
 pub use tsdf::{DepthFrame, IntegrateStats, MemoryEstimate, TsdfConfig, TsdfVolume};

@@ -7,12 +7,14 @@ pub mod config;
 pub mod data;
 pub mod evaluate;
 pub mod ingest;
+pub mod interrupt;
 pub mod lock;
 mod outputs;
+pub mod products;
 pub mod report;
 pub mod sfm;
 pub mod stage;
 pub mod stages;
 
 pub use config::{RunConfig, resolve};
-pub use stages::{RunOptions, STAGES, lock_out, run, run_locked, stage_index, stage_names};
+pub use stages::{RunOptions, STAGES, check_out_folder, lock_out, run, run_locked, stage_index, stage_names};

@@ -14,7 +14,7 @@ fn copy_dir(src: &Path, dst: &Path) -> Result<()> {
         if p.is_dir() {
             copy_dir(&p, &d)?;
         } else {
-            std::fs::copy(&p, &d).with_context(|| format!("copying {}", p.display()))?;
+            nevstereo_io::atomic::copy_atomic(&p, &d).with_context(|| format!("copying {}", p.display()))?;
         }
     }
     Ok(())
@@ -36,8 +36,8 @@ pub fn collect_outputs(cx: &StageCtx) -> Result<()> {
     }
     copy_dir(&cx.dir("r2_stereo")?.join("confidence"), &out.join("confidence"))?;
     let mesh_dir = cx.dir("tsdf_mesh")?;
-    std::fs::copy(mesh_dir.join("mesh.ply"), out.join("mesh.ply"))?;
-    std::fs::copy(mesh_dir.join("points.ply"), out.join("points.ply"))?;
+    nevstereo_io::atomic::copy_atomic(&mesh_dir.join("mesh.ply"), &out.join("mesh.ply"))?;
+    nevstereo_io::atomic::copy_atomic(&mesh_dir.join("points.ply"), &out.join("points.ply"))?;
     copy_dir(&cx.dir("refined_field")?.join("field"), &out.join("field"))?;
     Ok(())
 }

@@ -31,10 +31,11 @@ impl Report {
                 "{:<16} {:>10.1}  {}\n",
                 st.name,
                 st.seconds,
-                match (st.not_needed, st.skipped) {
-                    (true, _) => "(not needed)",
-                    (false, true) => "(reused)",
-                    _ => "",
+                match (st.not_needed, st.skipped, &st.rerun_reason) {
+                    (true, _, _) => "(not needed)".to_string(),
+                    (false, true, _) => "(reused)".to_string(),
+                    (false, false, Some(why)) => format!("(re-run: {why})"),
+                    _ => String::new(),
                 }
             ));
         }
@@ -129,13 +130,21 @@ mod tests {
     fn report_json_has_the_stage_list_and_html_escapes() {
         let dir = tempfile::tempdir().unwrap();
         let mut r = Report { preset: "test".into(), input: "<x>".into(), ..Default::default() };
-        r.stages.push(StageRecord { name: "sfm".into(), seconds: 0.0, skipped: true, not_needed: true, notes: vec![] });
+        r.stages.push(StageRecord {
+            name: "sfm".into(),
+            seconds: 0.0,
+            skipped: true,
+            not_needed: true,
+            notes: vec![],
+            rerun_reason: None,
+        });
         r.stages.push(StageRecord {
             name: "coarse_field".into(),
             seconds: 1.5,
             skipped: true,
             not_needed: false,
             notes: vec![],
+            rerun_reason: None,
         });
         r.metrics.insert("final_depth".into(), serde_json::json!({"absrel": 0.01}));
         r.write(dir.path()).unwrap();

@@ -4,15 +4,22 @@
 //! `OUT/<NN>_<name>/`. A stage is finished exactly when its folder (with its manifest) exists. Its cache key is
 //! the hash of its name, its resolved config and the keys of the stages it reads; a rerun skips a finished stage
 //! whose key is unchanged and redoes it (and, through the keys, everything after it) otherwise.
+//!
+//! The manifest lists every product of the stage with its size and checksum ([`crate::products`]); a finished
+//! stage is reused only when its products are still as listed. A stage folder whose product is missing,
+//! truncated or changed, or whose manifest cannot be read, is re-run, and so is every stage after it (their
+//! keys do not change, so the runner forces them; see [`StageRecord::rerun_reason`]).
 
+use crate::products::{MANIFEST, Product};
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-/// Version of the stage-folder layout; a manifest of another version is not reused.
-pub const LAYOUT_VERSION: u32 = 2;
+/// Version of the stage-folder layout; a manifest of another version is not reused (3: the manifest lists the
+/// products with their sizes and checksums).
+pub const LAYOUT_VERSION: u32 = 3;
 
 /// What a finished stage leaves in its folder.
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
@@ -35,6 +42,9 @@ pub struct Manifest {
     /// The stage had nothing to do for this data set (SfM of a posed data set).
     #[serde(default)]
     pub not_needed: bool,
+    /// Every file of the stage folder but the manifest, with its size and checksum (none before layout 3).
+    #[serde(default)]
+    pub products: Vec<Product>,
 }
 
 /// Hex SHA-256 of bytes.
@@ -148,6 +158,10 @@ pub struct StageRecord {
     #[serde(default)]
     pub not_needed: bool,
     pub notes: Vec<String>,
+    /// Why a finished stage with the same key was not reused: its folder was damaged (a product missing,
+    /// truncated or changed, or the manifest unreadable), which also re-runs every later stage.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rerun_reason: Option<String>,
 }
 
 /// Errors of a stage, with the stage's name.
@@ -178,19 +192,64 @@ impl StageSpec<'_> {
 
 /// Reads a stage folder's manifest.
 pub fn read_manifest(dir: &Path) -> Option<Manifest> {
-    let bytes = std::fs::read(dir.join("manifest.json")).ok()?;
+    let bytes = std::fs::read(dir.join(MANIFEST)).ok()?;
     serde_json::from_slice(&bytes).ok()
 }
 
-/// The folder of a finished stage with this spec's key, if any.
-pub fn finished(out: &Path, spec: &StageSpec) -> Option<(PathBuf, Manifest)> {
-    let dir = out.join(spec.dir_name());
-    let m = read_manifest(&dir)?;
-    (m.key == spec.key() && m.layout_version == LAYOUT_VERSION).then_some((dir, m))
+/// What a rerun finds of a stage in the output folder.
+#[derive(Debug)]
+pub enum Found {
+    /// No finished folder of this stage with this key and layout: the stage runs.
+    NotFinished,
+    /// Finished with this key, every product as the manifest lists it: the stage is reused.
+    Finished(PathBuf, Manifest),
+    /// Finished with this key, but damaged (the first problem, naming the file): the stage and every later one
+    /// re-run.
+    Damaged(String),
 }
 
-/// Runs a stage unless it is finished with the same key. `work(dir, notes)` writes the stage's outputs into
-/// `dir` (a fresh `.partial` folder) and may push notes. Returns the finished folder, the record and the key.
+/// Looks for a finished folder of the stage `spec` in `out` and verifies its products.
+pub fn find_finished(out: &Path, spec: &StageSpec) -> Found {
+    let dir = out.join(spec.dir_name());
+    let path = dir.join(MANIFEST);
+    let bytes = match std::fs::read(&path) {
+        Ok(b) => b,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Found::NotFinished,
+        Err(e) => return Found::Damaged(format!("{}/{MANIFEST}: cannot be read: {e}", spec.dir_name())),
+    };
+    let m: Manifest = match serde_json::from_slice(&bytes) {
+        Ok(m) => m,
+        Err(e) => return Found::Damaged(format!("{}/{MANIFEST}: cannot be read: {e}", spec.dir_name())),
+    };
+    if m.layout_version != LAYOUT_VERSION {
+        tracing::info!(
+            "{}: written with stage-folder layout {}, this version writes layout {LAYOUT_VERSION}: re-running it",
+            dir.display(),
+            m.layout_version
+        );
+        return Found::NotFinished;
+    }
+    if m.key != spec.key() {
+        return Found::NotFinished;
+    }
+    match crate::products::verify(&dir, &m.products) {
+        Ok(()) => Found::Finished(dir, m),
+        Err(why) => Found::Damaged(why),
+    }
+}
+
+/// The folder of a finished, undamaged stage with this spec's key, if any.
+pub fn finished(out: &Path, spec: &StageSpec) -> Option<(PathBuf, Manifest)> {
+    match find_finished(out, spec) {
+        Found::Finished(dir, m) => Some((dir, m)),
+        _ => None,
+    }
+}
+
+/// Runs a stage unless it is finished with the same key and its products are intact. `work(dir, notes)` writes
+/// the stage's outputs into `dir` (a fresh `.partial` folder) and may push notes; the manifest then lists every
+/// file `work` wrote. Returns the finished folder, the record (whose `rerun_reason` says when a damaged folder was
+/// re-run: the caller re-runs the later stages too) and the key.
 pub fn run_stage(
     out: &Path,
     spec: &StageSpec,
@@ -199,19 +258,30 @@ pub fn run_stage(
 ) -> Result<(PathBuf, StageRecord, String), StageError> {
     let key = spec.key();
     let err = |e: anyhow::Error| StageError { stage: spec.name.to_string(), source: e };
-    if !force && let Some((dir, m)) = finished(out, spec) {
-        tracing::info!("stage {}: finished earlier with the same inputs and config, skipped", spec.name);
-        return Ok((
-            dir,
-            StageRecord {
-                name: spec.name.to_string(),
-                seconds: m.seconds,
-                skipped: true,
-                not_needed: m.not_needed,
-                notes: m.notes,
-            },
-            key,
-        ));
+    let mut rerun_reason = None;
+    if !force {
+        match find_finished(out, spec) {
+            Found::Finished(dir, m) => {
+                tracing::info!("stage {}: finished earlier with the same inputs and config, skipped", spec.name);
+                return Ok((
+                    dir,
+                    StageRecord {
+                        name: spec.name.to_string(),
+                        seconds: m.seconds,
+                        skipped: true,
+                        not_needed: m.not_needed,
+                        notes: m.notes,
+                        rerun_reason: None,
+                    },
+                    key,
+                ));
+            }
+            Found::Damaged(why) => {
+                tracing::warn!("{why}: re-running {} and later stages", spec.name);
+                rerun_reason = Some(why);
+            }
+            Found::NotFinished => {}
+        }
     }
     let final_dir = out.join(spec.dir_name());
     let partial = out.join(format!("{}.partial", spec.dir_name()));
@@ -225,6 +295,8 @@ pub fn run_stage(
     tracing::info!("stage {}: running", spec.name);
     let not_needed = work(&partial, &mut notes).map_err(err)? == crate::stages::Outcome::NotNeeded;
     let seconds = t0.elapsed().as_secs_f64();
+    let products = crate::products::list_products(&partial)
+        .map_err(|e| err(anyhow::anyhow!("listing the products of {}: {e}", partial.display())))?;
     let manifest = Manifest {
         stage: spec.name.to_string(),
         layout_version: LAYOUT_VERSION,
@@ -240,9 +312,10 @@ pub fn run_stage(
             .unwrap_or(0),
         notes: notes.clone(),
         not_needed,
+        products,
     };
     let bytes = serde_json::to_vec_pretty(&manifest).map_err(|e| err(e.into()))?;
-    nevstereo_io::write_atomic(&partial.join("manifest.json"), &bytes).map_err(|e| err(e.into()))?;
+    nevstereo_io::write_atomic(&partial.join(MANIFEST), &bytes).map_err(|e| err(e.into()))?;
     if final_dir.exists() {
         std::fs::remove_dir_all(&final_dir)
             .map_err(|e| err(anyhow::anyhow!("cannot replace {}: {e}", final_dir.display())))?;
@@ -250,7 +323,8 @@ pub fn run_stage(
     std::fs::rename(&partial, &final_dir)
         .map_err(|e| err(anyhow::anyhow!("cannot finish {}: {e}", final_dir.display())))?;
     tracing::info!("stage {}: done in {:.1} s", spec.name, seconds);
-    let rec = StageRecord { name: spec.name.to_string(), seconds, skipped: not_needed, not_needed, notes };
+    let rec =
+        StageRecord { name: spec.name.to_string(), seconds, skipped: not_needed, not_needed, notes, rerun_reason };
     Ok((final_dir, rec, key))
 }
 
@@ -373,5 +447,56 @@ mod tests {
         assert!(msg.starts_with("stage 'b' failed: ") && msg.contains("disk full"), "{msg}");
         assert_eq!(msg.matches("disk full").count(), 1, "the cause is printed twice: {msg}");
         assert_eq!(std::fs::read_to_string(dir.path().join("02_b/o")).unwrap(), "ok");
+    }
+
+    #[test]
+    fn a_damaged_product_or_manifest_reruns_the_stage_naming_the_file_and_an_old_layout_reruns() {
+        let dir = tempfile::tempdir().unwrap();
+        let spec = StageSpec { index: 4, name: "r1_stereo", config: serde_json::json!(1), inputs: BTreeMap::new() };
+        let mut runs = 0;
+        let run = |runs: &mut usize| {
+            run_stage(dir.path(), &spec, false, |p, _| {
+                *runs += 1;
+                std::fs::write(p.join("0003.exr"), vec![1u8; 5678])?;
+                std::fs::create_dir_all(p.join("preview"))?;
+                std::fs::write(p.join("preview/0003.png"), "png")?;
+                Ok(Outcome::Done)
+            })
+            .unwrap()
+            .1
+        };
+        assert_eq!(run(&mut runs).rerun_reason, None);
+        let m = read_manifest(&dir.path().join("04_r1_stereo")).unwrap();
+        assert_eq!(m.layout_version, LAYOUT_VERSION);
+        let listed: Vec<_> = m.products.iter().map(|p| (p.path.as_str(), p.size)).collect();
+        assert_eq!(listed, [("0003.exr", 5678), ("preview/0003.png", 3)]);
+        assert!(run(&mut runs).skipped);
+        assert_eq!(runs, 1);
+
+        let product = dir.path().join("04_r1_stereo/0003.exr");
+        std::fs::write(&product, vec![1u8; 1234]).unwrap();
+        let r = run(&mut runs);
+        assert!(!r.skipped && runs == 2);
+        assert_eq!(r.rerun_reason.as_deref(), Some("04_r1_stereo/0003.exr: size 1234, manifest says 5678"));
+        assert_eq!(std::fs::metadata(&product).unwrap().len(), 5678);
+
+        std::fs::remove_file(dir.path().join("04_r1_stereo/preview/0003.png")).unwrap();
+        assert_eq!(run(&mut runs).rerun_reason.as_deref(), Some("04_r1_stereo/preview/0003.png: missing"));
+        std::fs::write(dir.path().join("04_r1_stereo/manifest.json"), "{\"stage\": ").unwrap();
+        let why = run(&mut runs).rerun_reason.unwrap();
+        assert!(why.starts_with("04_r1_stereo/manifest.json: cannot be read: "), "{why}");
+        assert_eq!(runs, 4);
+
+        // the manifest of layout 2 (no product list) is not reused, and the folder is replaced cleanly
+        let path = dir.path().join("04_r1_stereo/manifest.json");
+        let mut old: serde_json::Value = serde_json::from_slice(&std::fs::read(&path).unwrap()).unwrap();
+        old["layout_version"] = 2.into();
+        old.as_object_mut().unwrap().remove("products");
+        std::fs::write(&path, serde_json::to_vec(&old).unwrap()).unwrap();
+        std::fs::write(dir.path().join("04_r1_stereo/stale.txt"), "of the old layout").unwrap();
+        let r = run(&mut runs);
+        assert!(!r.skipped && r.rerun_reason.is_none() && runs == 5);
+        assert!(!dir.path().join("04_r1_stereo/stale.txt").exists());
+        assert!(run(&mut runs).skipped);
     }
 }

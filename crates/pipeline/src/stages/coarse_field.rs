@@ -62,15 +62,18 @@ pub fn train_field(
         &val,
         cfg,
         TrainOptions { progress, resume: None },
-        &mut nevstereo_field::NoCallbacks,
+        &mut crate::interrupt::StopOnInterrupt,
     )?;
     field.save(&dir.join("field"))?;
     notes.push(format!("{} training views, {} held out, {} iterations", views.len(), val.len(), cfg.iters));
     // held-out renders for the NVS metrics, and the field's own depth for every view
     let renders: Vec<_> = (0..scene.frames.len())
         .into_par_iter()
-        .map(|i| (i, field.render_view(&scene.pinhole(i), &scene.frames[i].pose.unwrap_or_default())))
-        .collect();
+        .map(|i| -> Result<_> {
+            crate::interrupt::check()?;
+            Ok((i, field.render_view(&scene.pinhole(i), &scene.frames[i].pose.unwrap_or_default())))
+        })
+        .collect::<Result<_>>()?;
     for (i, r) in renders {
         let f = &scene.frames[i];
         write_depth_set(&dir.join("depth"), &f.stem(), &r.depth, false)?;

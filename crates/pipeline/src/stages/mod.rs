@@ -23,6 +23,7 @@ pub use r1_pairs::{PairInfo, render_pairs};
 pub use r1_stereo::matcher;
 
 use crate::config::RunConfig;
+use crate::interrupt::RunInterrupted;
 use crate::lock::OutLock;
 use crate::report::Report;
 use crate::stage::{StageSpec, data_key_excluding, out_inside_data, remove_leftovers, run_stage};
@@ -125,8 +126,22 @@ pub fn run(input: &Path, out: &Path, cfg: &RunConfig, opts: &RunOptions) -> Resu
 /// Creates the output folder and takes its exclusive lock, for a caller that does more in `out` after
 /// [`run_locked`] (an evaluation) and keeps the lock until then.
 pub fn lock_out(out: &Path) -> Result<OutLock> {
+    check_out_folder(out)?;
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     OutLock::acquire(out)
+}
+
+/// Fails when the output folder `out`, or a folder above it, exists as something other than a folder.
+pub fn check_out_folder(out: &Path) -> Result<()> {
+    for p in out.ancestors().filter(|p| !p.as_os_str().is_empty()) {
+        if std::fs::metadata(p).is_ok_and(|m| !m.is_dir()) {
+            if p == out {
+                bail!("--out {} is a file, not a folder", out.display());
+            }
+            bail!("--out {}: {} is a file, not a folder", out.display(), p.display());
+        }
+    }
+    Ok(())
 }
 
 /// [`run`] with the lock on `out` already held by the caller (from [`lock_out`]).
@@ -184,7 +199,28 @@ pub fn run_locked(input: &Path, out: &Path, cfg: &RunConfig, opts: &RunOptions, 
         }
         let inputs = def.inputs.iter().map(|i| (i.to_string(), keys.get(*i).cloned().unwrap_or_default())).collect();
         let spec = StageSpec { index, name: def.name, config: (def.config)(cfg), inputs };
-        let (dir, rec, key) = run_stage(out, &spec, force, |dir, notes| (def.body)(&cx, dir, notes))?;
+        let interrupted =
+            |running| RunInterrupted { stage: def.name.to_string(), running, finished: index, total: STAGES.len() };
+        if crate::interrupt::requested() {
+            return Err(interrupted(false).into());
+        }
+        let (dir, rec, key) = match run_stage(out, &spec, force, |dir, notes| (def.body)(&cx, dir, notes)) {
+            Ok(done) => done,
+            Err(e) if crate::interrupt::requested() => {
+                // the stage stopped at a safe point (or failed while stopping): its unfinished folder is abandoned
+                tracing::debug!("stage {} stopped: {:#}", def.name, anyhow::Error::new(e));
+                let partial = out.join(format!("{}.partial", spec.dir_name()));
+                if let Err(e) = std::fs::remove_dir_all(&partial)
+                    && e.kind() != std::io::ErrorKind::NotFound
+                {
+                    tracing::warn!("cannot remove {} (the next run removes it): {e}", partial.display());
+                }
+                return Err(interrupted(true).into());
+            }
+            Err(e) => return Err(e.into()),
+        };
+        // a damaged folder re-runs its stage; the later stages' keys are unchanged, so they are forced
+        force |= rec.rerun_reason.is_some();
         report.stages.push(rec);
         keys.insert(def.name.to_string(), key);
         cx.finished(def.name, dir);

@@ -61,6 +61,7 @@ pub fn render_pairs(
     let infos: Vec<PairInfo> = (0..scene.frames.len())
         .into_par_iter()
         .map(|i| -> Result<PairInfo> {
+            crate::interrupt::check()?;
             let f = &scene.frames[i];
             let others: Vec<Pose> = poses.iter().enumerate().filter(|(j, _)| *j != i).map(|(_, p)| *p).collect();
             let pts = (!seen[i].is_empty()).then_some(seen[i].as_slice());

@@ -51,6 +51,7 @@ pub fn match_pairs(
     let mut total = 0usize;
     let mut border = 0usize;
     for (i, f) in scene.frames.iter().enumerate() {
+        crate::interrupt::check()?;
         let info = infos.iter().find(|p| p.name == f.name).with_context(|| format!("no stereo pair for {}", f.name))?;
         let stem = f.stem();
         let left = image_io::read_rgb(&pairs_dir.join(format!("{stem}_left.png")))?;

@@ -56,9 +56,19 @@ fn body(cx: &StageCtx, dir: &Path, notes: &mut Vec<String>) -> Result<Outcome> {
         .collect();
     vol.check_memory(&frames)?;
     for f in &frames {
+        crate::interrupt::check()?;
         vol.integrate(f)?;
     }
     let mesh = nevstereo_fusion::extract_mesh(&vol, &cx.cfg.mesh.mesh);
+    if mesh.faces.is_empty() {
+        bail!(
+            "the TSDF mesh is empty (0 faces, voxel {:.3e} = scene extent {extent:.3} / mesh.voxels_per_extent {}): {} \
+             (a lower mesh.voxels_per_extent gives larger voxels); nothing written",
+            tsdf.voxel_size,
+            cx.cfg.mesh.voxels_per_extent,
+            nevstereo_fusion::empty_mesh_reason(&vol, &cx.cfg.mesh.mesh, &frames)
+        );
+    }
     let points = nevstereo_fusion::extract_points(&vol, &cx.cfg.mesh.mesh);
     notes.push(format!(
         "extent {extent:.3}, voxel {:.4}: {} vertices, {} faces, {} MiB volume",
