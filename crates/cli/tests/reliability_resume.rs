@@ -5,7 +5,8 @@
 //! results are errors; outputs never replace a device, a FIFO or a link.
 //!
 //! One uninterrupted reference run (the `test` preset, shortened, on a small synthetic scene) is shared by the
-//! tests: each works on its own copy of the reference's output folder.
+//! tests: each works on its own copy of the reference's output folder, in the target's temporary folder (removed
+//! by the next test process).
 
 use serde_json::Value;
 use std::path::{Path, PathBuf};
@@ -61,7 +62,17 @@ fn run_cmd(r: &Reference, out: &Path) -> Command {
 fn reference() -> &'static Reference {
     static REF: OnceLock<Reference> = OnceLock::new();
     REF.get_or_init(|| {
-        let root = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("reliability_resume.{}", std::process::id()));
+        let tmp = Path::new(env!("CARGO_TARGET_TMPDIR"));
+        // the folders of earlier test processes that have ended
+        for e in std::fs::read_dir(tmp).into_iter().flatten().flatten() {
+            let name = e.file_name().to_string_lossy().into_owned();
+            if let Some(pid) = name.strip_prefix("reliability_resume.")
+                && !Path::new("/proc").join(pid).exists()
+            {
+                let _ = std::fs::remove_dir_all(e.path());
+            }
+        }
+        let root = tmp.join(format!("reliability_resume.{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&root);
         std::fs::create_dir_all(&root).unwrap();
         let data = root.join("data");

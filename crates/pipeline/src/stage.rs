@@ -202,7 +202,7 @@ pub enum Found {
     /// No finished folder of this stage with this key and layout: the stage runs.
     NotFinished,
     /// Finished with this key, every product as the manifest lists it: the stage is reused.
-    Finished(PathBuf, Manifest),
+    Finished(PathBuf, Box<Manifest>),
     /// Finished with this key, but damaged (the first problem, naming the file): the stage and every later one
     /// re-run.
     Damaged(String),
@@ -233,7 +233,7 @@ pub fn find_finished(out: &Path, spec: &StageSpec) -> Found {
         return Found::NotFinished;
     }
     match crate::products::verify(&dir, &m.products) {
-        Ok(()) => Found::Finished(dir, m),
+        Ok(()) => Found::Finished(dir, Box::new(m)),
         Err(why) => Found::Damaged(why),
     }
 }
@@ -241,7 +241,7 @@ pub fn find_finished(out: &Path, spec: &StageSpec) -> Found {
 /// The folder of a finished, undamaged stage with this spec's key, if any.
 pub fn finished(out: &Path, spec: &StageSpec) -> Option<(PathBuf, Manifest)> {
     match find_finished(out, spec) {
-        Found::Finished(dir, m) => Some((dir, m)),
+        Found::Finished(dir, m) => Some((dir, *m)),
         _ => None,
     }
 }
