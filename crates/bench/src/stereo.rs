@@ -91,7 +91,10 @@ pub fn run(a: &Options) -> Result<()> {
     let (left, right) = (image_io::read_rgb(&lp)?, image_io::read_rgb(&rp)?);
     cases.push(Case { name: "synthetic".into(), left_path: lp, right_path: rp, left, right, gt: p.disp, ndisp: 128 });
     if !a.synthetic_only {
-        let st = shared.join("data/stereo");
+        let st = match &a.shared {
+            Some(s) => s.join("data/stereo"),
+            None => nevstereo_io::shared::data_root().join("stereo"),
+        };
         for (name, l, r, g, nd) in [
             (
                 "motorcycle",

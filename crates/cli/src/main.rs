@@ -14,6 +14,7 @@ mod mvcg;
 mod pairs;
 mod render;
 mod run;
+mod sfm_args;
 mod stereo;
 mod synth;
 mod train;

@@ -17,6 +17,8 @@ pub struct RunArgs {
     pub out: PathBuf,
     #[command(flatten)]
     pub cfg: ConfigArgs,
+    #[command(flatten)]
+    pub sfm: crate::sfm_args::SfmArgs,
     /// Rerun from this stage on, even if finished.
     #[arg(long, value_parser = stage_names())]
     pub from: Option<String>,
@@ -65,7 +67,7 @@ fn print_report(r: &nevstereo_pipeline::report::Report, json: bool) -> Result<()
 
 /// Runs `nevstereo run`.
 pub fn run(a: RunArgs, quiet: bool) -> Result<()> {
-    let cfg = a.cfg.resolve(Some("cpu"))?;
+    let cfg = a.cfg.resolve_with(Some("cpu"), &a.sfm.sets())?.config;
     let opts = RunOptions { from: a.from.clone(), until: a.until.clone(), progress: !quiet && !a.json };
     // held through the evaluation, which writes into the output folder too
     let lock = nevstereo_pipeline::lock_out(&a.out)?;

@@ -723,7 +723,8 @@ pub fn read_image_folder(dir: &Path) -> Result<Scene> {
     }
     let mut scene = Scene { format: "images".into(), root: dir.to_path_buf(), ..Default::default() };
     for img in images {
-        let (w, h) = image_size(&img)?;
+        // the size SfM sees: ingest turns photos by their EXIF orientation
+        let (w, h) = crate::photo::photo_size(&img, crate::photo::Orientation::Apply)?;
         let camera = intern_camera(
             &mut scene.cameras,
             Camera {

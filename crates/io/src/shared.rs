@@ -1,8 +1,12 @@
-//! Finding `../shared/data` for tests and benchmarks.
+//! Finding the real test data (data/README.md lists every data set, scripts/fetch-data.sh fetches them) and the
+//! shared folder of the peers.
+//!
+//! The data sets are looked for in `$NEVSTEREO_DATA` (a folder laid out as `scripts/fetch-data.sh` writes it),
+//! then `$NEVSTEREO_SHARED/data`, then `../shared/data` beside the repository.
 
 use std::path::PathBuf;
 
-/// The shared folder: `$NEVSTEREO_SHARED`, else `../shared` beside the workspace root.
+/// The shared folder (peers' scripts): `$NEVSTEREO_SHARED`, else `../shared` beside the workspace root.
 pub fn shared_dir() -> PathBuf {
     if let Ok(p) = std::env::var("NEVSTEREO_SHARED") {
         return PathBuf::from(p);
@@ -11,13 +15,91 @@ pub fn shared_dir() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared")
 }
 
-/// `shared/data/<rel>`; panics with a clear message when the shared data is absent (tests only).
+/// The folders that may hold the test data sets, in the order they are searched.
+pub fn data_roots() -> Vec<PathBuf> {
+    roots_with(std::env::var_os("NEVSTEREO_DATA"))
+}
+
+fn roots_with(env: Option<std::ffi::OsString>) -> Vec<PathBuf> {
+    let mut v = vec![];
+    if let Some(p) = env.filter(|p| !p.is_empty()) {
+        v.push(PathBuf::from(p));
+    }
+    v.push(shared_dir().join("data"));
+    v
+}
+
+/// The first of [`data_roots`] that exists (the last one when none does).
+pub fn data_root() -> PathBuf {
+    let roots = data_roots();
+    roots.iter().find(|p| p.is_dir()).cloned().unwrap_or_else(|| roots[roots.len() - 1].clone())
+}
+
+/// The data set a path inside the data folder belongs to: its first two components (`multiview/lund_door`).
+fn data_set_of(rel: &str) -> String {
+    rel.split('/').filter(|c| !c.is_empty()).take(2).collect::<Vec<_>>().join("/")
+}
+
+/// Where `rel` (a path inside the data folder, e.g. `multiview/lund_door/images`) is, or the one-line message
+/// saying how to fetch its data set.
+pub fn find_data(rel: &str) -> Result<PathBuf, String> {
+    find_in(&data_roots(), rel)
+}
+
+fn find_in(roots: &[PathBuf], rel: &str) -> Result<PathBuf, String> {
+    if let Some(p) = roots.iter().map(|r| r.join(rel)).find(|p| p.exists()) {
+        return Ok(p);
+    }
+    let env = match std::env::var_os("NEVSTEREO_DATA") {
+        Some(p) if !p.is_empty() => PathBuf::from(p).display().to_string(),
+        _ => "unset".into(),
+    };
+    Err(format!(
+        "test data set {} not found in $NEVSTEREO_DATA ({env}) or ../shared/data ({}): run scripts/fetch-data.sh",
+        data_set_of(rel),
+        shared_dir().join("data").display()
+    ))
+}
+
+/// The path of `rel` in the test data (tests and benchmarks); panics with one line saying how to fetch the data
+/// set when it is absent.
 pub fn shared_data(rel: &str) -> PathBuf {
-    let p = shared_dir().join("data").join(rel);
-    assert!(
-        p.exists(),
-        "shared test data not found at {} (set NEVSTEREO_SHARED to the folder that holds data/)",
-        p.display()
-    );
-    p
+    find_data(rel).unwrap_or_else(|msg| panic!("{msg}"))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_missing_data_set_names_itself_and_the_fetch_script_in_one_line() {
+        let e = find_data("multiview/no_such_set/images").unwrap_err();
+        assert!(e.starts_with("test data set multiview/no_such_set not found in $NEVSTEREO_DATA ("), "{e}");
+        assert!(e.ends_with(": run scripts/fetch-data.sh"), "{e}");
+        assert!(!e.contains('\n'), "{e}");
+        let p = std::panic::catch_unwind(|| shared_data("stereo/no_such_pair")).unwrap_err();
+        let msg = p.downcast_ref::<String>().unwrap();
+        assert!(msg.starts_with("test data set stereo/no_such_pair not found"), "{msg}");
+    }
+
+    #[test]
+    fn nevstereo_data_is_searched_before_the_shared_folder() {
+        let d = tempfile::tempdir().unwrap();
+        std::fs::create_dir_all(d.path().join("stereo/aloe")).unwrap();
+        let roots = roots_with(Some(d.path().as_os_str().to_owned()));
+        assert_eq!(roots[0], d.path());
+        assert_eq!(roots[1], shared_dir().join("data"));
+        assert_eq!(find_in(&roots, "stereo/aloe").unwrap(), d.path().join("stereo/aloe"));
+        // an empty NEVSTEREO_DATA is unset
+        assert_eq!(roots_with(Some("".into())), vec![shared_dir().join("data")]);
+        let other = tempfile::tempdir().unwrap();
+        let only = [other.path().to_path_buf()];
+        assert!(find_in(&only, "stereo/aloe").unwrap_err().contains("test data set stereo/aloe not found"));
+    }
+
+    #[test]
+    fn data_set_names_are_the_first_two_components() {
+        assert_eq!(data_set_of("multiview/lund_door/images/DSC_0001.JPG"), "multiview/lund_door");
+        assert_eq!(data_set_of("stereo"), "stereo");
+    }
 }

@@ -4,6 +4,7 @@
 
 use anyhow::{Context, Result, bail};
 use nevstereo_geom::{Camera, Image};
+use nevstereo_io::photo::Orientation;
 use nevstereo_io::{Scene, image_io};
 use std::path::Path;
 
@@ -34,7 +35,8 @@ pub fn ingest_scene(input: &Path, out: &Path, max_width: u32) -> Result<(Scene, 
         notes.push(format!("{} files named by the data set are missing (skipped)", rep.missing.len()));
     }
     let sources: Vec<_> = scene.frames.iter().map(|f| f.image.clone()).collect();
-    let ing = crate::ingest::ingest_images(&sources, &out.join("images"), max_width)?;
+    let orient = if scene.has_poses() { Orientation::Stored } else { Orientation::Apply };
+    let ing = crate::ingest::ingest_images(&sources, &out.join("images"), max_width, orient)?;
     // cameras: scale each frame's camera to its ingested size (frames of one camera share the scale)
     let mut cams: Vec<Option<Camera>> = vec![None; scene.cameras.len()];
     for (f, i) in scene.frames.iter().zip(&ing) {

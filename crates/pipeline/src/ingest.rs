@@ -15,21 +15,23 @@ pub struct Ingested {
     pub scale: f64,
 }
 
-/// Writes every image of `sources` into `out` (same file name, PNG or JPEG kept), downscaled by the area
-/// average of [`nevstereo_geom::Image::resize_area`] so that its width is at most `max_width` (0 = keep the
-/// size). Fails on the first image that does not decode, naming it.
-pub fn ingest_images(sources: &[PathBuf], out: &Path, max_width: u32) -> Result<Vec<Ingested>> {
+/// Writes every image of `sources` into `out` (same file name and format: PNG, JPEG, TIFF, BMP, WebP; 8-bit),
+/// downscaled by the area average of [`nevstereo_geom::Image::resize_area`] so that its width is at most
+/// `max_width` (0 = keep the size). `orient` says whether a photo's EXIF orientation turns its pixels (photos
+/// without poses: the written file holds the turned pixels and no tag, so SfM and every later stage see the same
+/// pixels) or the stored pixels are kept (posed data sets). Fails on the first image that does not decode, naming it.
+pub fn ingest_images(
+    sources: &[PathBuf],
+    out: &Path,
+    max_width: u32,
+    orient: nevstereo_io::photo::Orientation,
+) -> Result<Vec<Ingested>> {
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     sources
         .par_iter()
         .map(|src| {
             let name = src.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-            let img = image::ImageReader::open(src)
-                .with_context(|| format!("{}: cannot open", src.display()))?
-                .with_guessed_format()
-                .with_context(|| format!("{}: cannot read", src.display()))?
-                .decode()
-                .with_context(|| format!("{}: cannot decode image", src.display()))?;
+            let img = nevstereo_io::photo::read_photo(src, orient)?;
             let (w, h) = (img.width(), img.height());
             let mut rgb = img.into_rgb8();
             let mut scale = 1.0;

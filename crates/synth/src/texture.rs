@@ -150,7 +150,7 @@ fn load_photo(path: &PathBuf) -> Result<Image<f32>, String> {
 pub(crate) fn photos() -> &'static [Image<f32>] {
     static PHOTOS: OnceLock<Vec<Image<f32>>> = OnceLock::new();
     PHOTOS.get_or_init(|| {
-        let root = nevstereo_io::shared::shared_dir().join("data");
+        let root = nevstereo_io::shared::data_root();
         let mut out = Vec::new();
         for rel in PHOTO_SOURCES {
             let p = root.join(rel);
@@ -164,7 +164,7 @@ pub(crate) fn photos() -> &'static [Image<f32>] {
         }
         if out.is_empty() {
             tracing::warn!(
-                "synth: no photo textures found under {} (set NEVSTEREO_SHARED); photo materials use plain colours",
+                "synth: no photo textures found under {} (set NEVSTEREO_DATA, or run scripts/fetch-data.sh); photo materials use plain colours",
                 root.display()
             );
         }

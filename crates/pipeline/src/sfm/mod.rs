@@ -1,8 +1,13 @@
 //! Stage 1a: Structure from Motion with the COLMAP command line (docs/method.md section 3).
 //!
-//! COLMAP is run as a subprocess with every GPU option off (the Debian package aborts without a display
-//! otherwise). The result is a folder in COLMAP-text layout: `images/` (undistorted to PINHOLE by COLMAP's
-//! `image_undistorter`) and `sparse/0/{cameras,images,points3D}.txt`.
+//! The installed COLMAP is probed once (`colmap.rs`: its version, option names, mappers and CUDA) and the command
+//! lines follow that version (3.8 through current). GPU SIFT is used only when COLMAP was built with CUDA and a GPU
+//! is visible (`gpu = "auto"`; the Debian package has no CUDA). The result is a folder in COLMAP-text layout:
+//! `images/` (undistorted to PINHOLE by COLMAP's `image_undistorter`) and `sparse/0/{cameras,images,points3D}.txt`.
+
+pub mod colmap;
+#[cfg(test)]
+mod colmap_tests;
 
 use anyhow::{Context, Result, bail};
 use serde::{Deserialize, Serialize};
@@ -11,12 +16,41 @@ use std::process::Command;
 
 /// How images are matched.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
+#[serde(rename_all = "kebab-case")]
 pub enum Matcher {
+    /// `sequential` when the file names look like video frames (one prefix, numbered consecutively, more of them
+    /// than the sequential window), else `exhaustive`.
+    Auto,
     /// Every pair (photo sets).
     Exhaustive,
     /// Neighbours in file-name order (video-like sets).
     Sequential,
+    /// Image retrieval with a vocabulary tree (`vocab_tree`; large photo sets).
+    VocabTree,
+}
+
+/// Which COLMAP mapper builds the model.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Mapper {
+    /// `mapper`, COLMAP's incremental SfM.
+    Incremental,
+    /// `global_mapper` (GLOMAP, built into COLMAP 3.13 and later): much faster on large sets.
+    Global,
+    /// `hierarchical_mapper`: incremental SfM on overlapping clusters, merged.
+    Hierarchical,
+}
+
+/// Whether COLMAP's SIFT extraction and matching run on the GPU.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SfmGpu {
+    /// When COLMAP was built with CUDA and an NVIDIA GPU is visible.
+    Auto,
+    /// Always (an error when COLMAP has no CUDA).
+    On,
+    /// Never.
+    Off,
 }
 
 /// SfM configuration.
@@ -26,6 +60,10 @@ pub struct SfmConfig {
     /// Path or name of the COLMAP binary.
     pub colmap: String,
     pub matcher: Matcher,
+    pub mapper: Mapper,
+    pub gpu: SfmGpu,
+    /// The vocabulary tree file for `matcher = "vocab-tree"`.
+    pub vocab_tree: Option<PathBuf>,
     /// COLMAP camera model for feature extraction (one camera shared by all images).
     pub camera_model: String,
     pub single_camera: bool,
@@ -39,7 +77,10 @@ impl Default for SfmConfig {
     fn default() -> Self {
         Self {
             colmap: "colmap".into(),
-            matcher: Matcher::Exhaustive,
+            matcher: Matcher::Auto,
+            mapper: Mapper::Incremental,
+            gpu: SfmGpu::Auto,
+            vocab_tree: None,
             camera_model: "SIMPLE_RADIAL".into(),
             single_camera: true,
             threads: 0,
@@ -129,12 +170,12 @@ pub fn run_sfm(images: &Path, out: &Path, cfg: &SfmConfig) -> Result<SfmReport> 
         .map(|e| e.file_name().to_string_lossy().into_owned())
         .filter(|n| {
             let l = n.to_ascii_lowercase();
-            [".jpg", ".jpeg", ".png", ".tif", ".tiff", ".bmp"].iter().any(|e| l.ends_with(e))
+            [".jpg", ".jpeg", ".png", ".tif", ".tiff", ".bmp", ".webp"].iter().any(|e| l.ends_with(e))
         })
         .collect();
     names.sort();
     if names.is_empty() {
-        bail!("{}: no images (jpg, png, tif, bmp) found", images.display());
+        bail!("{}: no images (jpg, png, tif, bmp, webp) found", images.display());
     }
     let work = out.join("colmap");
     std::fs::create_dir_all(&work)?;
@@ -142,37 +183,31 @@ pub fn run_sfm(images: &Path, out: &Path, cfg: &SfmConfig) -> Result<SfmReport> 
     if db.exists() {
         std::fs::remove_file(&db)?;
     }
-    let threads = if cfg.threads == 0 { rayon::current_num_threads() } else { cfg.threads }.to_string();
+    let caps = colmap::probe(&cfg.colmap)?;
+    let gpu = colmap::resolve_gpu(cfg.gpu, &caps, colmap::nvidia_gpu_visible())?;
+    let matcher = colmap::resolve_matcher(cfg, &names);
+    let threads = if cfg.threads == 0 { rayon::current_num_threads() } else { cfg.threads };
+    tracing::info!(
+        "SfM: COLMAP {}, SIFT on the {}, {:?} matcher, {:?} mapper",
+        caps.version,
+        if gpu { "GPU" } else { "CPU" },
+        matcher,
+        cfg.mapper
+    );
     let s = |p: &Path| p.display().to_string();
     let a = |v: &[&str]| v.iter().map(|x| x.to_string()).collect::<Vec<_>>();
-    let mut args = a(&["feature_extractor", "--database_path"]);
-    args.extend([s(&db), "--image_path".into(), s(images)]);
-    args.extend(a(&[
-        "--ImageReader.camera_model",
-        &cfg.camera_model,
-        "--ImageReader.single_camera",
-        if cfg.single_camera { "1" } else { "0" },
-    ]));
-    args.extend(a(&["--SiftExtraction.use_gpu", "0", "--SiftExtraction.num_threads", &threads]));
-    let seconds_extract = run(&cfg.colmap, &args, &work.join("feature_extractor.log"), "feature extraction")?;
-    let mut args = match cfg.matcher {
-        Matcher::Exhaustive => a(&["exhaustive_matcher"]),
-        Matcher::Sequential => {
-            a(&["sequential_matcher", "--SequentialMatching.overlap", &cfg.sequential_overlap.to_string()])
-        }
-    };
-    args.extend(["--database_path".into(), s(&db)]);
-    args.extend(a(&["--SiftMatching.use_gpu", "0", "--SiftMatching.num_threads", &threads]));
-    let seconds_match = run(&cfg.colmap, &args, &work.join("matcher.log"), "matching")?;
     let sparse = work.join("sparse");
+    // every command line is built (and checked) before COLMAP runs
+    let extract = colmap::extractor_args(&caps, cfg, gpu, &db, images, threads);
+    let matching = colmap::matcher_args(&caps, cfg, matcher, gpu, &db, threads)?;
+    let mapping = colmap::mapper_args(&caps, cfg.mapper, &db, images, &sparse, threads)?;
+    let seconds_extract = run(&cfg.colmap, &extract, &work.join("feature_extractor.log"), "feature extraction")?;
+    let seconds_match = run(&cfg.colmap, &matching, &work.join("matcher.log"), "matching")?;
     if sparse.exists() {
         std::fs::remove_dir_all(&sparse)?;
     }
     std::fs::create_dir_all(&sparse)?;
-    let mut args = a(&["mapper", "--database_path"]);
-    args.extend([s(&db), "--image_path".into(), s(images), "--output_path".into(), s(&sparse)]);
-    args.extend(a(&["--Mapper.num_threads", &threads]));
-    let seconds_map = match run(&cfg.colmap, &args, &work.join("mapper.log"), "mapping") {
+    let seconds_map = match run(&cfg.colmap, &mapping, &work.join("mapper.log"), "mapping") {
         Ok(t) => t,
         Err(e) => {
             let log = std::fs::read_to_string(work.join("mapper.log")).unwrap_or_default();
@@ -203,9 +238,10 @@ pub fn run_sfm(images: &Path, out: &Path, cfg: &SfmConfig) -> Result<SfmReport> 
             best = Some((n, m));
         }
     }
-    let Some((_, model)) = best.filter(|(n, _)| *n > 0) else {
+    let registered_best = best.as_ref().map_or(0, |(n, _)| *n);
+    let Some((_, model)) = best.filter(|(n, _)| *n >= 2) else {
         bail!(
-            "COLMAP registered none of the {} images in {} (see {}): SfM failed; nevstereo needs poses (the paper's first stated limitation). Try more overlapping views or pass posed data",
+            "SfM failed: COLMAP registered {registered_best} of {} images in {} (see {}); nevstereo needs poses of at least 2 images (the paper's first stated limitation). Try more overlapping views or pass posed data",
             names.len(),
             images.display(),
             work.join("mapper.log").display()
@@ -232,6 +268,7 @@ pub fn run_sfm(images: &Path, out: &Path, cfg: &SfmConfig) -> Result<SfmReport> 
     std::fs::rename(dense.join("images"), &out_images).context("moving the undistorted images")?;
     let registered = text_model_images(&sparse0)?;
     let unregistered: Vec<String> = names.iter().filter(|n| !registered.contains(n)).cloned().collect();
+    tracing::info!("COLMAP registered {} of {} images", registered.len(), names.len());
     if !unregistered.is_empty() {
         tracing::warn!(
             "COLMAP registered {} of {} images; not registered: {}",
@@ -299,7 +336,13 @@ mod real_tests {
         files.sort();
         assert_eq!(files.len(), 11);
         let dir = tempfile::tempdir().unwrap();
-        let ing = crate::ingest::ingest_images(&files, &dir.path().join("images"), 640).unwrap();
+        let ing = crate::ingest::ingest_images(
+            &files,
+            &dir.path().join("images"),
+            640,
+            nevstereo_io::photo::Orientation::Apply,
+        )
+        .unwrap();
         assert!(ing.iter().all(|i| i.width == 640 && i.height == 480));
         let cfg = SfmConfig { camera_model: "SIMPLE_RADIAL".into(), ..Default::default() };
         let r = run_sfm(&dir.path().join("images"), &dir.path().join("sfm"), &cfg).unwrap();
