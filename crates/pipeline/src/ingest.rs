@@ -69,3 +69,44 @@ pub fn write_rgb8_keep_format(path: &Path, rgb: &image::RgbImage) -> Result<()> 
     nevstereo_io::write_atomic(path, buf.get_ref())?;
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use image::ImageEncoder;
+
+    /// A 32x16 JPEG, left half red and right half blue, with EXIF orientation 6 (turn 90 degrees clockwise).
+    fn turned_jpeg(path: &std::path::Path) {
+        let img = image::RgbImage::from_fn(32, 16, |x, _| image::Rgb(if x < 16 { [255, 0, 0] } else { [0, 0, 255] }));
+        let mut exif = b"II*\0\x08\0\0\0\x01\0".to_vec();
+        exif.extend_from_slice(&[0x12, 0x01, 3, 0, 1, 0, 0, 0, 6, 0, 0, 0, 0, 0, 0, 0]);
+        let mut buf = Vec::new();
+        let mut enc = image::codecs::jpeg::JpegEncoder::new_with_quality(&mut buf, 98);
+        enc.set_exif_metadata(exif).unwrap();
+        enc.write_image(img.as_raw(), 32, 16, image::ExtendedColorType::Rgb8).unwrap();
+        std::fs::write(path, buf).unwrap();
+    }
+
+    /// Photos without poses: ingest writes the turned pixels without the tag, and the camera SfM starts from has
+    /// the turned size, so SfM and every later stage see the same pixels.
+    #[test]
+    fn a_turned_photo_is_ingested_turned_with_its_camera() {
+        let dir = tempfile::tempdir().unwrap();
+        let src = dir.path().join("photos");
+        std::fs::create_dir_all(&src).unwrap();
+        turned_jpeg(&src.join("p.jpg"));
+        let (scene, _) = crate::data::ingest_scene(&src, &dir.path().join("run"), 0).unwrap();
+        let cam = &scene.cameras[scene.frames[0].camera];
+        assert_eq!((cam.width, cam.height), (16, 32));
+        let out = dir.path().join("run/images/p.jpg");
+        assert_eq!(
+            nevstereo_io::photo::photo_orientation(&out).unwrap(),
+            image::metadata::Orientation::NoTransforms,
+            "the ingested file must carry no turn"
+        );
+        let img = image::open(&out).unwrap().into_rgb8();
+        assert_eq!(img.dimensions(), (16, 32));
+        // red (the stored left half) is on top after the clockwise turn
+        let (top, bottom) = (img.get_pixel(8, 4).0, img.get_pixel(8, 28).0);
+        assert!(top[0] > 200 && top[2] < 60 && bottom[2] > 200 && bottom[0] < 60, "{top:?} {bottom:?}");
+    }
+}
