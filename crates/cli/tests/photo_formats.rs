@@ -2,9 +2,10 @@
 //! crate (every other one 16-bit), register through SfM exactly as the JPEGs do; `info` reads the folder; the SfM
 //! flags reach COLMAP's command lines (`--mapper global` on COLMAP 3.8 is the clear error naming the version).
 //!
-//! The comparison stops after the `sfm` stage (`--until sfm`): the whole pipeline on 12 photos at 400 px takes
-//! about 24 minutes on 2 loaded cores (BENCHMARKS-style figure measured for this test's settings), too long for CI;
-//! the stages after SfM read the same PINHOLE images and model whatever the input format was.
+//! The comparison stops after the `sfm` stage (`--until sfm`): the whole pipeline on these 12 photos at 400 px
+//! took 1419 s (JPEG) and 1296 s (TIFF) on the 2 shared cores of a development machine (both registered 12 of 12
+//! images; meshes of 44,436 and 45,548 vertices), too long for CI; the stages after SfM read the same PINHOLE
+//! images and model whatever the input format was.
 
 use std::path::Path;
 use std::process::Command;
