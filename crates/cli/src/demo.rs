@@ -43,6 +43,9 @@ pub fn demo(
     pose_noise: (f64, f64),
 ) -> Result<Report> {
     let run_dir = out.join("run");
+    // the configuration's memory, before the scene is generated (the run checks it again with the images)
+    let budget = nevstereo_pipeline::validate::MemoryBudget::resolve(opts.memory_gib)?;
+    nevstereo_pipeline::validate::check_config_memory(cfg, &budget)?;
     // taken before the scene is (re)generated, so a second demo on the same folder cannot clear its data
     let lock = nevstereo_pipeline::lock_out(&run_dir)?;
     let data = out.join("data");

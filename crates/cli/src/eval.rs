@@ -4,7 +4,7 @@
 use anyhow::{Context, bail};
 use clap::{Args, Subcommand};
 use nevstereo_eval::{depth, dist, figures, mesh, nvs, pose, stereo};
-use nevstereo_geom::Image;
+use nevstereo_geom::{DepthMap, Image};
 use nevstereo_io::{Scene, image_io, ply, read_scene};
 use serde_json::{Value, json};
 use std::path::{Path, PathBuf};
@@ -313,20 +313,34 @@ fn run_depth(a: &DepthArgs) -> anyhow::Result<()> {
     };
     let mut resampled: Vec<depth::Resampling> = Vec::new();
     let mut frames = Vec::new();
+    // a frame that cannot be read or scored (unreadable, wrong kind, no valid pixel) is an invalid frame
+    // (0% valid, listed with its reason), not the end of the evaluation
+    let mut failed: Vec<(String, String)> = Vec::new();
     for &i in &idx {
         let f = &scene.frames[i];
-        let gt = nevstereo_io::load_depth_gt(&scene, i)
-            .with_context(|| format!("reading the GT depth of frame {}", f.name))?
-            .context("GT depth vanished")?;
-        let pred = if use_gt {
-            gt.clone()
-        } else {
-            let p = image_io::find_depth(&pred_dir, &f.stem()).context("depth map vanished")?;
-            image_io::read_depth(&p, a.pred_png_scale).with_context(|| format!("reading {}", p.display()))?
+        let scored =
+            (|| -> anyhow::Result<(depth::FrameDepthMetrics, Option<depth::Resampling>, DepthMap, DepthMap)> {
+                let gt = nevstereo_io::load_depth_gt(&scene, i)
+                    .with_context(|| format!("reading the GT depth of frame {}", f.name))?
+                    .context("GT depth vanished")?;
+                let pred = if use_gt {
+                    gt.clone()
+                } else {
+                    let p = image_io::find_depth(&pred_dir, &f.stem()).context("depth map vanished")?;
+                    image_io::read_depth(&p, a.pred_png_scale).with_context(|| format!("reading {}", p.display()))?
+                };
+                let (pred, gt, how) = depth::common_grid(&f.stem(), &pred, &gt, at)?;
+                let m = depth::frame_depth_metrics(&f.stem(), &pred, &gt, &cfg)?;
+                Ok((m, how, pred, gt))
+            })();
+        let (m, how, pred, gt) = match scored {
+            Ok(r) => r,
+            Err(e) => {
+                failed.push((f.stem(), format!("{e:#}")));
+                continue;
+            }
         };
-        let (pred, gt, how) = depth::common_grid(&f.stem(), &pred, &gt, at)?;
         resampled.extend(how);
-        let m = depth::frame_depth_metrics(&f.stem(), &pred, &gt, &cfg)?;
         if let Some(dir) = &a.figures {
             let map = depth::absrel_map(&pred, &gt)?;
             let p = dir.join(format!("absrel_{}.png", f.stem()));
@@ -335,7 +349,21 @@ fn run_depth(a: &DepthArgs) -> anyhow::Result<()> {
         }
         frames.push(m);
     }
-    let m = depth::aggregate(frames)?;
+    let failed_list = || failed.iter().map(|(n, r)| format!("{n}: {r}")).collect::<Vec<_>>().join("; ");
+    if frames.is_empty() {
+        bail!("no frame could be scored ({} of {} failed): {}", failed.len(), idx.len(), failed_list());
+    }
+    if !failed.is_empty() {
+        eprintln!(
+            "warning: eval depth: {} of {} frames failed and are scored as invalid (0% valid): {}",
+            failed.len(),
+            idx.len(),
+            failed_list()
+        );
+    }
+    let mut m = depth::aggregate(frames)?;
+    // the failed frames count as 0% valid in the mean valid fraction
+    m.valid_fraction *= m.n_frames as f64 / (m.n_frames + failed.len()) as f64;
     if let Some(dir) = &a.figures {
         let vals: Vec<f64> = m.frames.iter().map(|f| f.metric.absrel).collect();
         let (img, _) = figures::histogram_image(&vals, &figures::HistogramStyle::default())?;
@@ -363,6 +391,8 @@ fn run_depth(a: &DepthArgs) -> anyhow::Result<()> {
             line
         }
     };
+    v["failed_frames"] =
+        json!(failed.iter().map(|(n, r)| json!({"name": n, "valid_fraction": 0.0, "reason": r})).collect::<Vec<_>>());
     v["grid"] = json!({
         "at": if resampled.is_empty() { "same size" } else if at == depth::EvalGrid::Pred { "pred" } else { "gt" },
         "resampled_frames": resampled.len(),
@@ -373,7 +403,7 @@ fn run_depth(a: &DepthArgs) -> anyhow::Result<()> {
         a.json,
         &v,
         &[
-            ("frames", m.n_frames.to_string()),
+            ("frames", format!("{} scored, {} failed (invalid)", m.n_frames, failed.len())),
             ("grid", grid.clone()),
             ("absrel", format!("{:.5}   (median-scaled {:.5})", m.metric.absrel, s.absrel)),
             ("rmse", format!("{:.5} m (median-scaled {:.5})", m.metric.rmse, s.rmse)),
@@ -609,7 +639,7 @@ fn run_nvs(a: &NvsArgs) -> anyhow::Result<()> {
 
 /// Reads a disparity map with its raw values (no unit conversion).
 fn read_disparity(p: &Path) -> anyhow::Result<Image<f32>> {
-    image_io::read_depth(p, Some(1.0)).with_context(|| format!("reading the disparity map {}", p.display()))
+    image_io::read_disparity(p, Some(1.0)).with_context(|| format!("reading the disparity map {}", p.display()))
 }
 
 fn run_stereo(a: &StereoArgs) -> anyhow::Result<()> {

@@ -26,6 +26,10 @@ pub struct RunArgs {
     /// Evaluate the result against this ground-truth data set (metrics in report.json).
     #[arg(long)]
     pub gt: Option<PathBuf>,
+    /// Memory budget in GiB that the run's estimate (field, grids, TSDF, images) is checked against before
+    /// any stage starts (default: the machine's available memory, MemAvailable of /proc/meminfo).
+    #[arg(long)]
+    pub memory_gib: Option<f64>,
     /// Print the report as one JSON line.
     #[arg(long)]
     pub json: bool,
@@ -47,6 +51,10 @@ pub struct DemoArgs {
     /// RMS translation noise of the demo scene's input poses, as a fraction of the spread of the camera centres.
     #[arg(long, default_value_t = crate::demo::DEMO_POSE_NOISE_REL)]
     pub pose_noise_rel: f64,
+    /// Memory budget in GiB that the run's estimate (field, grids, TSDF, images) is checked against before
+    /// any stage starts (default: the machine's available memory, MemAvailable of /proc/meminfo).
+    #[arg(long)]
+    pub memory_gib: Option<f64>,
     /// Print the report as one JSON line.
     #[arg(long)]
     pub json: bool,
@@ -66,7 +74,12 @@ fn print_report(r: &nevstereo_pipeline::report::Report, json: bool) -> Result<()
 /// Runs `nevstereo run`.
 pub fn run(a: RunArgs, quiet: bool) -> Result<()> {
     let cfg = a.cfg.resolve(Some("cpu"))?;
-    let opts = RunOptions { from: a.from.clone(), until: a.until.clone(), progress: !quiet && !a.json };
+    let opts = RunOptions {
+        from: a.from.clone(),
+        until: a.until.clone(),
+        progress: !quiet && !a.json,
+        memory_gib: a.memory_gib,
+    };
     // held through the evaluation, which writes into the output folder too
     let lock = nevstereo_pipeline::lock_out(&a.out)?;
     let mut r = nevstereo_pipeline::run_locked(&a.data, &a.out, &cfg, &opts, &lock)?;
@@ -88,7 +101,7 @@ pub fn demo(a: DemoArgs, quiet: bool) -> Result<()> {
         anyhow::bail!("the demo runs with preset cpu or test, not '{preset}'");
     }
     let cfg = a.cfg.resolve(Some("cpu"))?;
-    let opts = RunOptions { progress: !quiet && !a.json, ..Default::default() };
+    let opts = RunOptions { progress: !quiet && !a.json, memory_gib: a.memory_gib, ..Default::default() };
     let r = demo::demo(&a.out, &cfg, &opts, (a.pose_noise_deg, a.pose_noise_rel))?;
     print_report(&r, false)?;
     let rows = demo::summary(&r);

@@ -58,8 +58,35 @@ pub struct SynthArgs {
     pub json: bool,
 }
 
+/// Bytes per pixel of one view while it renders and is written: RGB, depth (twice) and coverage as f32,
+/// the per-row buffers, and the encoded 8-bit PNG, 16-bit PNG and EXR.
+const SYNTH_BYTES_PER_PIXEL: u64 = 48;
+
+/// Refuses, before rendering, an image size whose views (rendered in parallel, one per worker thread) need more
+/// memory than is available.
+fn check_size(args: &SynthArgs) -> anyhow::Result<()> {
+    let pixels = (args.width as u64).saturating_mul(args.height as u64);
+    let at_once = (args.views.min(rayon::current_num_threads()).max(1)) as u64;
+    let need = pixels.saturating_mul(SYNTH_BYTES_PER_PIXEL).saturating_mul(at_once);
+    let budget = nevstereo_pipeline::validate::MemoryBudget::resolve(None)?;
+    if need > budget.bytes {
+        anyhow::bail!(
+            "--width {} --height {}: {} views rendered at once need about {:.1} GiB, more than {:.1} GiB ({}); \
+             choose a smaller image size",
+            args.width,
+            args.height,
+            at_once,
+            need as f64 / (1u64 << 30) as f64,
+            budget.bytes as f64 / (1u64 << 30) as f64,
+            budget.source
+        );
+    }
+    Ok(())
+}
+
 /// Runs `nevstereo synth`.
 pub fn run(args: &SynthArgs, quiet: bool) -> anyhow::Result<()> {
+    check_size(args)?;
     let scene: SceneKind = args.scene.parse()?;
     let trajectory: Trajectory = args.trajectory.parse()?;
     let cfg = DatasetConfig {

@@ -33,6 +33,10 @@ pub struct TrainArgs {
     /// evaluation time is not counted as training time).
     #[arg(long)]
     pub eval_curve: bool,
+    /// Memory budget in GiB that the field's estimate (grids, networks, optimiser, batch, images) is checked
+    /// against before training (default: the machine's available memory, MemAvailable of /proc/meminfo).
+    #[arg(long)]
+    pub memory_gib: Option<f64>,
     /// Print the metrics as one JSON object on the last line.
     #[arg(long)]
     pub json: bool,
@@ -260,6 +264,14 @@ pub fn run(args: TrainArgs, quiet: bool) -> Result<()> {
         .with_context(|| format!("reading the data set {}", args.data.display()))?;
     if !scene.has_poses() {
         bail!("{}: the data set has no camera poses for every frame (run SfM first)", args.data.display());
+    }
+    // the cameras and the memory, before any image is loaded
+    {
+        use nevstereo_pipeline::validate as v;
+        v::check_cameras(&scene).with_context(|| format!("the data set {}", args.data.display()))?;
+        let budget = v::MemoryBudget::resolve(args.memory_gib)?;
+        let pixels = v::working_pixels(&scene, run_cfg.ingest.max_width);
+        v::train_plan(cfg, pixels).check(&budget, "training")?;
     }
     let scene = scene.with_split_or_every(run_cfg.ingest.holdout);
     let (ti, vi) = (scene.train_indices(), scene.val_indices());

@@ -289,7 +289,7 @@ fn eval_stereo_on_pfm_and_middlebury_png() {
         os("--json"),
     ]);
     assert_eq!(v["bad_0_5"], 0.0);
-    let raw = image_io::read_depth(&aloe, Some(1.0)).unwrap();
+    let raw = image_io::read_disparity(&aloe, Some(1.0)).unwrap();
     let max = raw.data.iter().copied().fold(0.0f32, f32::max);
     assert!(max > 50.0 && max < 256.0, "8-bit disparity read as {max}");
     // mismatched sizes

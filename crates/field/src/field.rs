@@ -156,7 +156,7 @@ pub struct RayRender {
 }
 
 /// Rays per rendering batch.
-const RENDER_BATCH: usize = 4096;
+const RENDER_BATCH: usize = crate::memory::RENDER_BATCH as usize;
 
 impl TrainedField {
     /// A fresh, initialised field.

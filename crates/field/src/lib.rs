@@ -11,6 +11,7 @@
 pub mod backend;
 pub mod config;
 pub mod field;
+pub mod memory;
 pub mod model;
 pub mod real;
 pub mod train;

@@ -117,6 +117,7 @@ fn read_cameras_text(path: &Path) -> Result<Vec<(u64, Camera)>> {
         }
         let params = it.map(|t| parse_f64(Some(t), path, ln, "parameter")).collect::<Result<Vec<_>>>()?;
         let cam = Camera::new(model, w, h, params).map_err(|e| IoError::format(path, format!("line {ln}: {e}")))?;
+        check_focal(&cam, id).map_err(|m| IoError::format(path, format!("line {ln}: {m}")))?;
         out.push((id, cam));
     }
     Ok(out)
@@ -219,6 +220,18 @@ fn read_points_text(path: &Path) -> Result<Vec<RawPoint>> {
     Ok(out)
 }
 
+/// A camera's focal lengths must be positive and finite (its parameters are finite already).
+fn check_focal(cam: &Camera, id: u64) -> std::result::Result<(), String> {
+    let (fx, fy, _, _) = cam.focal_principal();
+    if !(fx.is_finite() && fy.is_finite() && fx > 0.0 && fy > 0.0) {
+        return Err(format!(
+            "camera {id} ({}): focal length fx = {fx}, fy = {fy}; both must be positive and finite",
+            cam.model.name()
+        ));
+    }
+    Ok(())
+}
+
 fn check_quaternion(q: &[f64; 4], path: &Path, at: &str) -> Result<()> {
     let n = q.iter().map(|v| v * v).sum::<f64>().sqrt();
     if !n.is_finite() || n < 1e-6 {
@@ -268,6 +281,9 @@ fn assemble(
     images_path: &Path,
     points_path: &Path,
 ) -> Result<Scene> {
+    if imgs.is_empty() {
+        return Err(IoError::format(images_path, "has no images (the model has no registered image)"));
+    }
     let mut cams = cams;
     cams.sort_by_key(|(id, _)| *id);
     let mut cam_index = HashMap::new();
@@ -428,7 +444,9 @@ fn read_cameras_binary(path: &Path) -> Result<Vec<(u64, Camera)>> {
         if id < 0 {
             return Err(r.err(format!("negative camera id {id}")));
         }
-        out.push((id as u64, Camera::new(model, w as u32, h as u32, params)?));
+        let cam = Camera::new(model, w as u32, h as u32, params)?;
+        check_focal(&cam, id as u64).map_err(|m| r.err(m))?;
+        out.push((id as u64, cam));
     }
     r.finish()?;
     Ok(out)

@@ -75,7 +75,11 @@ fn numbers(text: &str, path: &Path, n: Option<usize>) -> Result<Vec<f64>> {
 fn check_rotation(m: &Matrix4<f64>, path: &Path, what: &str) -> Result<()> {
     let r = m.fixed_view::<3, 3>(0, 0).into_owned();
     let err = (r.transpose() * r - Matrix3::identity()).abs().max();
-    if err > 1e-3 || r.determinant() < 0.0 {
+    let det = r.determinant();
+    if err <= 1e-3 && det < 0.0 {
+        return Err(IoError::format(path, format!("{what}: rotation is a reflection (det = {det:.0})")));
+    }
+    if err > 1e-3 || det < 0.0 {
         return Err(IoError::format(
             path,
             format!("{what}: rotation block is not a rotation (|R^T R - I| = {err:.2e})"),
@@ -370,6 +374,7 @@ pub fn read_tum(dir: &Path) -> Result<Scene> {
     };
     let mut frames = Vec::new();
     let mut dropped = 0;
+    let mut no_depth = vec![];
     for (t, v) in &rgb {
         let rel = v.first().ok_or_else(|| IoError::format(dir.join("rgb.txt"), format!("stamp {t}: no file")))?;
         let pose = if gt.is_empty() { None } else { nearest(&gt, *t, 0.02).copied() };
@@ -380,12 +385,26 @@ pub fn read_tum(dir: &Path) -> Result<Scene> {
         let depth_gt = nearest(&depth, *t, 0.02)
             .and_then(|d| d.first())
             .map(|d| DepthRef { path: dir.join(d), scale: 1.0 / 5000.0 });
+        if let Some(d) = &depth_gt
+            && !d.path.is_file()
+        {
+            no_depth.push(d.path.display().to_string());
+            continue;
+        }
         frames.push(Frame { name: rel.clone(), image: dir.join(rel), camera: 0, pose, depth_gt });
     }
     if dropped > 0 {
         tracing::info!(
             "{}: {dropped} colour frames have no ground-truth pose within 0.02 s and are dropped",
             dir.display()
+        );
+    }
+    if !no_depth.is_empty() {
+        tracing::warn!(
+            "{}: {} colour frame(s) skipped, their depth file is missing: {}",
+            dir.display(),
+            no_depth.len(),
+            no_depth.join(", ")
         );
     }
     if frames.is_empty() {

@@ -13,6 +13,7 @@ fn decode_err(path: &Path, e: impl std::fmt::Display) -> IoError {
 
 fn open_dynamic(path: &Path) -> Result<image::DynamicImage> {
     let bytes = std::fs::read(path).map_err(|e| IoError::io(path, e))?;
+    crate::jpeg_check::check_complete(path, &bytes)?;
     image::ImageReader::new(Cursor::new(bytes))
         .with_guessed_format()
         .map_err(|e| decode_err(path, e))?
@@ -103,24 +104,25 @@ pub fn write_depth_png16(path: &Path, depth: &DepthMap) -> Result<()> {
     encode_png(path, depth.width, depth.height, 1, &bytes, true)
 }
 
-/// Reads a depth map in metres. By extension: `.png` (16-bit or 8-bit, values x `scale`, default 0.001 = mm;
-/// 0 stays 0 = invalid), `.exr` (first of the channels Z, Y, R, or the first channel), `.pfm`, `.npy`
-/// (metres, x `scale` when given). Multi-channel files give their first channel.
+/// Reads a depth map in metres. By extension: `.png` (16-bit single-channel, values x `scale`, default 0.001 =
+/// mm; 0 stays 0 = invalid; an 8-bit or colour PNG is an error naming what it is), `.exr` (first of the
+/// channels Z, Y, R, or the first channel), `.pfm`, `.npy` (metres, x `scale` when given). Multi-channel EXR,
+/// PFM and NPY files give their first channel.
 pub fn read_depth(path: &Path, scale: Option<f64>) -> Result<DepthMap> {
     let ext = path.extension().map(|e| e.to_string_lossy().to_ascii_lowercase()).unwrap_or_default();
     let mut img = match ext.as_str() {
         "png" => {
             let dynimg = open_dynamic(path)?;
-            let dynimg_dims = (dynimg.width(), dynimg.height());
+            if dynimg.color() != image::ColorType::L16 {
+                return Err(IoError::format(
+                    path,
+                    format!("is {} image; depth PNGs must be 16-bit single-channel", describe_color(dynimg.color())),
+                ));
+            }
+            let (w, h) = (dynimg.width(), dynimg.height());
             let s = scale.unwrap_or(0.001) as f32;
-            // 8-bit PNGs keep their raw values (into_luma16 would stretch 255 to 65535)
-            let raw: Vec<f32> = if dynimg.color().bytes_per_pixel() / dynimg.color().channel_count().max(1) == 1 {
-                dynimg.into_luma8().into_raw().into_iter().map(|v| v as f32).collect()
-            } else {
-                dynimg.into_luma16().into_raw().into_iter().map(|v| v as f32).collect()
-            };
-            let (w, h) = (dynimg_dims.0, dynimg_dims.1);
-            return Ok(Image { width: w, height: h, channels: 1, data: raw.into_iter().map(|v| v * s).collect() });
+            let data = dynimg.into_luma16().into_raw().into_iter().map(|v| v as f32 * s).collect();
+            return Ok(Image { width: w, height: h, channels: 1, data });
         }
         "exr" => read_exr(path)?,
         "pfm" => read_pfm(path)?,
@@ -140,6 +142,39 @@ pub fn read_depth(path: &Path, scale: Option<f64>) -> Result<DepthMap> {
         img.data.iter_mut().for_each(|v| *v *= s as f32);
     }
     Ok(img)
+}
+
+/// "an 8-bit RGB", "a 16-bit grayscale", ...: a PNG's colour type in words.
+fn describe_color(c: image::ColorType) -> String {
+    use image::ColorType::*;
+    let (bits, kind) = match c {
+        L8 => (8, "grayscale"),
+        La8 => (8, "grayscale+alpha"),
+        Rgb8 => (8, "RGB"),
+        Rgba8 => (8, "RGBA"),
+        L16 => (16, "grayscale"),
+        La16 => (16, "grayscale+alpha"),
+        Rgb16 => (16, "RGB"),
+        Rgba16 => (16, "RGBA"),
+        other => return format!("a {other:?}"),
+    };
+    format!("a{} {bits}-bit {kind}", if bits == 8 { "n" } else { "" })
+}
+
+/// Reads a disparity map: like [`read_depth`], but an 8-bit single-channel PNG (Middlebury's ground truth)
+/// keeps its raw values (x `scale`).
+pub fn read_disparity(path: &Path, scale: Option<f64>) -> Result<DepthMap> {
+    let ext = path.extension().map(|e| e.to_string_lossy().to_ascii_lowercase()).unwrap_or_default();
+    if ext == "png" {
+        let dynimg = open_dynamic(path)?;
+        if dynimg.color() == image::ColorType::L8 {
+            let (w, h) = (dynimg.width(), dynimg.height());
+            let s = scale.unwrap_or(1.0) as f32;
+            let data = dynimg.into_luma8().into_raw().into_iter().map(|v| v as f32 * s).collect();
+            return Ok(Image { width: w, height: h, channels: 1, data });
+        }
+    }
+    read_depth(path, scale)
 }
 
 /// Reads a depth map and checks its size against the camera's.
@@ -191,6 +226,7 @@ pub fn write_exr(path: &Path, img: &nevstereo_geom::Image<f32>) -> Result<()> {
 /// Reads an OpenEXR file as float: one channel when it has Z, Y or a single channel; else R, G, B (+A).
 pub fn read_exr(path: &Path) -> Result<nevstereo_geom::Image<f32>> {
     use exr::prelude::*;
+    check_exr_size(path)?;
     let img = read_first_flat_layer_from_file(path).map_err(|e| decode_err(path, e))?;
     let layer = img.layer_data;
     let (w, h) = (layer.size.0 as u32, layer.size.1 as u32);
@@ -206,7 +242,7 @@ pub fn read_exr(path: &Path) -> Result<nevstereo_geom::Image<f32>> {
         return Err(IoError::format(path, "EXR file has no channels"));
     };
     let cols: Vec<Vec<f32>> = pick.iter().map(|c| c.sample_data.values_as_f32().collect()).collect();
-    let n = (w * h) as usize;
+    let n = w as usize * h as usize;
     if cols.iter().any(|c| c.len() != n) {
         return Err(IoError::format(path, "EXR channel size mismatch"));
     }
@@ -218,6 +254,29 @@ pub fn read_exr(path: &Path) -> Result<nevstereo_geom::Image<f32>> {
         }
     }
     Ok(nevstereo_geom::Image { width: w, height: h, channels: c as u32, data })
+}
+
+/// The most samples (pixels x channels, all layers) an EXR may claim: 2^28 (1 GiB of f32); the decoder
+/// allocates what the header claims before it reads the data, so a damaged header is refused here first.
+const MAX_EXR_SAMPLES: u64 = 1 << 28;
+
+/// Reads the EXR's headers only and refuses a claimed size over [`MAX_EXR_SAMPLES`].
+fn check_exr_size(path: &Path) -> Result<()> {
+    let file = std::fs::File::open(path).map_err(|e| IoError::io(path, e))?;
+    let meta = exr::meta::MetaData::read_from_buffered(std::io::BufReader::new(file), false)
+        .map_err(|e| decode_err(path, e))?;
+    let mut samples = 0u64;
+    for h in meta.headers.iter() {
+        let px = (h.layer_size.0 as u64).saturating_mul(h.layer_size.1 as u64);
+        samples = samples.saturating_add(px.saturating_mul(h.channels.list.len() as u64));
+    }
+    if samples > MAX_EXR_SAMPLES {
+        return Err(IoError::format(
+            path,
+            format!("EXR header claims {samples} samples (more than {MAX_EXR_SAMPLES}): damaged or too large"),
+        ));
+    }
+    Ok(())
 }
 
 /// Writes a PFM (1 or 3 channels, little-endian, rows bottom-up as the format requires).
@@ -267,12 +326,19 @@ pub fn read_pfm(path: &Path) -> Result<Image<f32>> {
     let s = token()?;
     let scale: f64 = s.parse().map_err(|_| IoError::format(path, format!("bad PFM scale '{s}'")))?;
     pos += 1; // the single whitespace byte after the scale
-    let n = w as usize * h as usize * c as usize;
+    let n = (w as usize)
+        .checked_mul(h as usize)
+        .and_then(|n| n.checked_mul(c as usize))
+        .filter(|n| n.checked_mul(4).is_some_and(|b| b <= bytes.len()))
+        .ok_or_else(|| IoError::Truncated {
+            path: path.to_path_buf(),
+            what: format!("PFM data ({w}x{h}x{c} floats; the file has {} bytes)", bytes.len()),
+        })?;
     if bytes.len() < pos + n * 4 {
         return Err(IoError::Truncated { path: path.to_path_buf(), what: format!("PFM data ({w}x{h}x{c} floats)") });
     }
     let little = scale < 0.0;
-    let row = (w * c) as usize;
+    let row = w as usize * c as usize;
     let mut data = vec![0f32; n];
     for y in 0..h as usize {
         let src_row = h as usize - 1 - y;
@@ -339,7 +405,10 @@ pub fn read_npy(path: &Path) -> Result<Image<f32>> {
         return Err(IoError::format(path, "Fortran-ordered NPY arrays are not supported"));
     }
     let shape_s = field("shape").ok_or_else(|| IoError::format(path, "NPY header has no shape"))?;
-    let inner = &shape_s[1..shape_s.find(')').ok_or_else(|| IoError::format(path, "bad NPY shape"))?];
+    let inner = shape_s
+        .strip_prefix('(')
+        .and_then(|r| r.find(')').map(|e| &r[..e]))
+        .ok_or_else(|| IoError::format(path, format!("bad NPY shape {shape_s:?}")))?;
     let dims: Vec<usize> = inner
         .split(',')
         .filter(|s| !s.trim().is_empty())
@@ -351,7 +420,11 @@ pub fn read_npy(path: &Path) -> Result<Image<f32>> {
         [h, w, c] => (*h, *w, *c),
         _ => return Err(IoError::format(path, format!("NPY array of shape {dims:?}: expected (H, W) or (H, W, C)"))),
     };
-    let n = h * w * c;
+    let too_large = || IoError::format(path, format!("NPY array of shape {dims:?}: shape too large"));
+    if h > u32::MAX as usize || w > u32::MAX as usize || c > u32::MAX as usize {
+        return Err(too_large());
+    }
+    let n = h.checked_mul(w).and_then(|n| n.checked_mul(c)).ok_or_else(too_large)?;
     let body = &bytes[hstart + hlen..];
     let size = match descr.as_str() {
         "<f4" | "<i4" => 4,
@@ -360,7 +433,7 @@ pub fn read_npy(path: &Path) -> Result<Image<f32>> {
         "|u1" => 1,
         d => return Err(IoError::format(path, format!("unsupported NPY dtype {d}"))),
     };
-    if body.len() < n * size {
+    if n.checked_mul(size).is_none_or(|b| body.len() < b) {
         return Err(trunc(&format!("NPY data ({n} values of {descr})")));
     }
     let data: Vec<f32> = (0..n)

@@ -8,6 +8,7 @@ pub mod colmap;
 pub mod detect;
 pub mod formats;
 pub mod image_io;
+mod jpeg_check;
 pub mod mesh;
 pub mod ply;
 pub mod scene;

@@ -211,6 +211,12 @@ fn read_ply(path: &Path) -> Result<PlyData> {
                     for _ in 0..n as usize {
                         let v = r.read(p.ty, &what)?;
                         if keep {
+                            if !(v >= 0.0 && v <= u32::MAX as f64 && v.fract() == 0.0) {
+                                return Err(fmt(format!(
+                                    "face {k}: vertex index {v} is {}",
+                                    if v < 0.0 { "negative" } else { "not a valid index" }
+                                )));
+                            }
                             poly.push(v as u32);
                         }
                     }
@@ -220,7 +226,11 @@ fn read_ply(path: &Path) -> Result<PlyData> {
             }
             if is_vertex {
                 let g = |i: Option<usize>| i.map(|i| vals[i]).unwrap_or(0.0) as f32;
-                out.xyz.push(Vector3::new(g(ix), g(iy), g(iz)));
+                let xyz = Vector3::new(g(ix), g(iy), g(iz));
+                if !xyz.iter().all(|c| c.is_finite()) {
+                    return Err(fmt(format!("vertex {k}: position ({}, {}, {}) is not finite", xyz.x, xyz.y, xyz.z)));
+                }
+                out.xyz.push(xyz);
                 if has_n {
                     out.normals.push(Vector3::new(g(inx), g(iny), g(inz)));
                 }

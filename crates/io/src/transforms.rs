@@ -85,6 +85,21 @@ impl Intr<'_> {
     fn get(&self, key: &str) -> Option<f64> {
         num(self.frame, key).or_else(|| num(self.top, key))
     }
+    /// A key that is present must be a number: `fl_x` as a string is an error naming the key and the value.
+    fn check_number(&self, key: &str, json: &Path, k: usize) -> Result<()> {
+        for v in [self.frame.get(key), self.top.get(key)].into_iter().flatten() {
+            let kind = match v {
+                Value::Number(_) => continue,
+                Value::String(s) => format!("string {s:?}"),
+                Value::Bool(b) => format!("boolean {b}"),
+                Value::Null => "null".into(),
+                Value::Array(_) => "an array".into(),
+                Value::Object(_) => "an object".into(),
+            };
+            return Err(IoError::format(json, format!("frame {k}: {key} must be a number, got {kind}")));
+        }
+        Ok(())
+    }
     fn get_str(&self, key: &str) -> Option<&str> {
         self.frame.get(key).and_then(|v| v.as_str()).or_else(|| self.top.get(key).and_then(|v| v.as_str()))
     }
@@ -100,6 +115,9 @@ fn camera_of(intr: &Intr, json: &Path, image: &Path, k: usize) -> Result<Camera>
         (Some(_), Some(_)) => return Err(IoError::format(json, format!("frame {k}: bad image size w/h"))),
         _ => image_size(image)?,
     };
+    for key in ["fl_x", "fl_y", "cx", "cy", "w", "h", "camera_angle_x", "camera_angle_y"] {
+        intr.check_number(key, json, k)?;
+    }
     let fx = match (intr.get("fl_x"), intr.get("camera_angle_x")) {
         (Some(f), _) => f,
         (None, Some(a)) => 0.5 * w as f64 / (0.5 * a).tan(),
@@ -169,7 +187,13 @@ fn parse_matrix(v: Option<&Value>, json: &Path, k: usize) -> Result<Matrix4<f64>
     }
     let r = m.fixed_view::<3, 3>(0, 0).into_owned();
     let err = (r.transpose() * r - Matrix3::identity()).abs().max();
-    if err > 1e-3 || r.determinant() < 0.0 {
+    let det = r.determinant();
+    if err <= 1e-3 && det < 0.0 {
+        return Err(bad(&format!(
+            "has a rotation block that is not a rotation: rotation is a reflection (det = {det:.0})"
+        )));
+    }
+    if err > 1e-3 || det < 0.0 {
         return Err(bad(&format!("has a rotation block that is not a rotation (|R^T R - I| = {err:.2e})")));
     }
     Ok(m)

@@ -13,6 +13,7 @@ pub mod report;
 pub mod sfm;
 pub mod stage;
 pub mod stages;
+pub mod validate;
 
 pub use config::{RunConfig, resolve};
 pub use stages::{RunOptions, STAGES, lock_out, run, run_locked, stage_index, stage_names};

@@ -91,6 +91,8 @@ pub struct RunOptions {
     pub until: Option<String>,
     /// Progress bars.
     pub progress: bool,
+    /// The memory budget in GiB (`--memory-gib`); `None`: the machine's available memory.
+    pub memory_gib: Option<f64>,
 }
 
 impl RunOptions {
@@ -140,6 +142,9 @@ pub fn run_locked(input: &Path, out: &Path, cfg: &RunConfig, opts: &RunOptions, 
              FoundationStereo; `--set matcher.model=\"fs.onnx\"`), or `--set matcher.kind=sgm` for the built-in matcher"
         );
     }
+    // the views, the cameras and the memory, before anything is written
+    let budget = crate::validate::MemoryBudget::resolve(opts.memory_gib)?;
+    crate::validate::validate_run(input, cfg, &budget)?;
     // the output folder inside the data set: its products must not change the data's key
     let out_in_data = out_inside_data(input, out);
     if out_in_data.as_deref() == Some(Path::new("")) {
@@ -265,7 +270,7 @@ mod tests {
         let o = |f: Option<&str>, u: Option<&str>| RunOptions {
             from: f.map(String::from),
             until: u.map(String::from),
-            progress: false,
+            ..Default::default()
         };
         assert!(o(Some("mvcg"), Some("tsdf_mesh")).validate().is_ok());
         let e = o(Some("tsdf_mesh"), Some("ingest")).validate().unwrap_err().to_string();
