@@ -232,7 +232,7 @@ fn a_tum_frame_without_its_depth_file_is_skipped_with_a_warning() {
         err.contains("1 colour frame(s) skipped, their depth file is missing") && err.contains("depth/2.png"),
         "{err}"
     );
-    assert!(out.contains('3'), "{out}");
+    assert!(out.contains("frames     3 (3 with a pose, 3 with GT depth)") && out.contains("missing    none"), "{out}");
     let run = tmp.path().join("out");
     let (_, err) = ok(run_cmd(&seq, &run).args(["--until", "ingest"]));
     assert!(err.contains("their depth file is missing"), "{err}");
