@@ -261,7 +261,8 @@ fn every_parser_survives_mutated_input() {
         std::fs::create_dir_all(&dir).unwrap();
         let d = depth_image(12, 9);
         let rgb = Image::from_vec(5, 4, 3, (0..60).map(|i| i as f32 / 60.0).collect()).unwrap();
-        let cases: [(&str, &str, Box<dyn Fn(&Path)>); 6] = [
+        type Writer<'a> = Box<dyn Fn(&Path) + 'a>;
+        let cases: [(&str, &str, Writer); 6] = [
             ("PFM", "d.pfm", Box::new(|p| image_io::write_pfm(p, &d).unwrap())),
             ("PFM", "c.pfm", Box::new(|p| image_io::write_pfm(p, &rgb).unwrap())),
             ("NPY", "d.npy", Box::new(|p| image_io::write_npy(p, &d).unwrap())),

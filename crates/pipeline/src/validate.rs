@@ -4,6 +4,11 @@
 //! and of the completion, the images and depth maps held) against a budget (`--memory-gib`, by default the
 //! machine's available memory). A run that cannot work fails here, in the first second, with the reason and
 //! the key to change, and nothing written.
+//!
+//! The estimate counts the largest holders only; a stage's transient buffers (SGM cost volumes, Mv-CG's
+//! systems, decoded images in flight) are not in it, so it is a lower bound (the `cpu` demo's 0.46 GiB
+//! estimate against its 1.16 GiB resident, BENCHMARKS.md): it exists to refuse sizes that cannot fit, not to
+//! predict the peak.
 
 use crate::config::RunConfig;
 use anyhow::{Context, Result, bail};
@@ -90,7 +95,8 @@ fn field_total(f: &FieldConfig) -> u64 {
 fn culprit(f: &FieldConfig) -> Option<String> {
     let d = FieldConfig::default();
     type Reset = fn(&mut FieldConfig, &FieldConfig);
-    let keys: [(&str, Reset, fn(&FieldConfig) -> String); 12] = [
+    type Shown = fn(&FieldConfig) -> String;
+    let keys: [(&str, Reset, Shown); 12] = [
         ("field.density_hidden", |c, d| c.density_hidden = d.density_hidden, |c| c.density_hidden.to_string()),
         ("field.bottleneck", |c, d| c.bottleneck = d.bottleneck, |c| c.bottleneck.to_string()),
         ("field.color_hidden", |c, d| c.color_hidden = d.color_hidden, |c| c.color_hidden.to_string()),
