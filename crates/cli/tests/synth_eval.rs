@@ -226,13 +226,20 @@ fn synth_data_set_and_every_eval_kind() {
     let v = ok_json(&args_gt);
     assert_eq!(v["grid"]["at"], "gt", "{v}");
     assert!((v["absrel"].as_f64().unwrap() - 0.1).abs() < 0.02, "{v}");
-    // another aspect ratio is a crop, not a resolution: an error
+    // another aspect ratio is a crop, not a resolution: that frame fails (scored invalid, named in a warning),
+    // the others are scored
     let small = Image::<f32>::filled(24, 12, 1, 2.0);
     image_io::write_depth_exr(&pred.join("0002.exr"), &small).unwrap();
-    fails_with(
-        &[os("eval"), os("depth"), os("--pred"), pred.as_os_str(), os("--gt"), data.as_os_str()],
-        &["0002", "24x12", "aspect"],
-    );
+    let args = [os("eval"), os("depth"), os("--pred"), pred.as_os_str(), os("--gt"), data.as_os_str(), os("--json")];
+    let out = nevstereo(&args);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    for n in ["1 of 6 frames failed", "0002", "24x12", "aspect"] {
+        assert!(err.contains(n), "the warning does not mention '{n}': {err}");
+    }
+    let v: serde_json::Value =
+        serde_json::from_str(String::from_utf8_lossy(&out.stdout).lines().last().unwrap()).unwrap();
+    assert_eq!((v["n_frames"].as_u64(), v["failed_frames"][0]["name"].as_str()), (Some(5), Some("0002")), "{v}");
 }
 
 #[test]
