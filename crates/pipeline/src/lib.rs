@@ -15,6 +15,7 @@ pub mod report;
 pub mod sfm;
 pub mod stage;
 pub mod stages;
+pub mod validate;
 
 pub use config::{RunConfig, resolve};
 pub use stages::{RunOptions, STAGES, check_out_folder, lock_out, run, run_locked, stage_index, stage_names};
