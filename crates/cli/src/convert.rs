@@ -96,10 +96,27 @@ pub fn run(args: &ConvertArgs) -> anyhow::Result<()> {
     if args.json {
         println!(
             "{}",
-            serde_json::json!({"format": scene.format, "to": format!("{:?}", args.to).to_lowercase(), "frames": posed, "out": written.display().to_string()})
+            serde_json::json!({"format": scene.format, "to": target_name(args.to), "frames": posed, "out": written.display().to_string()})
         );
     } else {
         println!("{} ({}, {} frames) -> {}", args.data.display(), scene.format, posed, written.display());
     }
     Ok(())
+}
+
+/// The `--to` value as typed (`colmap-bin`, not the Rust name).
+fn target_name(t: Target) -> String {
+    t.to_possible_value().map(|v| v.get_name().to_string()).unwrap_or_default()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_target_is_reported_as_spelled() {
+        assert_eq!(target_name(Target::ColmapBin), "colmap-bin");
+        assert_eq!(target_name(Target::ColmapText), "colmap-text");
+        assert_eq!(target_name(Target::Transforms), "transforms");
+    }
 }

@@ -72,6 +72,19 @@ pub fn demo(
     Ok(report)
 }
 
+/// `demo --check`: an error naming every claim that does not hold (and an error when none could be evaluated,
+/// which means the run's metrics are missing).
+pub fn check_claims(rows: &[(String, String, bool)]) -> Result<()> {
+    if rows.is_empty() {
+        anyhow::bail!("--check: no claim could be evaluated (the run's report has no metrics)");
+    }
+    let failed: Vec<String> = rows.iter().filter(|r| !r.2).map(|(n, v, _)| format!("{n} ({v})")).collect();
+    if !failed.is_empty() {
+        anyhow::bail!("--check: {} of {} claims do not hold: {}", failed.len(), rows.len(), failed.join("; "));
+    }
+    Ok(())
+}
+
 /// The demo's summary: the paper's claims checked on the demo scene.
 pub fn summary(report: &Report) -> Vec<(String, String, bool)> {
     let g = |p: &str, k: &str| report.metrics.get(p).and_then(|v| v.get(k)).and_then(|v| v.as_f64());
@@ -93,4 +106,35 @@ pub fn summary(report: &Report) -> Vec<(String, String, bool)> {
         rows.push(("mesh F1 at 1% of the scene extent".into(), format!("{f:.3}"), f >= 0.9));
     }
     rows
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn row(name: &str, ok: bool) -> (String, String, bool) {
+        (name.to_string(), "1 vs 2".to_string(), ok)
+    }
+
+    #[test]
+    fn check_fails_when_a_claim_does_not_hold_or_none_was_evaluated() {
+        assert!(check_claims(&[row("a", true), row("b", true)]).is_ok());
+        let e = check_claims(&[row("a", true), row("pose ATE", false)]).unwrap_err().to_string();
+        assert_eq!(e, "--check: 1 of 2 claims do not hold: pose ATE (1 vs 2)");
+        let e = check_claims(&[]).unwrap_err().to_string();
+        assert!(e.contains("no claim could be evaluated"), "{e}");
+    }
+
+    #[test]
+    fn claims_come_from_the_report_metrics() {
+        let mut r = Report::default();
+        r.metrics.insert("input_poses".into(), serde_json::json!({"ate_sim3": 0.02}));
+        r.metrics.insert("refined_poses".into(), serde_json::json!({"ate_sim3": 0.03}));
+        r.metrics.insert("mesh".into(), serde_json::json!({"f1_at_1pct": 0.95}));
+        let rows = summary(&r);
+        assert_eq!(rows.len(), 2);
+        assert!(!rows[0].2, "refined ATE above the input's does not hold");
+        assert!(rows[1].2);
+        assert!(check_claims(&rows).is_err());
+    }
 }

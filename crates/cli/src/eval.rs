@@ -78,9 +78,9 @@ pub struct DepthArgs {
     /// The data set with GT depth.
     #[arg(long)]
     pub gt: PathBuf,
-    /// Frames to evaluate: all, train or val.
-    #[arg(long, default_value = "all")]
-    pub split: String,
+    /// Frames to evaluate.
+    #[arg(long, value_enum, default_value = "all")]
+    pub split: crate::values::SplitArg,
     /// Scale of predicted 16-bit PNG values to metres (default 0.001 = mm).
     #[arg(long)]
     pub pred_png_scale: Option<f64>,
@@ -194,9 +194,9 @@ pub struct NvsArgs {
     /// A data set (its validation views when it has a split) or a folder of GT images.
     #[arg(long)]
     pub gt: PathBuf,
-    /// Frames of a data set to evaluate: val (default when the data set has a split) or all.
-    #[arg(long)]
-    pub split: Option<String>,
+    /// Frames of a data set to evaluate (default: val when the data set has a split, else all).
+    #[arg(long, value_enum)]
+    pub split: Option<crate::values::SplitArg>,
     /// Print one JSON object on the last line of stdout.
     #[arg(long)]
     pub json: bool,
@@ -282,7 +282,7 @@ fn frames_of(scene: &Scene, split: &str) -> anyhow::Result<Vec<usize>> {
 
 fn run_depth(a: &DepthArgs) -> anyhow::Result<()> {
     let scene = load_scene(&a.gt)?;
-    let idx = frames_of(&scene, &a.split)?;
+    let idx = frames_of(&scene, a.split.as_str())?;
     let idx: Vec<usize> = idx.into_iter().filter(|&i| scene.frames[i].depth_gt.is_some()).collect();
     if idx.is_empty() {
         bail!("{}: no frame with GT depth to evaluate (split {})", a.gt.display(), a.split);
@@ -565,7 +565,11 @@ fn find_image(dir: &Path, stem: &str) -> Option<PathBuf> {
 
 fn run_nvs(a: &NvsArgs) -> anyhow::Result<()> {
     let scene = load_scene(&a.gt)?;
-    let split = a.split.clone().unwrap_or_else(|| if scene.split.is_some() { "val".into() } else { "all".into() });
+    let split: String = match a.split {
+        Some(s) => s.as_str().into(),
+        None if scene.split.is_some() => "val".into(),
+        None => "all".into(),
+    };
     let idx = frames_of(&scene, &split)?;
     if idx.is_empty() {
         bail!("{}: no frames to evaluate (split {split})", a.gt.display());

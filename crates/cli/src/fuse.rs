@@ -23,9 +23,10 @@ pub struct FuseArgs {
     /// Voxel size in metres.
     #[arg(long)]
     voxel: Option<f64>,
-    /// Truncation distance in voxels.
-    #[arg(long)]
-    trunc: Option<f64>,
+    /// Truncation distance: a number of voxels (`3`, or `3vox`, as `[mesh.tsdf] trunc_voxels`) or metres with
+    /// `m` (`0.04m`, as Open3D's `sdf_trunc`).
+    #[arg(long, value_parser = parse_trunc, value_name = "N|Nvox|Xm")]
+    trunc: Option<Trunc>,
     /// Depths beyond this (metres) are ignored.
     #[arg(long)]
     max_depth: Option<f64>,
@@ -137,6 +138,31 @@ pub fn write_depth_pair(dir: &Path, stem: &str, d: &DepthMap) -> Result<()> {
     Ok(())
 }
 
+/// `--trunc`: voxels or metres.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Trunc {
+    Voxels(f64),
+    Metres(f64),
+}
+
+/// Parses `--trunc`: `3` or `3vox` (voxels), `0.04m` (metres); positive and finite.
+pub fn parse_trunc(s: &str) -> Result<Trunc, String> {
+    let t = s.trim();
+    let (num, metres) = if let Some(n) = t.strip_suffix("vox") {
+        (n, false)
+    } else if let Some(n) = t.strip_suffix('m') {
+        (n, true)
+    } else {
+        (t, false)
+    };
+    let v: f64 =
+        num.trim().parse().map_err(|_| format!("'{s}' is not N (voxels), Nvox or Xm (metres), e.g. 3 or 0.04m"))?;
+    if !(v.is_finite() && v > 0.0) {
+        return Err(format!("'{s}': the truncation must be positive"));
+    }
+    Ok(if metres { Trunc::Metres(v) } else { Trunc::Voxels(v) })
+}
+
 /// Runs `fuse`.
 pub fn run(a: FuseArgs, quiet: bool) -> Result<()> {
     let views = load_views(&a.data, &a.depth, true)?;
@@ -146,8 +172,13 @@ pub fn run(a: FuseArgs, quiet: bool) -> Result<()> {
     if let Some(v) = a.voxel {
         cfg.voxel_size = v;
     }
-    if let Some(t) = a.trunc {
-        cfg.trunc_voxels = t;
+    match a.trunc {
+        Some(Trunc::Voxels(t)) => cfg.trunc_voxels = t,
+        Some(Trunc::Metres(m)) => {
+            cfg.trunc_voxels = m / cfg.voxel_size;
+            tracing::info!("--trunc {m} m = {:.3} voxels of {} m", cfg.trunc_voxels, cfg.voxel_size);
+        }
+        None => {}
     }
     if let Some(m) = a.max_depth {
         cfg.max_depth = m;
@@ -218,4 +249,19 @@ pub fn run(a: FuseArgs, quiet: bool) -> Result<()> {
     }
     println!("{out}");
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn trunc_is_voxels_unless_it_ends_in_m() {
+        assert_eq!(parse_trunc("3"), Ok(Trunc::Voxels(3.0)));
+        assert_eq!(parse_trunc("2.5vox"), Ok(Trunc::Voxels(2.5)));
+        assert_eq!(parse_trunc("0.04m"), Ok(Trunc::Metres(0.04)));
+        assert_eq!(parse_trunc(" 0.04 m"), Ok(Trunc::Metres(0.04)));
+        assert!(parse_trunc("3cm").unwrap_err().contains("'3cm' is not N (voxels)"));
+        assert!(parse_trunc("0m").unwrap_err().contains("must be positive"));
+    }
 }

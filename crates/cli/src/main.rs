@@ -1,6 +1,6 @@
 //! The `nevstereo` binary: one module per command, each thin over the library crates.
 
-use clap::{Parser, Subcommand};
+use clap::{CommandFactory, Parser, Subcommand};
 
 mod bench;
 mod complete;
@@ -8,6 +8,7 @@ mod config_args;
 mod convert;
 mod demo;
 mod eval;
+mod export;
 mod fuse;
 mod info;
 mod mvcg;
@@ -17,6 +18,7 @@ mod run;
 mod stereo;
 mod synth;
 mod train;
+mod values;
 
 #[derive(Parser)]
 #[command(
@@ -31,6 +33,9 @@ struct Cli {
     /// Worker threads (default: all cores; at most 4 per core).
     #[arg(long, global = true, value_parser = parse_threads)]
     threads: Option<usize>,
+    /// Colour in log lines: auto (when stderr is a terminal and NO_COLOR is unset), always or never.
+    #[arg(long, global = true, value_enum, default_value = "auto")]
+    color: values::ColorArg,
     #[command(subcommand)]
     command: Command,
 }
@@ -45,6 +50,8 @@ enum Command {
     Info(info::InfoArgs),
     /// Write a data set as a COLMAP model (text or binary) or a nerfstudio transforms.json.
     Convert(convert::ConvertArgs),
+    /// Write a finished run's products for another tool: nerfstudio, COLMAP, Open3D or PLY files.
+    Export(export::ExportArgs),
     /// Generate a synthetic data set with exact ground truth (images, depth, poses, sparse points, mesh).
     Synth(synth::SynthArgs),
     /// Evaluate depth, poses, meshes, novel views, stereo disparities, distributions, or a whole run.
@@ -69,6 +76,12 @@ enum Command {
     /// Benchmarks (JSON), peers measured in the same run.
     #[command(subcommand)]
     Bench(bench::BenchCmd),
+    /// Print a shell completion script (`nevstereo completions bash > ~/.local/share/bash-completion/completions/nevstereo`).
+    Completions {
+        /// The shell.
+        #[arg(value_enum)]
+        shell: clap_complete::Shell,
+    },
     /// Print the version.
     Version,
 }
@@ -105,7 +118,11 @@ fn main() {
     #[cfg(unix)]
     default_sigpipe();
     let cli = Cli::parse();
+    use std::io::IsTerminal;
+    let color =
+        values::use_color(cli.color, std::io::stderr().is_terminal(), std::env::var("NO_COLOR").ok().as_deref());
     tracing_subscriber::fmt()
+        .with_ansi(color)
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_default_env()
                 .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(if cli.quiet { "warn" } else { "info" })),
@@ -125,6 +142,11 @@ fn main() {
         Command::Run(a) => run::run(a, cli.quiet),
         Command::Info(a) => info::run(&a),
         Command::Convert(a) => convert::run(&a),
+        Command::Export(a) => export::run(&a),
+        Command::Completions { shell } => {
+            clap_complete::generate(shell, &mut Cli::command(), "nevstereo", &mut std::io::stdout());
+            Ok(())
+        }
         Command::Synth(a) => synth::run(&a, cli.quiet),
         Command::Eval(a) => eval::run(&a),
         Command::Train(a) => train::run(a, cli.quiet),

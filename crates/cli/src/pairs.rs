@@ -20,6 +20,9 @@ pub struct PairsArgs {
     /// The configuration: `pairs` reads `[pairs]` (e.g. `--set pairs.disparity_frac=0.15`).
     #[command(flatten)]
     pub cfg: crate::config_args::ConfigArgs,
+    /// Print one JSON object (`{"pairs": N, "out": DIR}`) on stdout.
+    #[arg(long)]
+    pub json: bool,
 }
 
 /// Runs `nevstereo pairs`.
@@ -33,6 +36,10 @@ pub fn run(a: PairsArgs) -> Result<()> {
     for n in notes {
         eprintln!("{n}");
     }
-    println!("{}", serde_json::json!({"pairs": scene.frames.len(), "out": a.out.display().to_string()}));
+    if a.json {
+        println!("{}", serde_json::json!({"pairs": scene.frames.len(), "out": a.out.display().to_string()}));
+    } else {
+        println!("{} stereo pairs in {}", scene.frames.len(), a.out.display());
+    }
     Ok(())
 }

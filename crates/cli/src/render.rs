@@ -14,9 +14,9 @@ pub struct RenderArgs {
     /// The data set whose cameras are rendered.
     #[arg(long)]
     pub data: PathBuf,
-    /// Which frames: val, train or all (the data set's split, else the `[ingest]` holdout rule).
-    #[arg(long, default_value = "all")]
-    pub split: String,
+    /// Which frames (the data set's split, else the `[ingest]` holdout rule).
+    #[arg(long, value_enum, default_value = "all")]
+    pub split: crate::values::SplitArg,
     /// The configuration (`render` reads `[ingest]`'s `holdout` for data sets without a split).
     #[command(flatten)]
     pub cfg: crate::config_args::ConfigArgs,
@@ -44,11 +44,10 @@ pub fn run(args: RenderArgs) -> Result<()> {
     }
     let scene = scene.with_split_or_every(args.cfg.resolve(None)?.ingest.holdout);
     let (ti, vi) = (scene.train_indices(), scene.val_indices());
-    let idx: Vec<usize> = match args.split.as_str() {
-        "val" => vi,
-        "train" => ti,
-        "all" => (0..scene.frames.len()).collect(),
-        s => bail!("--split must be val, train or all, got '{s}'"),
+    let idx: Vec<usize> = match args.split {
+        crate::values::SplitArg::Val => vi,
+        crate::values::SplitArg::Train => ti,
+        crate::values::SplitArg::All => (0..scene.frames.len()).collect(),
     };
     std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
     let mut rendered = 0;

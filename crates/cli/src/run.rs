@@ -23,6 +23,10 @@ pub struct RunArgs {
     /// Stop after this stage.
     #[arg(long, value_parser = stage_names())]
     pub until: Option<String>,
+    /// Fill `OUT/poses/images/` and `poses/depth/` with hard or symbolic links instead of copies (a shorthand
+    /// for `--set outputs.images="hardlink"` or `"symlink"`).
+    #[arg(long, value_enum, value_name = "KIND")]
+    pub link_images: Option<LinkArg>,
     /// Evaluate the result against this ground-truth data set (metrics in report.json).
     #[arg(long)]
     pub gt: Option<PathBuf>,
@@ -50,6 +54,9 @@ pub struct DemoArgs {
     /// Print the report as one JSON line.
     #[arg(long)]
     pub json: bool,
+    /// Exit with status 1 when a claim does not hold (or none could be evaluated).
+    #[arg(long)]
+    pub check: bool,
 }
 
 fn print_report(r: &nevstereo_pipeline::report::Report, json: bool) -> Result<()> {
@@ -63,9 +70,23 @@ fn print_report(r: &nevstereo_pipeline::report::Report, json: bool) -> Result<()
     Ok(())
 }
 
+/// `run --link-images`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum LinkArg {
+    /// Hard links.
+    Hard,
+    /// Relative symbolic links.
+    Sym,
+}
+
 /// Runs `nevstereo run`.
 pub fn run(a: RunArgs, quiet: bool) -> Result<()> {
-    let cfg = a.cfg.resolve(Some("cpu"))?;
+    let extra: Vec<String> = match a.link_images {
+        Some(LinkArg::Hard) => vec!["outputs.images=\"hardlink\"".into()],
+        Some(LinkArg::Sym) => vec!["outputs.images=\"symlink\"".into()],
+        None => vec![],
+    };
+    let cfg = a.cfg.resolve_with(Some("cpu"), &extra)?.config;
     let opts = RunOptions { from: a.from.clone(), until: a.until.clone(), progress: !quiet && !a.json };
     // held through the evaluation, which writes into the output folder too
     let lock = nevstereo_pipeline::lock_out(&a.out)?;
@@ -99,6 +120,9 @@ pub fn demo(a: DemoArgs, quiet: bool) -> Result<()> {
     eprintln!("report: {}", a.out.join("run/report.html").display());
     if a.json {
         println!("{}", serde_json::to_string(&r)?);
+    }
+    if a.check {
+        demo::check_claims(&rows)?;
     }
     Ok(())
 }

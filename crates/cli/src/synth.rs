@@ -11,9 +11,9 @@ use std::path::PathBuf;
 /// Arguments of `nevstereo synth`.
 #[derive(Args)]
 pub struct SynthArgs {
-    /// Scene: tabletop, room or textureless-wall.
-    #[arg(long, default_value = "room")]
-    pub scene: String,
+    /// Scene.
+    #[arg(long, value_enum, default_value = "room")]
+    pub scene: crate::values::SceneArg,
     /// Number of views.
     #[arg(long, default_value_t = 60)]
     pub views: usize,
@@ -23,9 +23,9 @@ pub struct SynthArgs {
     /// Image height.
     #[arg(long, default_value_t = 240)]
     pub height: u32,
-    /// Camera trajectory: orbit, video or forward.
-    #[arg(long, default_value = "orbit")]
-    pub trajectory: String,
+    /// Camera trajectory.
+    #[arg(long, value_enum, default_value = "orbit")]
+    pub trajectory: crate::values::TrajectoryArg,
     /// Seed of the layout, textures, trajectory, sparse points and pose noise.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
@@ -60,8 +60,8 @@ pub struct SynthArgs {
 
 /// Runs `nevstereo synth`.
 pub fn run(args: &SynthArgs, quiet: bool) -> anyhow::Result<()> {
-    let scene: SceneKind = args.scene.parse()?;
-    let trajectory: Trajectory = args.trajectory.parse()?;
+    let scene: SceneKind = args.scene.into();
+    let trajectory: Trajectory = args.trajectory.into();
     let cfg = DatasetConfig {
         scene,
         views: args.views,

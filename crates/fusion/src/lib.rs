@@ -13,6 +13,7 @@ pub mod dense_mc;
 mod hash;
 pub mod mc_table;
 pub mod mesh;
+pub mod points;
 pub mod raycast;
 pub mod tsdf;
 
@@ -20,6 +21,7 @@ pub use align::{AffineAlignment, AlignConfig, align_affine};
 pub use complete::{Completion, CompletionConfig, CompletionView, DepthSource, complete_depth, complete_views};
 pub use dense_mc::{DenseGrid, marching_cubes_dense};
 pub use mesh::{MeshConfig, extract_mesh, extract_points};
+pub use points::{DepthPointsStats, depth_points};
 pub use raycast::{RaycastConfig, RaycastResult};
 pub use tsdf::{DepthFrame, IntegrateStats, MemoryEstimate, TsdfConfig, TsdfVolume};
 

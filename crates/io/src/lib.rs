@@ -9,6 +9,7 @@ pub mod detect;
 pub mod formats;
 pub mod image_io;
 pub mod mesh;
+pub mod open3d;
 pub mod ply;
 pub mod scene;
 pub mod shared;

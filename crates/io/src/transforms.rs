@@ -333,14 +333,34 @@ pub fn read_blender(dir: &Path) -> Result<(Scene, Vec<PathBuf>)> {
     Ok((scene, missing))
 }
 
-/// `p` relative to `base` when it lies below it, else `p` itself (absolute).
-fn rel_path(p: &Path, base: &Path) -> String {
+/// `p` relative to `base` (with `..` where it lies beside or above it), so that the file and what it names can
+/// move together; absolute only when the two share no root (another drive).
+pub fn rel_path(p: &Path, base: &Path) -> String {
+    use std::ffi::OsString;
+    use std::path::Component;
     let abs = |q: &Path| std::path::absolute(q).unwrap_or_else(|_| q.to_path_buf());
-    let (pa, ba) = (abs(p), abs(base));
-    match pa.strip_prefix(&ba) {
-        Ok(r) => r.to_string_lossy().into_owned(),
-        Err(_) => pa.to_string_lossy().into_owned(),
-    }
+    // the lexical components below the root (`..` folded), or None for a path with a drive prefix
+    let norm = |q: &Path| -> Option<Vec<OsString>> {
+        let mut out: Vec<OsString> = Vec::new();
+        for c in abs(q).components() {
+            match c {
+                Component::Prefix(_) => return None,
+                Component::RootDir | Component::CurDir => {}
+                Component::ParentDir => {
+                    out.pop();
+                }
+                Component::Normal(s) => out.push(s.to_os_string()),
+            }
+        }
+        Some(out)
+    };
+    let (Some(pa), Some(ba)) = (norm(p), norm(base)) else {
+        return abs(p).to_string_lossy().into_owned();
+    };
+    let common = pa.iter().zip(&ba).take_while(|(a, b)| a == b).count();
+    let mut parts: Vec<String> = vec!["..".to_string(); ba.len() - common];
+    parts.extend(pa[common..].iter().map(|c| c.to_string_lossy().into_owned()));
+    parts.join("/")
 }
 
 fn intrinsics_json(c: &Camera) -> Map<String, Value> {
@@ -369,9 +389,17 @@ fn intrinsics_json(c: &Camera) -> Map<String, Value> {
 }
 
 /// Writes the scene as a nerfstudio `transforms.json` at `path` (atomically). Image and depth paths are written
-/// relative to the file's folder when they lie below it, else absolute. Frames without a pose are skipped with a
-/// warning; a scene with no posed frame is an error.
+/// relative to the file's folder (see [`write_with_points`]). Frames without a pose are skipped with a warning; a
+/// scene with no posed frame is an error.
 pub fn write(scene: &Scene, path: &Path) -> Result<()> {
+    write_with_points(scene, path, None)
+}
+
+/// [`write`], naming a point cloud (`ply_file_path`, nerfstudio's initial points for splatfacto) in the scene's
+/// world frame. Every path is relative to the file's folder (`..` where needed), so the file and what it names
+/// can move together. A frame's depth is `depth_file_path` with its scale in `nevstereo_depth_scale` and, for
+/// nerfstudio, `depth_unit_scale_factor` at the top (16-bit PNG in mm: 0.001, nerfstudio's default).
+pub fn write_with_points(scene: &Scene, path: &Path, points: Option<&Path>) -> Result<()> {
     let base = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
     let mut top = if scene.cameras.len() == 1 { intrinsics_json(&scene.cameras[0]) } else { Map::new() };
     let scales: Vec<f64> = scene.frames.iter().filter_map(|f| f.depth_gt.as_ref().map(|d| d.scale)).collect();
@@ -420,6 +448,9 @@ pub fn write(scene: &Scene, path: &Path) -> Result<()> {
         };
         top.insert("train_filenames".into(), Value::Array(files(&s.train)));
         top.insert("val_filenames".into(), Value::Array(files(&s.val)));
+    }
+    if let Some(p) = points {
+        top.insert("ply_file_path".into(), json!(rel_path(p, base)));
     }
     top.insert("frames".into(), Value::Array(frames));
     let text = serde_json::to_string_pretty(&Value::Object(top))

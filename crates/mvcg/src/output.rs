@@ -1,7 +1,7 @@
 //! Writing the Mv-CG results as a data set, the one writer of them (the `nevstereo mvcg` command and the
 //! pipeline's `mvcg` stage):
 //! - `sparse/0/` (COLMAP text) and `transforms.json` with the refined poses, the image paths relative to the
-//!   folder: the images are copied to `images/`;
+//!   folder (the images are copied to `images/`) and each frame's `depth_file_path` (`depth/<stem>.png`, mm);
 //! - `depth/<stem>.exr` (filtered, corrected depth in metres, 0 where rejected), `depth/<stem>.png` (16-bit, mm)
 //!   and `depth/preview/<stem>.png`;
 //! - `confidence/<stem>.exr` (`votes / N`) and `confidence/<stem>.png` (preview over 0..1);
@@ -41,8 +41,12 @@ pub fn write_outputs(
         }
     }
     nevstereo_io::colmap::write_text(&s, &out_dir.join("sparse").join("0"))?;
-    nevstereo_io::transforms::write(&s, &out_dir.join("transforms.json"))?;
     let (depth_dir, conf_dir) = (out_dir.join("depth"), out_dir.join("confidence"));
+    // transforms.json names each frame's depth (16-bit PNG in mm, nerfstudio's `depth_file_path` convention)
+    for f in s.frames.iter_mut() {
+        f.depth_gt = Some(nevstereo_io::DepthRef { path: depth_dir.join(format!("{}.png", f.stem())), scale: 1e-3 });
+    }
+    nevstereo_io::transforms::write(&s, &out_dir.join("transforms.json"))?;
     for (i, f) in s.frames.iter().enumerate() {
         let stem = f.stem();
         image_io::write_depth_exr(&depth_dir.join(format!("{stem}.exr")), &out.depth[i])?;

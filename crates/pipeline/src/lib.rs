@@ -6,9 +6,10 @@
 pub mod config;
 pub mod data;
 pub mod evaluate;
+pub mod export;
 pub mod ingest;
 pub mod lock;
-mod outputs;
+pub mod outputs;
 pub mod report;
 pub mod sfm;
 pub mod stage;

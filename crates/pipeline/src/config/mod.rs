@@ -79,6 +79,51 @@ impl Default for FusionStageConfig {
     }
 }
 
+/// The run's point cloud `points.ply` **[defined here]**: the confident pixels of the final depth (the mesh's
+/// pixels) back-projected, coloured and voxel-downsampled (`nevstereo_fusion::depth_points`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PointsConfig {
+    /// Voxel size of the downsampling = scene extent (as the mesh's) / this (0 = keep every pixel). 384, the
+    /// mesh's default, gives about one point per mesh voxel.
+    pub voxels_per_extent: f64,
+    /// Neighbours whose depth differs by more than this fraction of a pixel's depth are across a depth edge and
+    /// not used for its normal.
+    pub normal_max_rel_step: f64,
+}
+
+impl Default for PointsConfig {
+    fn default() -> Self {
+        Self { voxels_per_extent: 384.0, normal_max_rel_step: 0.05 }
+    }
+}
+
+/// How `poses/images/` (and `poses/depth/`) get the files they hold.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum LinkMode {
+    /// Copies (a folder that stands alone; the default).
+    Copy,
+    /// Hard links (no extra space; the same file system as the stage folders).
+    Hardlink,
+    /// Relative symbolic links into the stage folders (they survive moving the whole output folder).
+    Symlink,
+}
+
+/// The products in the output folder's top level (not a stage: changing it re-runs no stage).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct OutputsConfig {
+    /// How `poses/images/` and `poses/depth/` are filled: `copy`, `hardlink` or `symlink`.
+    pub images: LinkMode,
+}
+
+impl Default for OutputsConfig {
+    fn default() -> Self {
+        Self { images: LinkMode::Copy }
+    }
+}
+
 /// Multi-view confidence of the final depth maps and which pixels the mesh fuses **[defined here]**: the
 /// voting of Mv-CG (docs/method.md section 7) run once on the R2 stereo depth with the refined poses, with its
 /// own thresholds (Mv-CG's type; the final depth of a 2-core run is a few pixels of disparity at the far
@@ -105,6 +150,10 @@ pub struct RunConfig {
     pub final_confidence: FinalConfidenceConfig,
     /// The final TSDF mesh (docs/method.md section 10).
     pub mesh: FusionStageConfig,
+    /// The point cloud of the confident final depth (made with the mesh).
+    pub points: PointsConfig,
+    /// The top-level products (`poses/`, `depth/`, ...).
+    pub outputs: OutputsConfig,
 }
 
 impl Default for RunConfig {
@@ -121,6 +170,8 @@ impl Default for RunConfig {
             completion_depth: CompletionConfig { align: AlignConfig::default(), ..Default::default() },
             final_confidence: FinalConfidenceConfig::default(),
             mesh: FusionStageConfig::default(),
+            points: PointsConfig::default(),
+            outputs: OutputsConfig::default(),
         }
     }
 }

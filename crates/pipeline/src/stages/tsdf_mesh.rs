@@ -1,5 +1,6 @@
-//! Stage 3d, TSDF mesh: the confident pixels of the final depth fused at the refined poses, the mesh and the
-//! points extracted (`[mesh]`, docs/method.md section 10).
+//! Stage 3d, TSDF mesh: the confident pixels of the final depth fused at the refined poses and the mesh
+//! extracted (`[mesh]`, docs/method.md section 10); the same pixels back-projected, coloured and
+//! voxel-downsampled are the point cloud `points.ply` (`[points]`).
 
 use super::completion::tsdf_config;
 use super::context::{cameras_of, poses_of};
@@ -12,7 +13,11 @@ use std::path::Path;
 pub const STAGE: StageDef = StageDef {
     name: "tsdf_mesh",
     inputs: &["r2_stereo", "mvcg"],
-    config: |c| json(&serde_json::json!({"mesh": c.mesh, "final_confidence": c.final_confidence, "mvcg": c.mvcg})),
+    config: |c| {
+        json(&serde_json::json!({
+            "mesh": c.mesh, "final_confidence": c.final_confidence, "mvcg": c.mvcg, "points": c.points
+        }))
+    },
     body: |cx, dir, notes| body(cx, dir, notes),
 };
 
@@ -59,13 +64,19 @@ fn body(cx: &StageCtx, dir: &Path, notes: &mut Vec<String>) -> Result<Outcome> {
         vol.integrate(f)?;
     }
     let mesh = nevstereo_fusion::extract_mesh(&vol, &cx.cfg.mesh.mesh);
-    let points = nevstereo_fusion::extract_points(&vol, &cx.cfg.mesh.mesh);
+    let pc = &cx.cfg.points;
+    let point_voxel = if pc.voxels_per_extent > 0.0 { extent / pc.voxels_per_extent } else { 0.0 };
+    let (points, ps) = nevstereo_fusion::depth_points(&frames, point_voxel, pc.normal_max_rel_step);
     notes.push(format!(
         "extent {extent:.3}, voxel {:.4}: {} vertices, {} faces, {} MiB volume",
         tsdf.voxel_size,
         mesh.vertices.len(),
         mesh.faces.len(),
         vol.memory_bytes() >> 20
+    ));
+    notes.push(format!(
+        "points: {} confident pixels in {} voxels of {point_voxel:.4} ({} normals from the view direction)",
+        ps.pixels, ps.points, ps.view_normals
     ));
     nevstereo_io::ply::write_mesh(&dir.join("mesh.ply"), &mesh, true)?;
     nevstereo_io::ply::write_points(&dir.join("points.ply"), &points, true)?;
