@@ -1,6 +1,6 @@
 //! The `nevstereo` binary: one module per command, each thin over the library crates.
 
-use clap::{CommandFactory, Parser, Subcommand};
+use clap::{CommandFactory, FromArgMatches, Parser, Subcommand};
 
 mod bench;
 mod complete;
@@ -86,6 +86,22 @@ enum Command {
     Version,
 }
 
+/// The colour of clap's own messages from the raw arguments (`--color X` or `--color=X`; auto otherwise, where
+/// clap itself checks the terminal and NO_COLOR).
+fn clap_color(args: impl Iterator<Item = String>) -> clap::ColorChoice {
+    let args: Vec<String> = args.collect();
+    let value = args.iter().enumerate().find_map(|(i, a)| match a.strip_prefix("--color") {
+        Some("") => args.get(i + 1).cloned(),
+        Some(v) => v.strip_prefix('=').map(str::to_string),
+        None => None,
+    });
+    match value.as_deref() {
+        Some("always") => clap::ColorChoice::Always,
+        Some("never") => clap::ColorChoice::Never,
+        _ => clap::ColorChoice::Auto,
+    }
+}
+
 /// `--threads`: a positive number.
 fn parse_threads(s: &str) -> Result<usize, String> {
     match s.parse::<usize>() {
@@ -117,7 +133,9 @@ fn default_sigpipe() {
 fn main() {
     #[cfg(unix)]
     default_sigpipe();
-    let cli = Cli::parse();
+    // clap's own help and error messages follow --color too (read before parsing, which prints them)
+    let matches = Cli::command().color(clap_color(std::env::args())).get_matches();
+    let cli = Cli::from_arg_matches(&matches).unwrap_or_else(|e| e.exit());
     use std::io::IsTerminal;
     let color =
         values::use_color(cli.color, std::io::stderr().is_terminal(), std::env::var("NO_COLOR").ok().as_deref());
@@ -166,5 +184,19 @@ fn main() {
     if let Err(e) = res {
         eprintln!("error: {e:#}");
         std::process::exit(1);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn clap_follows_the_color_flag_in_both_spellings() {
+        let c = |a: &[&str]| clap_color(a.iter().map(|s| s.to_string()));
+        assert_eq!(c(&["nevstereo", "--color", "never", "run"]), clap::ColorChoice::Never);
+        assert_eq!(c(&["nevstereo", "run", "--color=always"]), clap::ColorChoice::Always);
+        assert_eq!(c(&["nevstereo", "run"]), clap::ColorChoice::Auto);
+        assert_eq!(c(&["nevstereo", "--colorful"]), clap::ColorChoice::Auto);
     }
 }

@@ -55,7 +55,8 @@ fn completions_name_the_subcommands_in_every_shell() {
     for sh in ["bash", "zsh", "fish"] {
         let s = stdout(bin().args(["completions", sh]));
         assert!(s.len() > 1000, "{sh}: {} bytes", s.len());
-        for cmd in ["synth", "export", "completions", "--preset", "--color"] {
+        // fish names long options as `-l color`
+        for cmd in ["synth", "export", "completions", "preset", "color", "nerfstudio", "textureless-wall"] {
             assert!(s.contains(cmd), "{sh} completions do not mention {cmd}");
         }
     }
@@ -95,7 +96,7 @@ fn colour_codes_only_when_asked_for_or_on_a_terminal() {
 #[test]
 fn fuse_trunc_takes_voxels_or_metres() {
     for bad in ["0", "-1m", "3cm", "m"] {
-        let o = out(bin().args(["fuse", "--data", "x", "--depth", "y", "--out", "z"]).arg(format!("--trunc={bad}")));
+        let o = out(bin().args(["fuse", "x", "--depth", "y", "--out", "z"]).arg(format!("--trunc={bad}")));
         assert_eq!(o.status.code(), Some(2), "--trunc {bad}");
         let e = String::from_utf8_lossy(&o.stderr);
         assert!(e.contains(&format!("'{bad}'")), "{e}");

@@ -132,3 +132,33 @@ fn distortion_models_and_per_frame_intrinsics_round_trip() {
     assert_eq!(v["frames"][0]["file_path"], "images/img_0000.png");
     assert_eq!(v["frames"][0]["camera_model"], "OPENCV_FISHEYE");
 }
+
+#[test]
+fn paths_beside_or_above_the_file_are_relative_and_the_points_are_named() {
+    let tmp = tempfile::tempdir().unwrap();
+    let s = small_scene(tmp.path());
+    for f in &s.frames {
+        write_png(&f.image, s.cameras[f.camera].width, s.cameras[f.camera].height);
+    }
+    let ply = tmp.path().join("points.ply");
+    std::fs::write(&ply, b"ply").unwrap();
+    // the file one folder below the images: every path goes up with ..
+    let json = tmp.path().join("sub/transforms.json");
+    transforms::write_with_points(&s, &json, Some(&ply)).unwrap();
+    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!(v["frames"][0]["file_path"], "../images/img_0000.png");
+    assert_eq!(v["ply_file_path"], "../points.ply");
+    // the whole folder moved: it still reads
+    let moved =
+        tmp.path().parent().unwrap().join(format!("{}-moved", tmp.path().file_name().unwrap().to_string_lossy()));
+    std::fs::rename(tmp.path(), &moved).unwrap();
+    let t = transforms::read(&moved.join("sub/transforms.json")).unwrap();
+    std::fs::rename(&moved, tmp.path()).unwrap();
+    assert_eq!(t.frames.len(), s.frames.len());
+    assert_same_poses_and_cameras(&s, &t, 1e-12);
+    assert_eq!(
+        transforms::rel_path(std::path::Path::new("/a/b/c.png"), std::path::Path::new("/a/x/y")),
+        "../../b/c.png"
+    );
+    assert_eq!(transforms::rel_path(std::path::Path::new("/a/./b/../c.png"), std::path::Path::new("/a")), "c.png");
+}
