@@ -3,7 +3,7 @@
 use anyhow::{Context, Result, bail};
 use nevstereo_fusion::{DepthFrame, RaycastConfig, TsdfVolume, extract_mesh};
 use nevstereo_geom::{DepthMap, Image, Pinhole, Pose};
-use nevstereo_io::{PointCloud, image_io};
+use nevstereo_io::image_io;
 use serde_json::json;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -17,7 +17,8 @@ pub struct FuseArgs {
     /// data set's ground-truth depth.
     #[arg(long)]
     depth: String,
-    /// Output folder: mesh.ply, points.ply, raycast/<stem>.pfm and .png.
+    /// Output folder: mesh.ply, points.ply (the depth pixels, one averaged point per voxel, with normals),
+    /// raycast/<stem>.pfm and .png.
     #[arg(long)]
     out: PathBuf,
     /// Voxel size in metres.
@@ -217,7 +218,9 @@ pub fn run(a: FuseArgs, quiet: bool) -> Result<()> {
         tracing::warn!("the fused mesh is empty (check the depth maps, poses, --voxel and --max-depth)");
     }
     nevstereo_io::ply::write_mesh(&a.out.join("mesh.ply"), &mesh, true)?;
-    let pc = PointCloud { points: mesh.vertices.clone(), colors: mesh.colors.clone(), normals: mesh.normals.clone() };
+    // the depth pixels back-projected, one averaged point per voxel, as the run's points.ply
+    let (pc, ps) = nevstereo_fusion::depth_points(&frames, cfg.voxel_size, 0.05);
+    tracing::info!("points.ply: {} depth pixels in {} voxels", ps.pixels, ps.points);
     nevstereo_io::ply::write_points(&a.out.join("points.ply"), &pc, true)?;
     let mut raycast_valid = 0u64;
     if !a.no_raycast {
