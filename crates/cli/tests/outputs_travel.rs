@@ -80,6 +80,19 @@ fn a_moved_run_reads_back_whole_and_exports_to_every_layout() {
     let run = tmp.path().join("run");
     ok(bin().args(["--quiet", "run", "--preset", "test", "--out"]).arg(&run).arg(data.join("noisy")));
     let n = 24;
+    let mut names: Vec<_> = std::fs::read_dir(run.join("poses/images")).unwrap().flatten().map(|e| e.path()).collect();
+    names.sort();
+    assert_eq!(names.len(), n);
+    let first = names[0].clone();
+    let first_depth = run.join("poses/depth").join(first.file_stem().unwrap()).with_extension("png");
+    assert!(first.symlink_metadata().unwrap().file_type().is_file(), "poses/images holds copies by default");
+    // every stage is finished: the rerun only rewrites the products, now with relative symbolic links
+    ok(bin()
+        .args(["--quiet", "run", "--preset", "test", "--link-images", "sym", "--out"])
+        .arg(&run)
+        .arg(data.join("noisy")));
+    assert!(first.symlink_metadata().unwrap().file_type().is_symlink());
+    assert!(first_depth.symlink_metadata().unwrap().file_type().is_symlink());
     let moved_root = tmp.path().join("elsewhere/deeper");
     std::fs::create_dir_all(&moved_root).unwrap();
     let out: PathBuf = moved_root.join("moved");
