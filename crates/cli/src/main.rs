@@ -1,6 +1,6 @@
 //! The `nevstereo` binary: one module per command, each thin over the library crates.
 
-use clap::{Parser, Subcommand};
+use clap::{CommandFactory, FromArgMatches, Parser, Subcommand};
 
 mod bench;
 mod complete;
@@ -8,6 +8,7 @@ mod config_args;
 mod convert;
 mod demo;
 mod eval;
+mod export;
 mod fuse;
 mod info;
 mod mvcg;
@@ -18,6 +19,7 @@ mod sfm_args;
 mod stereo;
 mod synth;
 mod train;
+mod values;
 
 #[derive(Parser)]
 #[command(
@@ -32,6 +34,9 @@ struct Cli {
     /// Worker threads (default: all cores; at most 4 per core).
     #[arg(long, global = true, value_parser = parse_threads)]
     threads: Option<usize>,
+    /// Colour in log lines: auto (when stderr is a terminal and NO_COLOR is unset), always or never.
+    #[arg(long, global = true, value_enum, default_value = "auto")]
+    color: values::ColorArg,
     #[command(subcommand)]
     command: Command,
 }
@@ -46,6 +51,8 @@ enum Command {
     Info(info::InfoArgs),
     /// Write a data set as a COLMAP model (text or binary) or a nerfstudio transforms.json.
     Convert(convert::ConvertArgs),
+    /// Write a finished run's products for another tool: nerfstudio, COLMAP, Open3D or PLY files.
+    Export(export::ExportArgs),
     /// Generate a synthetic data set with exact ground truth (images, depth, poses, sparse points, mesh).
     Synth(synth::SynthArgs),
     /// Evaluate depth, poses, meshes, novel views, stereo disparities, distributions, or a whole run.
@@ -70,8 +77,30 @@ enum Command {
     /// Benchmarks (JSON), peers measured in the same run.
     #[command(subcommand)]
     Bench(bench::BenchCmd),
+    /// Print a shell completion script (`nevstereo completions bash > ~/.local/share/bash-completion/completions/nevstereo`).
+    Completions {
+        /// The shell.
+        #[arg(value_enum)]
+        shell: clap_complete::Shell,
+    },
     /// Print the version.
     Version,
+}
+
+/// The colour of clap's own messages from the raw arguments (`--color X` or `--color=X`; auto otherwise, where
+/// clap itself checks the terminal and NO_COLOR).
+fn clap_color(args: impl Iterator<Item = String>) -> clap::ColorChoice {
+    let args: Vec<String> = args.collect();
+    let value = args.iter().enumerate().find_map(|(i, a)| match a.strip_prefix("--color") {
+        Some("") => args.get(i + 1).cloned(),
+        Some(v) => v.strip_prefix('=').map(str::to_string),
+        None => None,
+    });
+    match value.as_deref() {
+        Some("always") => clap::ColorChoice::Always,
+        Some("never") => clap::ColorChoice::Never,
+        _ => clap::ColorChoice::Auto,
+    }
 }
 
 /// `--threads`: a positive number.
@@ -105,8 +134,14 @@ fn default_sigpipe() {
 fn main() {
     #[cfg(unix)]
     default_sigpipe();
-    let cli = Cli::parse();
+    // clap's own help and error messages follow --color too (read before parsing, which prints them)
+    let matches = Cli::command().color(clap_color(std::env::args())).get_matches();
+    let cli = Cli::from_arg_matches(&matches).unwrap_or_else(|e| e.exit());
+    use std::io::IsTerminal;
+    let color =
+        values::use_color(cli.color, std::io::stderr().is_terminal(), std::env::var("NO_COLOR").ok().as_deref());
     tracing_subscriber::fmt()
+        .with_ansi(color)
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_default_env()
                 .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(if cli.quiet { "warn" } else { "info" })),
@@ -126,6 +161,11 @@ fn main() {
         Command::Run(a) => run::run(a, cli.quiet),
         Command::Info(a) => info::run(&a),
         Command::Convert(a) => convert::run(&a),
+        Command::Export(a) => export::run(&a),
+        Command::Completions { shell } => {
+            clap_complete::generate(shell, &mut Cli::command(), "nevstereo", &mut std::io::stdout());
+            Ok(())
+        }
         Command::Synth(a) => synth::run(&a, cli.quiet),
         Command::Eval(a) => eval::run(&a),
         Command::Train(a) => train::run(a, cli.quiet),
@@ -149,5 +189,19 @@ fn main() {
         }
         eprintln!("error: {e:#}");
         std::process::exit(1);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn clap_follows_the_color_flag_in_both_spellings() {
+        let c = |a: &[&str]| clap_color(a.iter().map(|s| s.to_string()));
+        assert_eq!(c(&["nevstereo", "--color", "never", "run"]), clap::ColorChoice::Never);
+        assert_eq!(c(&["nevstereo", "run", "--color=always"]), clap::ColorChoice::Always);
+        assert_eq!(c(&["nevstereo", "run"]), clap::ColorChoice::Auto);
+        assert_eq!(c(&["nevstereo", "--colorful"]), clap::ColorChoice::Auto);
     }
 }

@@ -14,6 +14,7 @@ pub mod empty;
 mod hash;
 pub mod mc_table;
 pub mod mesh;
+pub mod points;
 pub mod raycast;
 pub mod tsdf;
 
@@ -22,6 +23,7 @@ pub use complete::{Completion, CompletionConfig, CompletionView, DepthSource, co
 pub use dense_mc::{DenseGrid, marching_cubes_dense};
 pub use empty::empty_mesh_reason;
 pub use mesh::{MeshConfig, extract_mesh, extract_points};
+pub use points::{DepthPointsStats, depth_points};
 pub use raycast::{RaycastConfig, RaycastResult};
 pub use tsdf::{DepthFrame, IntegrateStats, MemoryEstimate, TsdfConfig, TsdfVolume};
 

@@ -10,6 +10,7 @@ pub mod formats;
 pub mod image_io;
 mod jpeg_check;
 pub mod mesh;
+pub mod open3d;
 pub mod photo;
 pub mod ply;
 pub mod scene;

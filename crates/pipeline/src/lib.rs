@@ -6,10 +6,11 @@
 pub mod config;
 pub mod data;
 pub mod evaluate;
+pub mod export;
 pub mod ingest;
 pub mod interrupt;
 pub mod lock;
-mod outputs;
+pub mod outputs;
 pub mod products;
 pub mod report;
 pub mod sfm;
