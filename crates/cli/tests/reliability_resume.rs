@@ -345,3 +345,34 @@ fn an_out_that_is_a_file_and_stages_in_the_wrong_order_are_refused() {
     assert!(err.contains("--until ingest comes before --from tsdf_mesh: nothing would run"), "{err}");
     assert!(!out.join("00_ingest").exists());
 }
+
+#[test]
+fn of_two_concurrent_runs_on_one_folder_the_second_is_refused_at_once_and_the_first_gives_a_single_runs_result() {
+    let r = reference();
+    let out = r.root.join("concurrent");
+    let _ = std::fs::remove_dir_all(&out);
+    let lock = out.join(".nevstereo.lock");
+    let mut first = run_cmd(r, &out).stdout(Stdio::piped()).stderr(Stdio::null()).spawn().unwrap();
+    let pid = first.id();
+    let t0 = Instant::now();
+    while !std::fs::read_to_string(&lock).is_ok_and(|t| t.starts_with(&format!("pid {pid}\n"))) {
+        assert!(t0.elapsed() < Duration::from_secs(60), "the first run did not take the lock");
+        if let Ok(Some(s)) = first.try_wait() {
+            panic!("the first run ended early: {s}");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let t1 = Instant::now();
+    let err = fails(&mut run_cmd(r, &out), 1);
+    assert!(t1.elapsed() < Duration::from_secs(1), "the second run took {:?}: {err}", t1.elapsed());
+    assert!(err.contains("in use by another nevstereo run") && err.contains(&format!("pid {pid}, started ")), "{err}");
+    assert!(first.try_wait().unwrap().is_none(), "the first run must go on");
+
+    let o = first.wait_with_output().unwrap();
+    assert!(o.status.success(), "the first run must finish normally");
+    let report = last_json(&String::from_utf8_lossy(&o.stdout));
+    assert!(skipped(&report).iter().enumerate().all(|(i, s)| *s == (i == 1)), "every stage ran once");
+    assert_eq!(report["metrics"], r.report["metrics"], "the metrics differ from a single run's");
+    assert_eq!(std::fs::read(out.join("mesh.ply")).unwrap(), std::fs::read(r.out.join("mesh.ply")).unwrap());
+    assert_eq!(std::fs::read(out.join("points.ply")).unwrap(), std::fs::read(r.out.join("points.ply")).unwrap());
+}
