@@ -144,6 +144,9 @@ fn a_moved_run_reads_back_whole_and_exports_to_every_layout() {
     check_info(&ns.join("transforms.json"), n, true);
     check_transforms_paths(&ns.join("transforms.json"), true);
     same_poses(&nevstereo_io::read_scene(&ns.join("transforms.json")).unwrap(), &refined, "export nerfstudio");
+    // the held-out split travels with the export
+    let split = std::fs::read(out.join("poses/split.json")).expect("poses/split.json (the data set has a holdout)");
+    assert_eq!(std::fs::read(ns.join("split.json")).expect("the export's split.json"), split);
 
     let cm = tmp.path().join("x/colmap");
     ok(bin().args(["export"]).arg(&out).args(["--to", "colmap", "--dest"]).arg(&cm));

@@ -34,13 +34,16 @@ pub struct Exported {
     pub files: Vec<String>,
 }
 
-/// The refined poses of a finished run (`OUT/poses/sparse/0`, images in `OUT/poses/images`), every image checked.
+/// The refined poses of a finished run (`OUT/poses/sparse/0`, images in `OUT/poses/images`, the held-out split
+/// from `OUT/poses/split.json`), every image checked.
 pub fn read_run_poses(out: &Path) -> Result<Scene> {
     let model = out.join("poses/sparse/0");
     if !model.is_dir() {
         bail!("{}: no poses/sparse/0 (is this the output folder of a finished `nevstereo run`?)", out.display());
     }
-    let scene = nevstereo_io::colmap::read(&model).with_context(|| format!("reading {}", model.display()))?;
+    let mut scene = nevstereo_io::colmap::read(&model).with_context(|| format!("reading {}", model.display()))?;
+    // the held-out split travels with the poses (COLMAP's model has no place for it)
+    scene.split = nevstereo_io::formats::read_split(&out.join("poses"))?;
     let missing: Vec<String> =
         scene.frames.iter().filter(|f| !f.image.is_file()).map(|f| f.image.display().to_string()).collect();
     if !missing.is_empty() {
