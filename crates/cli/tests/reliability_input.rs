@@ -8,18 +8,8 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 use std::time::{Duration, Instant};
 
-fn bin() -> Command {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_nevstereo"));
-    c.env("RUST_LOG", "info");
-    c
-}
-
-fn ok(c: &mut Command) -> (String, String) {
-    let o = c.output().expect("run nevstereo");
-    let err = String::from_utf8_lossy(&o.stderr).into_owned();
-    assert!(o.status.success(), "nevstereo failed: {err}");
-    (String::from_utf8_lossy(&o.stdout).into_owned(), err)
-}
+mod common;
+use common::{bin, ok};
 
 /// Runs a command that must fail with exit code 1 (an error, not a signal) within `limit`; returns stderr.
 fn refused(c: &mut Command, limit: Duration) -> String {

@@ -14,19 +14,8 @@ use std::process::{Command, Stdio};
 use std::sync::OnceLock;
 use std::time::{Duration, Instant};
 
-fn bin() -> Command {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_nevstereo"));
-    // the messages looked for are logged at the info and warn levels, whatever the caller's RUST_LOG
-    c.env("RUST_LOG", "info");
-    c
-}
-
-fn ok(c: &mut Command) -> (String, String) {
-    let o = c.output().expect("run nevstereo");
-    let err = String::from_utf8_lossy(&o.stderr).into_owned();
-    assert!(o.status.success(), "nevstereo failed: {err}");
-    (String::from_utf8_lossy(&o.stdout).into_owned(), err)
-}
+mod common;
+use common::{bin, ok};
 
 /// Runs a command that must fail with exit code `code`; returns its standard error.
 fn fails(c: &mut Command, code: i32) -> String {
