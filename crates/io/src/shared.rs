@@ -2,7 +2,8 @@
 //! shared folder of the peers.
 //!
 //! The data sets are looked for in `$NEVSTEREO_DATA` (a folder laid out as `scripts/fetch-data.sh` writes it),
-//! then `$NEVSTEREO_SHARED/data`, then `../shared/data` beside the repository.
+//! then `$NEVSTEREO_SHARED/data`, then `../shared/data` beside the repository, then the folder the fetch script
+//! writes by default (`${XDG_CACHE_HOME:-~/.cache}/nevstereo/data`).
 
 use std::path::PathBuf;
 
@@ -26,7 +27,19 @@ fn roots_with(env: Option<std::ffi::OsString>) -> Vec<PathBuf> {
         v.push(PathBuf::from(p));
     }
     v.push(shared_dir().join("data"));
+    if let Some(c) = fetch_default() {
+        v.push(c);
+    }
     v
+}
+
+/// The folder `scripts/fetch-data.sh` writes when neither an argument nor `$NEVSTEREO_DATA` names one.
+fn fetch_default() -> Option<PathBuf> {
+    let cache = match std::env::var_os("XDG_CACHE_HOME").filter(|p| !p.is_empty()) {
+        Some(c) => PathBuf::from(c),
+        None => PathBuf::from(std::env::var_os("HOME").filter(|p| !p.is_empty())?).join(".cache"),
+    };
+    Some(cache.join("nevstereo/data"))
 }
 
 /// The first of [`data_roots`] that exists (the last one when none does).
@@ -54,8 +67,10 @@ fn find_in(roots: &[PathBuf], rel: &str) -> Result<PathBuf, String> {
         Some(p) if !p.is_empty() => PathBuf::from(p).display().to_string(),
         _ => "unset".into(),
     };
+    let cache = fetch_default().map_or("no HOME".into(), |c| c.display().to_string());
     Err(format!(
-        "test data set {} not found in $NEVSTEREO_DATA ({env}) or ../shared/data ({}): run scripts/fetch-data.sh",
+        "test data set {} not found in $NEVSTEREO_DATA ({env}), ../shared/data ({}) or the fetch script's folder \
+         ({cache}): run scripts/fetch-data.sh",
         data_set_of(rel),
         shared_dir().join("data").display()
     ))
@@ -83,15 +98,18 @@ mod tests {
     }
 
     #[test]
-    fn nevstereo_data_is_searched_before_the_shared_folder() {
+    fn nevstereo_data_is_searched_before_the_shared_folder_and_the_fetch_scripts_folder_last() {
         let d = tempfile::tempdir().unwrap();
         std::fs::create_dir_all(d.path().join("stereo/aloe")).unwrap();
         let roots = roots_with(Some(d.path().as_os_str().to_owned()));
         assert_eq!(roots[0], d.path());
         assert_eq!(roots[1], shared_dir().join("data"));
         assert_eq!(find_in(&roots, "stereo/aloe").unwrap(), d.path().join("stereo/aloe"));
-        // an empty NEVSTEREO_DATA is unset
-        assert_eq!(roots_with(Some("".into())), vec![shared_dir().join("data")]);
+        // then the fetch script's default folder; an empty NEVSTEREO_DATA is unset
+        assert_eq!(roots[2..].to_vec(), fetch_default().into_iter().collect::<Vec<_>>());
+        let unset = roots_with(Some("".into()));
+        assert_eq!(unset[0], shared_dir().join("data"));
+        assert_eq!(unset.len(), roots.len() - 1);
         let other = tempfile::tempdir().unwrap();
         let only = [other.path().to_path_buf()];
         assert!(find_in(&only, "stereo/aloe").unwrap_err().contains("test data set stereo/aloe not found"));
