@@ -8,7 +8,7 @@ use std::process::Stdio;
 use std::time::{Duration, Instant};
 
 mod common;
-use common::{bin, ok};
+use common::{bin, ok, wait_for_lock};
 
 /// A tiny synthetic data set with perturbed poses; returns the folder of its noisy copy.
 fn scene(dir: &Path) -> PathBuf {
@@ -34,14 +34,7 @@ fn a_second_run_on_a_locked_folder_fails_at_once_and_a_dead_runs_lock_is_taken_o
         .spawn()
         .unwrap();
     let pid = first.id();
-    let t0 = Instant::now();
-    while !std::fs::read_to_string(&lock).is_ok_and(|t| t.starts_with(&format!("pid {pid}\n"))) {
-        assert!(t0.elapsed() < Duration::from_secs(60), "the first run did not take the lock");
-        if let Ok(Some(s)) = first.try_wait() {
-            panic!("the first run ended early: {s}");
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
+    wait_for_lock(&mut first, &lock);
 
     let t1 = Instant::now();
     let second = bin().args(["--quiet", "run", "--preset", "test", "--out"]).arg(&out).arg(&input).output().unwrap();

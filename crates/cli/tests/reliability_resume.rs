@@ -15,7 +15,7 @@ use std::sync::OnceLock;
 use std::time::{Duration, Instant};
 
 mod common;
-use common::{bin, ok};
+use common::{bin, ok, wait_for_lock};
 
 /// Runs a command that must fail with exit code `code`; returns its standard error.
 fn fails(c: &mut Command, code: i32) -> String {
@@ -343,14 +343,7 @@ fn of_two_concurrent_runs_on_one_folder_the_second_is_refused_at_once_and_the_fi
     let lock = out.join(".nevstereo.lock");
     let mut first = run_cmd(r, &out).stdout(Stdio::piped()).stderr(Stdio::null()).spawn().unwrap();
     let pid = first.id();
-    let t0 = Instant::now();
-    while !std::fs::read_to_string(&lock).is_ok_and(|t| t.starts_with(&format!("pid {pid}\n"))) {
-        assert!(t0.elapsed() < Duration::from_secs(60), "the first run did not take the lock");
-        if let Ok(Some(s)) = first.try_wait() {
-            panic!("the first run ended early: {s}");
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
+    wait_for_lock(&mut first, &lock);
     let t1 = Instant::now();
     let err = fails(&mut run_cmd(r, &out), 1);
     assert!(t1.elapsed() < Duration::from_secs(1), "the second run took {:?}: {err}", t1.elapsed());
