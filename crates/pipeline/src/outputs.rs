@@ -33,11 +33,20 @@ pub fn place(src: &Path, dst: &Path, mode: LinkMode) -> Result<()> {
     if let Some(p) = dst.parent() {
         std::fs::create_dir_all(p).with_context(|| format!("creating {}", p.display()))?;
     }
-    if dst.symlink_metadata().is_ok() {
-        std::fs::remove_file(dst).with_context(|| format!("replacing {}", dst.display()))?;
+    match dst.symlink_metadata() {
+        // an earlier run's link is replaced itself, never its target; a regular file is replaced; anything else
+        // (a folder, FIFO, device) is refused by the same rule as every other output write
+        Ok(m) if m.file_type().is_symlink() => {
+            std::fs::remove_file(dst).with_context(|| format!("replacing the link {}", dst.display()))?
+        }
+        Ok(_) => {
+            nevstereo_io::atomic::output_target(dst)?;
+            std::fs::remove_file(dst).with_context(|| format!("replacing {}", dst.display()))?;
+        }
+        Err(_) => {}
     }
     let what = match mode {
-        LinkMode::Copy => std::fs::copy(src, dst).map(|_| ()),
+        LinkMode::Copy => return Ok(nevstereo_io::atomic::copy_atomic(src, dst)?),
         LinkMode::Hardlink => std::fs::hard_link(src, dst),
         LinkMode::Symlink => symlink(src, dst),
     };
