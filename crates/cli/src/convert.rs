@@ -1,4 +1,5 @@
-//! `nevstereo convert DATA --to colmap-text|colmap-bin|transforms OUT`: writes a data set in another format.
+//! `nevstereo convert DATA --to colmap-text|colmap-bin|transforms OUT`: writes a data set in another format,
+//! optionally with its poses perturbed (`--perturb-deg/--perturb-rel`, to test pose refinement on real photos).
 
 use anyhow::{Context, bail};
 use clap::{Args, ValueEnum};
@@ -25,9 +26,38 @@ pub struct ConvertArgs {
     pub to: Target,
     /// The output folder (or .json file for `transforms`).
     pub out: PathBuf,
+    /// Perturb every pose by a rotation of this RMS angle in degrees (about a random axis, in the camera frame),
+    /// as `synth --pose-noise-deg` does; for testing pose refinement against the unperturbed model.
+    #[arg(long, default_value_t = 0.0)]
+    pub perturb_deg: f64,
+    /// Perturb every camera centre by this RMS fraction of the spread of the centres (as `synth
+    /// --pose-noise-rel`).
+    #[arg(long, default_value_t = 0.0)]
+    pub perturb_rel: f64,
+    /// Seed of the perturbation.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
     /// Print one JSON object on the last line of stdout.
     #[arg(long)]
     pub json: bool,
+}
+
+/// Perturbs the posed frames of `scene` in place (the same rule and seed as `synth --pose-noise-*`).
+fn perturb(scene: &mut nevstereo_io::Scene, deg: f64, rel: f64, seed: u64) -> anyhow::Result<()> {
+    if !(deg.is_finite() && rel.is_finite() && deg >= 0.0 && rel >= 0.0) {
+        bail!("--perturb-deg {deg} / --perturb-rel {rel}: must be finite and non-negative");
+    }
+    if deg == 0.0 && rel == 0.0 {
+        return Ok(());
+    }
+    let posed: Vec<usize> = (0..scene.frames.len()).filter(|&i| scene.frames[i].pose.is_some()).collect();
+    let poses: Vec<_> = posed.iter().filter_map(|&i| scene.frames[i].pose).collect();
+    let noisy = nevstereo_synth::dataset::perturb_poses(&poses, deg, rel, seed);
+    for (&i, p) in posed.iter().zip(noisy) {
+        scene.frames[i].pose = Some(p);
+    }
+    tracing::info!("{} poses perturbed by {deg} deg / {rel} of the centres' spread (seed {seed})", posed.len());
+    Ok(())
 }
 
 /// The single folder that holds every image of the scene, if there is one.
@@ -51,11 +81,12 @@ fn common_image_dir(scene: &nevstereo_io::Scene) -> Option<PathBuf> {
 
 /// Runs `nevstereo convert`.
 pub fn run(args: &ConvertArgs) -> anyhow::Result<()> {
-    let scene = nevstereo_io::read_scene(&args.data)
+    let mut scene = nevstereo_io::read_scene(&args.data)
         .with_context(|| format!("reading the data set {}", args.data.display()))?;
     if !scene.frames.iter().any(|f| f.pose.is_some()) {
         bail!("{}: the data set has no poses ({}); run structure from motion first", args.data.display(), scene.format);
     }
+    perturb(&mut scene, args.perturb_deg, args.perturb_rel, args.seed)?;
     let written = match args.to {
         Target::ColmapText | Target::ColmapBin => {
             let model = args.out.join("sparse").join("0");

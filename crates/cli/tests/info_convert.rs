@@ -86,3 +86,65 @@ fn corrupt_input_fails_with_the_file_name() {
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("no poses"));
 }
+
+#[test]
+fn convert_perturbs_poses_by_the_requested_amount() {
+    let data = nevstereo_io::shared::shared_data("multiview/lund_door");
+    let tmp = tempfile::tempdir().unwrap();
+    let eval = |dir: &Path| {
+        let out = nevstereo(&[
+            os("eval"),
+            os("pose"),
+            os("--pred"),
+            dir.as_os_str(),
+            os("--gt"),
+            data.as_os_str(),
+            os("--json"),
+        ]);
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        last_json(&out)
+    };
+    // no perturbation: the model itself
+    let same = tmp.path().join("same");
+    let out = nevstereo(&[os("convert"), data.as_os_str(), os("--to"), os("colmap-text"), same.as_os_str()]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v = eval(&same);
+    assert!(v["ate_sim3"].as_f64().unwrap() < 1e-6 && v["rot_err_median"].as_f64().unwrap() < 1e-3, "{v}");
+    // 2 degrees / 2%: every view turned, the centres moved
+    let noisy = tmp.path().join("noisy");
+    let out = nevstereo(&[
+        os("convert"),
+        data.as_os_str(),
+        os("--to"),
+        os("colmap-text"),
+        noisy.as_os_str(),
+        os("--perturb-deg"),
+        os("2"),
+        os("--perturb-rel"),
+        os("0.02"),
+        os("--seed"),
+        os("1"),
+    ]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v = eval(&noisy);
+    let rot = v["rot_err"].as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect::<Vec<_>>();
+    assert!(rot.iter().all(|&r| r > 0.05), "every view is turned: {rot:?}");
+    let med = v["rot_err_median"].as_f64().unwrap();
+    assert!((0.8..6.0).contains(&med), "median rotation error {med} deg for a 2-degree RMS perturbation");
+    assert!(v["ate_sim3"].as_f64().unwrap() > 1e-3, "{v}");
+    // a negative amount is refused by name
+    let out = nevstereo(&[
+        os("convert"),
+        data.as_os_str(),
+        os("--to"),
+        os("transforms"),
+        tmp.path().join("bad").as_os_str(),
+        os("--perturb-deg=-1"),
+    ]);
+    assert!(!out.status.success());
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("--perturb-deg -1"),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
