@@ -13,6 +13,10 @@ pub enum SceneArg {
     /// The room with a uniform white back wall (the textureless failure case).
     #[value(alias = "textureless_wall", alias = "textureless")]
     TexturelessWall,
+    /// A building front (2 to 9 m), for the forward-facing trajectory.
+    Facade,
+    /// One object on a turntable, orbited closely.
+    Turntable,
 }
 
 impl From<SceneArg> for nevstereo_synth::SceneKind {
@@ -21,6 +25,8 @@ impl From<SceneArg> for nevstereo_synth::SceneKind {
             SceneArg::Tabletop => Self::Tabletop,
             SceneArg::Room => Self::Room,
             SceneArg::TexturelessWall => Self::TexturelessWall,
+            SceneArg::Facade => Self::Facade,
+            SceneArg::Turntable => Self::Turntable,
         }
     }
 }

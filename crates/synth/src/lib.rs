@@ -62,17 +62,25 @@ pub enum SceneKind {
     Room,
     /// The room with a uniform white back wall and nothing in front of it (the paper's textureless failure case).
     TexturelessWall,
+    /// A building front with pillars, window frames, balconies and street furniture (2 to 9 m), made for the
+    /// forward-facing trajectory.
+    Facade,
+    /// One composite object (a weakly textured vase with a handle and a lid, and a small figure) on a turntable
+    /// disc in a small studio, orbited closely (0.15 to 0.9 m).
+    Turntable,
 }
 
 impl SceneKind {
     /// The command-line names.
-    pub const NAMES: &'static str = "tabletop, room, textureless-wall";
+    pub const NAMES: &'static str = "tabletop, room, textureless-wall, facade, turntable";
     /// The command-line name.
     pub fn name(self) -> &'static str {
         match self {
             SceneKind::Tabletop => "tabletop",
             SceneKind::Room => "room",
             SceneKind::TexturelessWall => "textureless-wall",
+            SceneKind::Facade => "facade",
+            SceneKind::Turntable => "turntable",
         }
     }
 }
@@ -84,6 +92,8 @@ impl std::str::FromStr for SceneKind {
             "tabletop" => Ok(SceneKind::Tabletop),
             "room" => Ok(SceneKind::Room),
             "textureless-wall" | "textureless_wall" | "textureless" => Ok(SceneKind::TexturelessWall),
+            "facade" => Ok(SceneKind::Facade),
+            "turntable" => Ok(SceneKind::Turntable),
             _ => Err(SynthError::UnknownName { what: "scene", name: s.to_string(), expected: SceneKind::NAMES }),
         }
     }

@@ -1,5 +1,9 @@
-//! The scene layouts: geometry, materials and lights of the tabletop, room and textureless-wall scenes.
+//! The scene layouts: geometry, materials and lights of the tabletop, room and textureless-wall scenes (here), the
+//! facade (`scenes/facade.rs`) and the turntable (`scenes/turntable.rs`).
 //! World frame: metres, z up.
+
+mod facade;
+mod turntable;
 
 use crate::SceneKind;
 use crate::geometry::{Geometry, Place};
@@ -125,6 +129,8 @@ pub(crate) fn build(kind: SceneKind, seed: u64, seg: u32) -> Layout {
         SceneKind::Tabletop => tabletop(seed, seg),
         SceneKind::Room => room(seed, seg, false),
         SceneKind::TexturelessWall => room(seed, seg, true),
+        SceneKind::Facade => facade::facade(seed, seg),
+        SceneKind::Turntable => turntable::turntable(seed, seg),
     }
 }
 

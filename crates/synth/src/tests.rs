@@ -2,7 +2,8 @@ use super::*;
 use nalgebra::Vector3;
 use nevstereo_geom::{Image, Pose, ViewRenderer};
 
-const KINDS: [SceneKind; 3] = [SceneKind::Tabletop, SceneKind::Room, SceneKind::TexturelessWall];
+const KINDS: [SceneKind; 5] =
+    [SceneKind::Tabletop, SceneKind::Room, SceneKind::TexturelessWall, SceneKind::Facade, SceneKind::Turntable];
 
 fn fast() -> SynthConfig {
     SynthConfig { supersampling: 1, shadow_rays: 1, photo_textures: false, segments: 48, ..Default::default() }
@@ -293,4 +294,25 @@ fn names_parse() {
     assert_eq!("video".parse::<Trajectory>().unwrap(), Trajectory::Video);
     let e = "kitchen".parse::<SceneKind>().unwrap_err().to_string();
     assert!(e.contains("kitchen") && e.contains("tabletop"), "{e}");
+}
+
+#[test]
+fn the_scenes_span_different_depth_ranges() {
+    // (scene, trajectory, median depth range): street scale for the facade, close range for the turntable
+    let cam = SynthScene::default_camera(64, 48);
+    let median_depth = |kind, traj| {
+        let scene = SynthScene::with_config(kind, 2, fast());
+        let d: Vec<f64> = scene
+            .trajectory(traj, 4, 1)
+            .iter()
+            .flat_map(|p| scene.render_depth(&cam, p).data.into_iter().map(|z| z as f64))
+            .collect();
+        median(d)
+    };
+    let facade = median_depth(SceneKind::Facade, Trajectory::Forward);
+    let turntable = median_depth(SceneKind::Turntable, Trajectory::Orbit);
+    let tabletop = median_depth(SceneKind::Tabletop, Trajectory::Orbit);
+    assert!((4.0..9.0).contains(&facade), "facade median depth {facade} m");
+    assert!((0.2..0.6).contains(&turntable), "turntable median depth {turntable} m");
+    assert!(turntable < tabletop && tabletop < facade, "{turntable} {tabletop} {facade}");
 }
