@@ -6,6 +6,7 @@
 //! - [`field`]: training throughput of the radiance field; [`field_step`] times the steps, [`peer_step`] is the
 //!   canonical hash-grid NeRF step of PEERS.md built from `nevstereo_field::backend::cpu`'s kernels.
 //! - [`stereo`]: SGM against OpenCV's StereoSGBM.
+//! - [`fidelity`]: the whole pipeline on a matrix of scenes, sizes and pose states, against their GT.
 //! - [`mvcg`]: Mv-CG on the synthetic room with exact ground truth ([`fixtures`]).
 //! - [`fusion`]: TSDF and marching cubes against Open3D and scikit-image.
 //! - [`peers`]: the peers' Python (`--python`, `$NEVSTEREO_PYTHON`, `python3`), install checks, runners.
@@ -14,6 +15,7 @@
 // nevstereo-field's kernels, which it is built from).
 #![allow(clippy::needless_range_loop, clippy::too_many_arguments)]
 
+pub mod fidelity;
 pub mod field;
 pub mod field_step;
 pub mod fixtures;

@@ -28,15 +28,21 @@ pub enum BenchCmd {
     Mvcg(BenchMvcgArgs),
     /// TSDF integration and mesh extraction vs Open3D, dense marching cubes vs scikit-image.
     Fusion(BenchFusionArgs),
+    /// The whole pipeline on a matrix of scenes (five synthetic kinds and the real open3d_rgbd frames), sizes and
+    /// pose states, each cell evaluated against its GT: AbsRel / delta < 1.05 / valid share of every stage's depth,
+    /// held-out PSNR of both fields, pose ATE, mesh F1; the worst cell of each figure last. Cells run one after
+    /// another; a stopped bench resumes (the pipeline reuses finished stages).
+    Fidelity(crate::bench_fidelity::BenchFidelityArgs),
 }
 
 /// Runs a benchmark.
-pub fn run(cmd: BenchCmd) -> anyhow::Result<()> {
+pub fn run(cmd: BenchCmd, quiet: bool) -> anyhow::Result<()> {
     match cmd {
         BenchCmd::Field(a) => nevstereo_bench::field::run(&a.into()),
         BenchCmd::Stereo(a) => nevstereo_bench::stereo::run(&a.into()),
         BenchCmd::Mvcg(a) => nevstereo_bench::mvcg::run(&a.into()),
         BenchCmd::Fusion(a) => nevstereo_bench::fusion::run(&a.into()),
+        BenchCmd::Fidelity(a) => crate::bench_fidelity::run(a, quiet),
     }
 }
 

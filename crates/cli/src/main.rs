@@ -3,6 +3,7 @@
 use clap::{CommandFactory, FromArgMatches, Parser, Subcommand};
 
 mod bench;
+mod bench_fidelity;
 mod complete;
 mod config_args;
 mod convert;
@@ -176,7 +177,7 @@ fn main() {
         Command::Fuse(a) => fuse::run(a, cli.quiet),
         Command::Complete(a) => complete::run(a),
         Command::Config(c) => config_args::run(c),
-        Command::Bench(b) => bench::run(b),
+        Command::Bench(b) => bench::run(b, cli.quiet),
         Command::Version => {
             println!("nevstereo {}", env!("CARGO_PKG_VERSION"));
             Ok(())
