@@ -1,0 +1,186 @@
+//! The [`Backend`] trait: the kernels ported to the GPU so far (hash-grid encode forward and backward to the
+//! table, Adam) over a backend's own buffers, implemented by [`Cpu`] (today's CPU kernels, unchanged, on host
+//! vectors) and [`Gpu`] (the WGSL twins on device buffers). Code written once over the trait runs on either;
+//! `crates/field/tests/gpu_kernels.rs` runs one such round on both and compares them.
+
+use super::cpu::adam::{AdamHyper, Segment};
+use super::cpu::encode::{EncodeBatch, GridLayout};
+use super::gpu::{self, DeviceBuffer, Gpu, GpuError};
+use bytemuck::Pod;
+
+/// Kernels over device buffers. Layouts are those of the CPU kernels (see [`super::cpu::encode`]).
+pub trait Backend {
+    /// A buffer of `T` living on the backend.
+    type Buffer<T: Pod>;
+    /// What a kernel or transfer can fail with.
+    type Error: std::error::Error + Send + Sync + 'static;
+
+    /// The backend's name for logs and reports (the adapter's for a GPU).
+    fn name(&self) -> String;
+    /// A buffer holding a copy of `data`.
+    fn upload<T: Pod>(&self, name: &str, data: &[T]) -> Result<Self::Buffer<T>, Self::Error>;
+    /// A buffer of `len` zeros.
+    fn zeros<T: Pod>(&self, name: &str, len: usize) -> Result<Self::Buffer<T>, Self::Error>;
+    /// Overwrites `buf` with `data` (same length).
+    fn write<T: Pod>(&self, buf: &mut Self::Buffer<T>, data: &[T]) -> Result<(), Self::Error>;
+    /// A host copy of `buf`.
+    fn read<T: Pod>(&self, buf: &Self::Buffer<T>) -> Result<Vec<T>, Self::Error>;
+
+    /// Encodes `pts.len / group` rows level-major into `out` (as [`super::cpu::encode::encode_forward`]).
+    fn encode_forward(
+        &self,
+        layout: &GridLayout,
+        table: &Self::Buffer<f32>,
+        pts: &Self::Buffer<[f32; 3]>,
+        group: usize,
+        aw: Option<&Self::Buffer<f32>>,
+        out: &mut Self::Buffer<f32>,
+    ) -> Result<(), Self::Error>;
+
+    /// `grad += d loss / d table` for the level-major output gradient `gout` (as
+    /// [`super::cpu::encode::encode_backward`] with one part).
+    fn encode_backward(
+        &self,
+        layout: &GridLayout,
+        pts: &Self::Buffer<[f32; 3]>,
+        group: usize,
+        aw: Option<&Self::Buffer<f32>>,
+        gout: &Self::Buffer<f32>,
+        grad: &mut Self::Buffer<f32>,
+    ) -> Result<(), Self::Error>;
+
+    /// One Adam step (as [`super::cpu::adam::adam_step`]): the gradient is consumed and zeroed.
+    fn adam_step(
+        &self,
+        params: &mut Self::Buffer<f32>,
+        grad: &mut Self::Buffer<f32>,
+        m: &mut Self::Buffer<f32>,
+        v: &mut Self::Buffer<f32>,
+        step: u64,
+        lr: f64,
+        h: &AdamHyper,
+        segments: &[Segment],
+    ) -> Result<(), Self::Error>;
+}
+
+/// The CPU reference backend: host vectors and the kernels of [`super::cpu`].
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Cpu;
+
+impl Backend for Cpu {
+    type Buffer<T: Pod> = Vec<T>;
+    type Error = std::convert::Infallible;
+
+    fn name(&self) -> String {
+        format!("cpu ({} threads)", rayon::current_num_threads())
+    }
+    fn upload<T: Pod>(&self, _name: &str, data: &[T]) -> Result<Vec<T>, Self::Error> {
+        Ok(data.to_vec())
+    }
+    fn zeros<T: Pod>(&self, _name: &str, len: usize) -> Result<Vec<T>, Self::Error> {
+        Ok(vec![T::zeroed(); len])
+    }
+    fn write<T: Pod>(&self, buf: &mut Vec<T>, data: &[T]) -> Result<(), Self::Error> {
+        assert_eq!(buf.len(), data.len(), "writing a buffer of another length");
+        buf.copy_from_slice(data);
+        Ok(())
+    }
+    fn read<T: Pod>(&self, buf: &Vec<T>) -> Result<Vec<T>, Self::Error> {
+        Ok(buf.clone())
+    }
+    fn encode_forward(
+        &self,
+        layout: &GridLayout,
+        table: &Vec<f32>,
+        pts: &Vec<[f32; 3]>,
+        group: usize,
+        aw: Option<&Vec<f32>>,
+        out: &mut Vec<f32>,
+    ) -> Result<(), Self::Error> {
+        super::cpu::encode::encode_forward(layout, table, pts, group, aw.map(|a| a.as_slice()), out);
+        Ok(())
+    }
+    fn encode_backward(
+        &self,
+        layout: &GridLayout,
+        pts: &Vec<[f32; 3]>,
+        group: usize,
+        aw: Option<&Vec<f32>>,
+        gout: &Vec<f32>,
+        grad: &mut Vec<f32>,
+    ) -> Result<(), Self::Error> {
+        let part = EncodeBatch { pts, group, aw: aw.map(|a| a.as_slice()), gout };
+        super::cpu::encode::encode_backward(layout, &[part], grad);
+        Ok(())
+    }
+    fn adam_step(
+        &self,
+        params: &mut Vec<f32>,
+        grad: &mut Vec<f32>,
+        m: &mut Vec<f32>,
+        v: &mut Vec<f32>,
+        step: u64,
+        lr: f64,
+        h: &AdamHyper,
+        segments: &[Segment],
+    ) -> Result<(), Self::Error> {
+        super::cpu::adam::adam_step(params, grad, m, v, step, lr, h, segments);
+        Ok(())
+    }
+}
+
+impl Backend for Gpu {
+    type Buffer<T: Pod> = DeviceBuffer<T>;
+    type Error = GpuError;
+
+    fn name(&self) -> String {
+        format!("gpu {} ({:?})", self.info.name, self.info.backend)
+    }
+    fn upload<T: Pod>(&self, name: &str, data: &[T]) -> Result<DeviceBuffer<T>, GpuError> {
+        Gpu::upload(self, name, data)
+    }
+    fn zeros<T: Pod>(&self, name: &str, len: usize) -> Result<DeviceBuffer<T>, GpuError> {
+        Gpu::zeros(self, name, len)
+    }
+    fn write<T: Pod>(&self, buf: &mut DeviceBuffer<T>, data: &[T]) -> Result<(), GpuError> {
+        Gpu::write(self, buf, data)
+    }
+    fn read<T: Pod>(&self, buf: &DeviceBuffer<T>) -> Result<Vec<T>, GpuError> {
+        Gpu::read(self, buf)
+    }
+    fn encode_forward(
+        &self,
+        layout: &GridLayout,
+        table: &DeviceBuffer<f32>,
+        pts: &DeviceBuffer<[f32; 3]>,
+        group: usize,
+        aw: Option<&DeviceBuffer<f32>>,
+        out: &mut DeviceBuffer<f32>,
+    ) -> Result<(), GpuError> {
+        gpu::encode::encode_forward(self, layout, table, pts, group, aw, out)
+    }
+    fn encode_backward(
+        &self,
+        layout: &GridLayout,
+        pts: &DeviceBuffer<[f32; 3]>,
+        group: usize,
+        aw: Option<&DeviceBuffer<f32>>,
+        gout: &DeviceBuffer<f32>,
+        grad: &mut DeviceBuffer<f32>,
+    ) -> Result<(), GpuError> {
+        gpu::encode::encode_backward(self, layout, pts, group, aw, gout, grad, gpu::encode::Scatter::auto(self))
+    }
+    fn adam_step(
+        &self,
+        params: &mut DeviceBuffer<f32>,
+        grad: &mut DeviceBuffer<f32>,
+        m: &mut DeviceBuffer<f32>,
+        v: &mut DeviceBuffer<f32>,
+        step: u64,
+        lr: f64,
+        h: &AdamHyper,
+        segments: &[Segment],
+    ) -> Result<(), GpuError> {
+        gpu::adam::adam_step(self, params, grad, m, v, step, lr, h, segments)
+    }
+}

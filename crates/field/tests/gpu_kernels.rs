@@ -1,0 +1,268 @@
+//! Every GPU kernel against its CPU twin (the real CPU functions, not a re-implementation) on random inputs.
+//! Tolerances (see ../shared/notes/wgpu-on-lavapipe.md): gathers and elementwise kernels within 1e-6 of the
+//! sum of the magnitudes of their terms (bit-exact on lavapipe, but a real GPU may contract to FMA); atomic
+//! scatter-adds within 1e-5 of the sum of absolute contributions, as their sum order is not reproducible.
+//!
+//! Without an adapter the tests skip with a message, unless `CI` or `NEVSTEREO_REQUIRE_GPU=1` is set: then
+//! they fail (`no_adapter_fails_when_required_and_skips_otherwise` checks both by hiding the Vulkan driver).
+
+use nevstereo_field::backend::cpu::adam::{AdamHyper, Segment, adam_step as cpu_adam};
+use nevstereo_field::backend::cpu::encode::{
+    EncodeBatch, GridLayout, INSTANT_NGP_PRIMES, ZIPNERF_PRIMES, encode_backward as cpu_backward,
+    encode_forward as cpu_forward,
+};
+use nevstereo_field::backend::gpu::{self, Gpu, GpuError, encode::Scatter};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use std::time::Instant;
+
+fn device(name: &str) -> Option<&'static Gpu> {
+    let g = gpu::gpu_for_test(name)?;
+    eprintln!("{name}: adapter {} ({:?}, {:?})", g.info.name, g.info.backend, g.info.device_type);
+    Some(g)
+}
+
+/// The max over elements of |got - want| / (scale * rel + abs): passes when <= 1.
+fn worst(got: &[f32], want: &[f32], scale: &[f32], rel: f64, abs: f64) -> (f64, usize) {
+    assert_eq!(got.len(), want.len());
+    let mut w = (0.0f64, 0usize);
+    for i in 0..got.len() {
+        let r = (got[i] as f64 - want[i] as f64).abs() / (scale[i].abs() as f64 * rel + abs);
+        if !(r <= w.0) {
+            w = (r, i);
+        }
+    }
+    w
+}
+
+struct Case {
+    layout: GridLayout,
+    table: Vec<f32>,
+    pts: Vec<[f32; 3]>,
+    aw: Option<Vec<f32>>,
+}
+
+/// Dense and hashed levels, points inside the cube plus a few on and outside its faces (clamped).
+fn case(features: usize, group: usize, with_aw: bool, seed: u64) -> Case {
+    let primes = if seed % 2 == 0 { INSTANT_NGP_PRIMES } else { ZIPNERF_PRIMES };
+    let layout = GridLayout::new(6, features, 13, 4.0, 512.0, true, primes);
+    assert!(!layout.levels[0].hashed && layout.levels[5].hashed, "the case needs dense and hashed levels");
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let table: Vec<f32> = (0..layout.params).map(|_| rng.random_range(-1.0..1.0)).collect();
+    let npts = (16_384 / group) * group;
+    let pts: Vec<[f32; 3]> = (0..npts)
+        .map(|i| match i % 97 {
+            0 => [0.0, 1.0, rng.random()],
+            1 => [1.3, -0.2, rng.random()],
+            _ => [rng.random(), rng.random(), rng.random()],
+        })
+        .collect();
+    let aw = with_aw.then(|| (0..npts * 6).map(|_| rng.random_range(0.1..1.0)).collect());
+    Case { layout, table, pts, aw }
+}
+
+fn upload_case(g: &Gpu, c: &Case) -> Result<(gpu::DeviceBuffer<[f32; 3]>, Option<gpu::DeviceBuffer<f32>>), GpuError> {
+    let pts = g.upload("points", &c.pts)?;
+    let aw = c.aw.as_ref().map(|a| g.upload("weights", a)).transpose()?;
+    Ok((pts, aw))
+}
+
+#[test]
+fn encode_forward_matches_cpu() {
+    let Some(g) = device("encode_forward_matches_cpu") else { return };
+    for (features, group, with_aw, seed) in [(2, 1, false, 0), (4, 6, true, 1), (1, 3, true, 2), (8, 1, true, 3)] {
+        let c = case(features, group, with_aw, seed);
+        let rows = c.pts.len() / group;
+        let mut want = vec![0.0f32; rows * c.layout.out_dim()];
+        cpu_forward(&c.layout, &c.table, &c.pts, group, c.aw.as_deref(), &mut want);
+        // the sum of the magnitudes of every output's terms: the same function on |table|
+        let abs_table: Vec<f32> = c.table.iter().map(|v| v.abs()).collect();
+        let mut scale = vec![0.0f32; want.len()];
+        cpu_forward(&c.layout, &abs_table, &c.pts, group, c.aw.as_deref(), &mut scale);
+
+        let (pts, aw) = upload_case(g, &c).unwrap();
+        let table = g.upload("table", &c.table).unwrap();
+        let out = g.zeros::<f32>("encoding", want.len()).unwrap();
+        let t0 = Instant::now();
+        gpu::encode::encode_forward(g, &c.layout, &table, &pts, group, aw.as_ref(), &out).unwrap();
+        let dt = t0.elapsed();
+        let got = g.read(&out).unwrap();
+        let exact = got.iter().zip(&want).filter(|(a, b)| a == b).count();
+        let (w, i) = worst(&got, &want, &scale, 1e-6, 1e-30);
+        eprintln!(
+            "encode forward F={features} group={group} aw={with_aw}: {} points, dispatch {:.1} ms, {exact}/{} bit-exact, worst {w:.3} of the tolerance",
+            c.pts.len(),
+            dt.as_secs_f64() * 1e3,
+            got.len()
+        );
+        assert!(want.iter().filter(|v| **v != 0.0).count() > want.len() / 2, "the reference is mostly zeros");
+        assert!(
+            w <= 1.0,
+            "F={features} group={group}: output {i}: gpu {} cpu {} (scale {})",
+            got[i],
+            want[i],
+            scale[i]
+        );
+    }
+}
+
+#[test]
+fn encode_backward_matches_cpu_native_and_cas() {
+    let Some(g) = device("encode_backward_matches_cpu_native_and_cas") else { return };
+    let mut modes = vec![Scatter::Cas];
+    if g.has_float_atomics() {
+        modes.push(Scatter::Native);
+    } else if gpu::gpu_required() {
+        eprintln!("adapter {} offers no SHADER_FLOAT32_ATOMIC: only the CAS form is tested", g.info.name);
+    }
+    assert_eq!(Scatter::auto(g), if g.has_float_atomics() { Scatter::Native } else { Scatter::Cas });
+    for (features, group, with_aw, seed) in [(2, 1, false, 4), (4, 6, true, 5), (8, 3, true, 7)] {
+        let c = case(features, group, with_aw, seed);
+        let rows = c.pts.len() / group;
+        let mut rng = ChaCha8Rng::seed_from_u64(seed + 100);
+        // signed output gradients with some exact zeros (skipped rows), and a non-zero starting gradient (+=)
+        let gout: Vec<f32> = (0..rows * c.layout.out_dim())
+            .map(|i| if i % 11 == 0 { 0.0 } else { rng.random_range(-1.0..1.0) })
+            .collect();
+        let init: Vec<f32> = (0..c.layout.params).map(|_| rng.random_range(-0.01..0.01)).collect();
+        let mut want = init.clone();
+        let batch = EncodeBatch { pts: &c.pts, group, aw: c.aw.as_deref(), gout: &gout };
+        cpu_backward(&c.layout, &[batch], &mut want);
+        // the sum of absolute contributions per slot: the same function on |gout| (every weight is >= 0)
+        let abs_gout: Vec<f32> = gout.iter().map(|v| v.abs()).collect();
+        let mut scale: Vec<f32> = init.iter().map(|v| v.abs()).collect();
+        cpu_backward(&c.layout, &[EncodeBatch { gout: &abs_gout, ..batch }], &mut scale);
+        let touched = scale.iter().zip(&init).filter(|(s, i)| **s > i.abs()).count();
+        assert!(touched > c.layout.params / 20, "only {touched} of {} slots receive gradient", c.layout.params);
+
+        let (pts, aw) = upload_case(g, &c).unwrap();
+        let gout_buf = g.upload("output gradient", &gout).unwrap();
+        for &mode in &modes {
+            let grad = g.upload("table gradient", &init).unwrap();
+            let t0 = Instant::now();
+            gpu::encode::encode_backward(g, &c.layout, &pts, group, aw.as_ref(), &gout_buf, &grad, mode).unwrap();
+            let dt = t0.elapsed();
+            let got = g.read(&grad).unwrap();
+            let (w, i) = worst(&got, &want, &scale, 1e-5, 1e-7);
+            eprintln!(
+                "encode backward {mode:?} F={features} group={group} aw={with_aw}: {} points, dispatch {:.1} ms, worst {w:.4} of the tolerance",
+                c.pts.len(),
+                dt.as_secs_f64() * 1e3
+            );
+            assert!(
+                w <= 1.0,
+                "{mode:?} F={features}: slot {i}: gpu {} cpu {} (sum |contrib| {})",
+                got[i],
+                want[i],
+                scale[i]
+            );
+        }
+    }
+}
+
+#[test]
+fn adam_matches_cpu() {
+    let Some(g) = device("adam_matches_cpu") else { return };
+    let n = 50_003;
+    let mut rng = ChaCha8Rng::seed_from_u64(9);
+    let mut params: Vec<f32> = (0..n).map(|_| rng.random_range(-1.0..1.0)).collect();
+    let mut m: Vec<f32> = (0..n).map(|_| rng.random_range(-0.1..0.1)).collect();
+    let mut v: Vec<f32> = (0..n).map(|_| rng.random_range(0.0..0.01)).collect();
+    let segments = [Segment { start: 0, end: 20_000, l2: 0.1 }, Segment { start: 20_000, end: n, l2: 0.0 }];
+    let h = AdamHyper { beta1: 0.9, beta2: 0.99, eps: 1e-15 };
+    let (pb, mb, vb) = (g.upload("params", &params).unwrap(), g.upload("m", &m).unwrap(), g.upload("v", &v).unwrap());
+    let gb = g.zeros::<f32>("grad", n).unwrap();
+    for step in 1..=3u64 {
+        let mut grad: Vec<f32> = (0..n)
+            .map(|i| if i % 13 == 0 { 0.0 } else { rng.random_range(-1.0..1.0) * 10f32.powi(-((i % 4) as i32)) })
+            .collect();
+        g.write(&gb, &grad).unwrap();
+        let before = params.clone();
+        cpu_adam(&mut params, &mut grad, &mut m, &mut v, step, 1e-2, &h, &segments);
+        gpu::adam::adam_step(g, &pb, &gb, &mb, &vb, step, 1e-2, &h, &segments).unwrap();
+        let (gp, gm, gv, gg) = (g.read(&pb).unwrap(), g.read(&mb).unwrap(), g.read(&vb).unwrap(), g.read(&gb).unwrap());
+        // params: relative to |p| + |update|; m and v: to their own magnitude
+        let pscale: Vec<f32> = params.iter().zip(&before).map(|(a, b)| a.abs() + (a - b).abs()).collect();
+        let (wp, ip) = worst(&gp, &params, &pscale, 1e-6, 1e-30);
+        let (wm, im) = worst(&gm, &m, &m, 1e-6, 1e-30);
+        let (wv, iv) = worst(&gv, &v, &v, 1e-6, 1e-30);
+        let exact = gp.iter().zip(&params).filter(|(a, b)| a == b).count();
+        eprintln!(
+            "adam step {step}: {n} params, {exact} bit-exact, worst p {wp:.3} m {wm:.3} v {wv:.3} of the tolerance"
+        );
+        assert!(wp <= 1.0, "step {step}: param {ip}: gpu {} cpu {}", gp[ip], params[ip]);
+        assert!(wm <= 1.0, "step {step}: m {im}: gpu {} cpu {}", gm[im], m[im]);
+        assert!(wv <= 1.0, "step {step}: v {iv}: gpu {} cpu {}", gv[iv], v[iv]);
+        assert!(gg.iter().all(|x| *x == 0.0) && grad.iter().all(|x| *x == 0.0), "the gradient is zeroed");
+    }
+}
+
+#[test]
+fn oversized_buffers_are_refused_before_allocating() {
+    let Some(g) = device("oversized_buffers_are_refused_before_allocating") else { return };
+    let limit = g.limits.max_storage_buffer_binding_size.min(g.limits.max_buffer_size);
+    let len = (limit / 4 + 1) as usize;
+    let err = g.zeros::<f32>("hash table gradient", len).err().expect("a buffer over the limit is refused");
+    let msg = err.to_string();
+    assert!(msg.starts_with(&format!("GPU buffer `hash table gradient`: {} bytes", len * 4)), "{msg}");
+    assert!(msg.contains(&format!("of {limit} bytes")) && msg.contains(&g.info.name), "{msg}");
+}
+
+#[test]
+fn shader_errors_are_returned_not_panics() {
+    let Some(g) = device("shader_errors_are_returned_not_panics") else { return };
+    let err = g.pipeline("broken", "@compute @workgroup_size(1) fn main() { let x: u32 = 1.5; }", "main").unwrap_err();
+    let msg = err.to_string();
+    assert!(msg.starts_with("GPU compiling shader broken: "), "{msg}");
+    let err = g.pipeline("wrong entry", "@compute @workgroup_size(1) fn main() {}", "absent").unwrap_err();
+    assert!(err.to_string().starts_with("GPU creating pipeline wrong entry: "), "{err}");
+}
+
+#[test]
+fn kernel_arguments_are_checked() {
+    let Some(g) = device("kernel_arguments_are_checked") else { return };
+    let c = case(2, 1, false, 0);
+    let (pts, _) = upload_case(g, &c).unwrap();
+    let table = g.zeros::<f32>("table", c.layout.params - 1).unwrap();
+    let out = g.zeros::<f32>("encoding", 1).unwrap();
+    let err = gpu::encode::encode_forward(g, &c.layout, &table, &pts, 1, None, &out).unwrap_err();
+    let want = format!(
+        "GPU kernel encode_forward: table `table` holds {} values, the layout {}",
+        c.layout.params - 1,
+        c.layout.params
+    );
+    assert_eq!(err.to_string(), want);
+}
+
+/// Hides the Vulkan driver from a child run of one test: it must fail when CI is set and skip without it.
+#[test]
+fn no_adapter_fails_when_required_and_skips_otherwise() {
+    if std::env::var_os("NEVSTEREO_GPU_TEST_CHILD").is_some() {
+        return;
+    }
+    let run = |required: bool| {
+        let mut cmd = std::process::Command::new(std::env::current_exe().unwrap());
+        cmd.args(["adam_matches_cpu", "--exact", "--nocapture", "--test-threads=1"])
+            .env("NEVSTEREO_GPU_TEST_CHILD", "1")
+            .env("VK_ICD_FILENAMES", "/nonexistent.json")
+            .env("VK_DRIVER_FILES", "/nonexistent.json")
+            .env_remove("NEVSTEREO_REQUIRE_GPU")
+            .env_remove("CI");
+        if required {
+            cmd.env("CI", "true");
+        }
+        let out = cmd.output().unwrap();
+        (out.status.success(), String::from_utf8_lossy(&out.stderr).to_string() + &String::from_utf8_lossy(&out.stdout))
+    };
+    let (ok, text) = run(true);
+    assert!(!ok, "with CI set and no driver the test must fail:\n{text}");
+    assert!(
+        text.contains(
+            "adam_matches_cpu: a GPU adapter is required (CI or NEVSTEREO_REQUIRE_GPU=1): no GPU adapter found"
+        ),
+        "{text}"
+    );
+    let (ok, text) = run(false);
+    assert!(ok, "without CI the test skips:\n{text}");
+    assert!(text.contains("adam_matches_cpu: skipped: no GPU adapter found"), "{text}");
+}
