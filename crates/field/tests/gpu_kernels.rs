@@ -12,6 +12,7 @@ use nevstereo_field::backend::cpu::encode::{
     encode_forward as cpu_forward,
 };
 use nevstereo_field::backend::gpu::{self, Gpu, GpuError, encode::Scatter};
+use nevstereo_field::backend::{Backend, Cpu};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::time::Instant;
@@ -265,4 +266,55 @@ fn no_adapter_fails_when_required_and_skips_otherwise() {
     let (ok, text) = run(false);
     assert!(ok, "without CI the test skips:\n{text}");
     assert!(text.contains("adam_matches_cpu: skipped: no GPU adapter found"), "{text}");
+}
+
+/// Three rounds of encode forward, an L2 loss on the host, encode backward and Adam, written once over the
+/// [`Backend`] seam. Returns the final table and the loss of every round.
+fn grid_rounds<B: Backend>(b: &B, c: &Case, target: &[f32]) -> Result<(Vec<f32>, Vec<f64>), B::Error> {
+    let n = c.layout.params;
+    let group = c.pts.len() / (target.len() / c.layout.out_dim());
+    let mut table = b.upload("table", &c.table)?;
+    let pts = b.upload("points", &c.pts)?;
+    let aw = c.aw.as_ref().map(|a| b.upload("weights", a)).transpose()?;
+    let mut out = b.zeros::<f32>("encoding", target.len())?;
+    let mut gout = b.zeros::<f32>("output gradient", target.len())?;
+    let (mut grad, mut m, mut v) = (b.zeros::<f32>("grad", n)?, b.zeros::<f32>("m", n)?, b.zeros::<f32>("v", n)?);
+    let h = AdamHyper { beta1: 0.9, beta2: 0.99, eps: 1e-15 };
+    let segments = [Segment { start: 0, end: n, l2: 1e-3 }];
+    let mut losses = vec![];
+    for step in 1..=3 {
+        b.encode_forward(&c.layout, &table, &pts, group, aw.as_ref(), &mut out)?;
+        let o = b.read(&out)?;
+        let inv = 1.0 / o.len() as f32;
+        losses.push(o.iter().zip(target).map(|(a, t)| ((a - t) as f64).powi(2)).sum::<f64>() / o.len() as f64);
+        let g: Vec<f32> = o.iter().zip(target).map(|(a, t)| 2.0 * (a - t) * inv).collect();
+        b.write(&mut gout, &g)?;
+        b.encode_backward(&c.layout, &pts, group, aw.as_ref(), &gout, &mut grad)?;
+        b.adam_step(&mut table, &mut grad, &mut m, &mut v, step, 1e-2, &h, &segments)?;
+    }
+    Ok((b.read(&table)?, losses))
+}
+
+#[test]
+fn backend_seam_runs_the_same_rounds_on_cpu_and_gpu() {
+    let Some(g) = device("backend_seam_runs_the_same_rounds_on_cpu_and_gpu") else { return };
+    let c = case(2, 6, true, 11);
+    // a target below every output: every contribution to the table gradient is positive (no cancellation),
+    // so Adam's normalised steps are well conditioned and both backends must agree closely
+    let rows = c.pts.len() / 6;
+    let target = vec![-3.0f32; rows * c.layout.out_dim()];
+    let (cpu_table, cpu_loss) = grid_rounds(&Cpu, &c, &target).unwrap();
+    let (gpu_table, gpu_loss) = grid_rounds(g, &c, &target).unwrap();
+    eprintln!("seam: {} vs {}: losses cpu {cpu_loss:?} gpu {gpu_loss:?}", Backend::name(&Cpu), Backend::name(g));
+    assert!(cpu_loss[1] < cpu_loss[0] && cpu_loss[2] < cpu_loss[1] * 0.9995, "the rounds lower the loss: {cpu_loss:?}");
+    for (a, b) in cpu_loss.iter().zip(&gpu_loss) {
+        assert!((a - b).abs() <= 1e-6 * a, "losses cpu {cpu_loss:?} gpu {gpu_loss:?}");
+    }
+    // each parameter moved by at most 3 steps of lr 1e-2; the two must agree to 1e-5 of |p| + 0.03
+    let scale: Vec<f32> = c.table.iter().map(|p| p.abs() + 0.03).collect();
+    let (w, i) = worst(&gpu_table, &cpu_table, &scale, 1e-5, 1e-30);
+    let moved = cpu_table.iter().zip(&c.table).filter(|(a, b)| a != b).count();
+    eprintln!("seam: {moved} of {} parameters moved, worst {w:.3} of the tolerance", c.table.len());
+    assert!(moved > c.table.len() / 20, "only {moved} parameters moved");
+    assert!(w <= 1.0, "param {i}: gpu {} cpu {} (start {})", gpu_table[i], cpu_table[i], c.table[i]);
 }
