@@ -11,6 +11,7 @@ use nevstereo_field::backend::cpu::encode::{
     EncodeBatch, GridLayout, INSTANT_NGP_PRIMES, ZIPNERF_PRIMES, encode_backward as cpu_backward,
     encode_forward as cpu_forward,
 };
+use nevstereo_field::backend::cpu::mlp::{MlpLayout, mlp_backward as cpu_mlp_backward, mlp_forward as cpu_mlp_forward};
 use nevstereo_field::backend::gpu::{self, Gpu, GpuError, encode::Scatter};
 use nevstereo_field::backend::{Backend, Cpu};
 use rand::{Rng, SeedableRng};
@@ -317,4 +318,77 @@ fn backend_seam_runs_the_same_rounds_on_cpu_and_gpu() {
     eprintln!("seam: {moved} of {} parameters moved, worst {w:.3} of the tolerance", c.table.len());
     assert!(moved > c.table.len() / 20, "only {moved} parameters moved");
     assert!(w <= 1.0, "param {i}: gpu {} cpu {} (start {})", gpu_table[i], cpu_table[i], c.table[i]);
+}
+
+/// The CPU MLP forward and backward: (acts, grad, gx) for `params`, `x`, `gout`, starting from `grad0`.
+fn cpu_mlp(
+    mlp: &MlpLayout,
+    params: &[f32],
+    x: &[f32],
+    gout: &[f32],
+    grad0: &[f32],
+    rows: usize,
+    cols: usize,
+) -> [Vec<f32>; 3] {
+    let maxw = *mlp.dims.iter().max().unwrap();
+    let mut acts = vec![0.0f32; mlp.act_len(rows)];
+    cpu_mlp_forward(mlp, params, x, rows, &mut acts);
+    let mut grad = grad0.to_vec();
+    let mut gx = vec![0.0f32; rows * cols];
+    let mut scratch = vec![0.0f32; 2 * rows * maxw];
+    cpu_mlp_backward(mlp, params, x, rows, &acts, gout, &mut grad, Some((&mut gx, cols)), &mut scratch);
+    [acts, grad, gx]
+}
+
+#[test]
+fn mlp_forward_backward_match_cpu() {
+    let Some(g) = device("mlp_forward_backward_match_cpu") else { return };
+    for (dims, bias, rows, cols) in
+        [(vec![32usize, 64, 16], false, 512usize, 32usize), (vec![24, 64, 64, 7], true, 300, 5)]
+    {
+        let mlp = MlpLayout::new(&dims, bias);
+        let mut rng = ChaCha8Rng::seed_from_u64(dims.len() as u64);
+        let mut params = vec![0.0f32; mlp.params];
+        mlp.init(&mut params, &mut rng);
+        for p in params.iter_mut() {
+            *p += rng.random_range(-0.05..0.05);
+        }
+        let x: Vec<f32> = (0..rows * mlp.in_dim()).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let gout: Vec<f32> = (0..rows * mlp.out_dim()).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let grad0: Vec<f32> = (0..mlp.params).map(|_| rng.random_range(-0.01..0.01)).collect();
+        let want = cpu_mlp(&mlp, &params, &x, &gout, &grad0, rows, cols);
+        // the sums of absolute terms: the same functions on |params|, |x|, |gout| (every product and partial sum
+        // then positive, and the ReLU masks a superset of the real ones)
+        let abs = |v: &[f32]| v.iter().map(|a| a.abs()).collect::<Vec<f32>>();
+        let scale = cpu_mlp(&mlp, &abs(&params), &abs(&x), &abs(&gout), &abs(&grad0), rows, cols);
+
+        let maxw = *dims.iter().max().unwrap();
+        let pb = g.upload("mlp params", &params).unwrap();
+        let xb = g.upload("mlp input", &x).unwrap();
+        let acts = g.zeros::<f32>("activations", mlp.act_len(rows)).unwrap();
+        let t0 = Instant::now();
+        let off = gpu::mlp::mlp_forward(g, &mlp, &pb, &xb, rows, &acts).unwrap();
+        let t_fwd = t0.elapsed();
+        assert_eq!(off, mlp.act_len(rows) - rows * mlp.out_dim());
+        let gb = g.upload("output gradient", &gout).unwrap();
+        let grad = g.upload("mlp gradient", &grad0).unwrap();
+        let gx = g.zeros::<f32>("input gradient", rows * cols).unwrap();
+        let scratch = g.zeros::<f32>("mlp scratch", 2 * rows * maxw).unwrap();
+        let t0 = Instant::now();
+        gpu::mlp::mlp_backward(g, &mlp, &pb, &xb, rows, &acts, &gb, &grad, Some((&gx, cols)), &scratch).unwrap();
+        let t_bwd = t0.elapsed();
+        let got = [g.read(&acts).unwrap(), g.read(&grad).unwrap(), g.read(&gx).unwrap()];
+        // reductions over up to 512 terms in another order (and FMA on the CPU's sgemm): 1e-5 of the sum of
+        // absolute terms, about 2x the typical f32 error of such sums here
+        for (name, k) in [("activations", 0), ("parameter gradient", 1), ("input gradient", 2)] {
+            let (w, i) = worst(&got[k], &want[k], &scale[k], 1e-5, 1e-30);
+            eprintln!(
+                "mlp {dims:?} bias={bias} rows={rows}: {name}: worst {w:.4} of the tolerance (forward {:.1} ms, backward {:.1} ms)",
+                t_fwd.as_secs_f64() * 1e3,
+                t_bwd.as_secs_f64() * 1e3
+            );
+            assert!(want[k].iter().filter(|v| **v != 0.0).count() > want[k].len() / 4, "{name}: mostly zeros");
+            assert!(w <= 1.0, "{dims:?} {name} {i}: gpu {} cpu {} (scale {})", got[k][i], want[k][i], scale[k][i]);
+        }
+    }
 }

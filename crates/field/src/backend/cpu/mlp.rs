@@ -63,6 +63,18 @@ impl MlpLayout {
             }
         }
     }
+    /// Offset of layer `l`'s weight `W` (in x out, row-major) in the parameters.
+    pub fn weight_offset(&self, l: usize) -> usize {
+        self.w_off[l]
+    }
+    /// Offset of layer `l`'s bias in the parameters (meaningful when the MLP has biases).
+    pub fn bias_offset(&self, l: usize) -> usize {
+        self.b_off[l]
+    }
+    /// Offset of layer `l`'s output block in the activation scratch for `rows` rows.
+    pub fn act_offset(&self, rows: usize, l: usize) -> usize {
+        self.dims[1..l + 1].iter().sum::<usize>() * rows
+    }
     /// Size of the activation scratch for `rows` rows: sum over layers of rows x out width.
     pub fn act_len(&self, rows: usize) -> usize {
         self.dims[1..].iter().sum::<usize>() * rows

@@ -12,6 +12,7 @@
 
 pub mod adam;
 pub mod encode;
+pub mod mlp;
 
 use std::collections::HashMap;
 use std::marker::PhantomData;
@@ -293,6 +294,36 @@ impl Gpu {
         };
         staging.unmap();
         Ok(out)
+    }
+
+    /// Copies `len` elements of `src` from `src_at` into `dst` at `dst_at` (submitted; ordered before later work).
+    pub fn copy<T: bytemuck::Pod>(
+        &self,
+        src: &DeviceBuffer<T>,
+        src_at: usize,
+        dst: &DeviceBuffer<T>,
+        dst_at: usize,
+        len: usize,
+    ) -> Result<(), GpuError> {
+        let sz = std::mem::size_of::<T>();
+        if src_at + len > src.len || dst_at + len > dst.len {
+            let msg = format!("{len} elements from `{}` [{src_at}..] into `{}` [{dst_at}..]", src.name, dst.name);
+            return Err(GpuError::Args { kernel: "copy", msg });
+        }
+        if len == 0 {
+            return Ok(());
+        }
+        self.scoped(&format!("copying `{}` into `{}`", src.name, dst.name), || {
+            let mut enc = self.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("copy") });
+            enc.copy_buffer_to_buffer(
+                &src.buf,
+                (src_at * sz) as u64,
+                &dst.buf,
+                (dst_at * sz) as u64,
+                (len * sz) as u64,
+            );
+            self.queue.submit([enc.finish()]);
+        })
     }
 
     /// Waits until all submitted work is done.
