@@ -7,6 +7,9 @@
 //! they fail (`no_adapter_fails_when_required_and_skips_otherwise` checks both by hiding the Vulkan driver).
 
 use nevstereo_field::backend::cpu::adam::{AdamHyper, Segment, adam_step as cpu_adam};
+use nevstereo_field::backend::cpu::composite::{
+    composite_backward as cpu_comp_backward, composite_forward as cpu_comp_forward,
+};
 use nevstereo_field::backend::cpu::encode::{
     EncodeBatch, GridLayout, INSTANT_NGP_PRIMES, ZIPNERF_PRIMES, encode_backward as cpu_backward,
     encode_forward as cpu_forward,
@@ -216,6 +219,7 @@ fn shader_errors_are_returned_not_panics() {
     let err = g.pipeline("broken", "@compute @workgroup_size(1) fn main() { let x: u32 = 1.5; }", "main").unwrap_err();
     let msg = err.to_string();
     assert!(msg.starts_with("GPU compiling shader broken: "), "{msg}");
+    assert!(msg.contains("Error: line 1:"), "the compiler's message with its line: {msg}");
     let err = g.pipeline("wrong entry", "@compute @workgroup_size(1) fn main() {}", "absent").unwrap_err();
     assert!(err.to_string().starts_with("GPU creating pipeline wrong entry: "), "{err}");
 }
@@ -389,6 +393,176 @@ fn mlp_forward_backward_match_cpu() {
             );
             assert!(want[k].iter().filter(|v| **v != 0.0).count() > want[k].len() / 4, "{name}: mostly zeros");
             assert!(w <= 1.0, "{dims:?} {name} {i}: gpu {} cpu {} (scale {})", got[k][i], want[k][i], scale[k][i]);
+        }
+    }
+}
+
+/// |got - want| <= rel |want| + abs elementwise, NaN where the CPU has NaN; returns the worst ratio and index.
+fn worst_nan(got: &[f32], want: &[f32], rel: f64, abs: f64) -> (f64, usize) {
+    let mut w = (0.0f64, 0usize);
+    for i in 0..got.len() {
+        let r = if want[i].is_nan() || got[i].is_nan() {
+            if want[i].is_nan() && got[i].is_nan() { 0.0 } else { f64::INFINITY }
+        } else {
+            (got[i] as f64 - want[i] as f64).abs() / (want[i].abs() as f64 * rel + abs)
+        };
+        if !(r <= w.0) {
+            w = (r, i);
+        }
+    }
+    w
+}
+
+#[test]
+fn composite_forward_backward_match_cpu() {
+    let Some(g) = device("composite_forward_backward_match_cpu") else { return };
+    let (rays, n) = (2048usize, 32usize);
+    let mut rng = ChaCha8Rng::seed_from_u64(21);
+    let mut t = Vec::with_capacity(rays * (n + 1));
+    for _ in 0..rays {
+        let mut x = rng.random_range(0.1f32..1.0);
+        for _ in 0..=n {
+            t.push(x);
+            x += rng.random_range(0.01..0.3);
+        }
+    }
+    // empty rays (no accumulation: NaN expected and median), thin ones (below the median threshold), dense ones
+    let sigma: Vec<f32> = (0..rays * n)
+        .map(|i| match (i / n) % 16 {
+            0 => 0.0,
+            1 => 1e-5,
+            2 => rng.random_range(0.0..60.0),
+            _ => {
+                if rng.random_range(0.0..1.0) < 0.3 {
+                    0.0
+                } else {
+                    rng.random_range(0.0..4.0)
+                }
+            }
+        })
+        .collect();
+    let rgb: Vec<f32> = (0..rays * n * 3).map(|_| rng.random_range(0.0..1.0)).collect();
+    let g_rgb: Vec<f32> = (0..rays * 3).map(|_| rng.random_range(-1.0..1.0)).collect();
+    let g_w: Vec<f32> = (0..rays * n).map(|_| rng.random_range(-0.5..0.5)).collect();
+    let bg = [0.2f32, 0.5, 0.9];
+    let tb = g.upload("t", &t).unwrap();
+    let sb = g.upload("sigma", &sigma).unwrap();
+    let cb = g.upload("rgb", &rgb).unwrap();
+    let grb = g.upload("g_rgb", &g_rgb).unwrap();
+    let gwb = g.upload("g_w", &g_w).unwrap();
+    for with_rgb in [true, false] {
+        let mut w_want = vec![0.0f32; rays * n];
+        let mut out_want = vec![0.0f32; rays * 6];
+        let (mut gs_want, mut gc_want) = (vec![0.0f32; rays * n], vec![0.0f32; rays * n * 3]);
+        let mut gs_scale = vec![0.0f32; rays * n];
+        for r in 0..rays {
+            let (tr, sr, cr) =
+                (&t[r * (n + 1)..(r + 1) * (n + 1)], &sigma[r * n..(r + 1) * n], &rgb[r * n * 3..(r + 1) * n * 3]);
+            let c = with_rgb.then_some(cr);
+            let o = cpu_comp_forward(tr, sr, c, bg, &mut w_want[r * n..(r + 1) * n]);
+            out_want[r * 6..r * 6 + 6].copy_from_slice(&[o.rgb[0], o.rgb[1], o.rgb[2], o.acc, o.expected, o.median]);
+            let gr = [g_rgb[r * 3], g_rgb[r * 3 + 1], g_rgb[r * 3 + 2]];
+            let wr = &w_want[r * n..(r + 1) * n];
+            let gc = with_rgb.then_some(&mut gc_want[r * n * 3..(r + 1) * n * 3]);
+            cpu_comp_backward(
+                tr,
+                sr,
+                c,
+                bg,
+                wr,
+                gr,
+                Some(&g_w[r * n..(r + 1) * n]),
+                &mut gs_want[r * n..(r + 1) * n],
+                gc,
+            );
+            // a bound on the magnitude of each g_sigma's terms: delta (|g_k| T_k+1 + sum_{i>k} |g_i| w_i)
+            let gabs = |i: usize| -> f64 {
+                let col: f64 = (0..3)
+                    .map(|k| (gr[k] as f64).abs() * (c.map_or(0.0, |c| c[i * 3 + k] as f64) + bg[k] as f64))
+                    .sum();
+                (g_w[r * n + i] as f64).abs() + col
+            };
+            let mut suffix = 0.0f64;
+            let od: Vec<f64> = sr
+                .iter()
+                .enumerate()
+                .scan(0.0, |a, (k, s)| {
+                    *a += *s as f64 * (tr[k + 1] - tr[k]) as f64;
+                    Some(*a)
+                })
+                .collect();
+            for k in (0..n).rev() {
+                gs_scale[r * n + k] = ((tr[k + 1] - tr[k]) as f64 * (gabs(k) * (-od[k]).exp() + suffix)) as f32;
+                suffix += gabs(k) * wr[k] as f64;
+            }
+        }
+        let w = g.zeros::<f32>("weights", rays * n).unwrap();
+        let out = g.zeros::<f32>("ray outputs", rays * gpu::composite::RAY_OUT).unwrap();
+        let c = with_rgb.then_some(&cb);
+        let t0 = Instant::now();
+        gpu::composite::composite_forward(g, rays, n, &tb, &sb, c, bg, &w, &out).unwrap();
+        let t_fwd = t0.elapsed();
+        let gs = g.zeros::<f32>("g_sigma", rays * n).unwrap();
+        let gc = g.zeros::<f32>("g_c", rays * n * 3).unwrap();
+        let t0 = Instant::now();
+        gpu::composite::composite_backward(
+            g,
+            rays,
+            n,
+            &tb,
+            &sb,
+            c,
+            bg,
+            &w,
+            &grb,
+            Some(&gwb),
+            &gs,
+            with_rgb.then_some(&gc),
+        )
+        .unwrap();
+        let t_bwd = t0.elapsed();
+        let (w_got, out_raw) = (g.read(&w).unwrap(), g.read(&out).unwrap());
+        let out_got: Vec<f32> = (0..rays)
+            .flat_map(|r| {
+                let o = gpu::composite::ray_output(&out_raw, r);
+                [o.rgb[0], o.rgb[1], o.rgb[2], o.acc, o.expected, o.median]
+            })
+            .collect();
+        let nan_rays = out_want.chunks(6).filter(|o| o[5].is_nan()).count();
+        assert!(nan_rays >= rays / 16 && nan_rays < rays / 2, "{nan_rays} rays without a median");
+        // exp differs by an ulp or so between the CPU's libm and the device, and 1 - exp(-od) turns that into an
+        // absolute error of about ulp(1) = 1.2e-7 per weight (on both: the CPU kernel's formula). Tolerances:
+        // 1e-5 relative plus e_w = 4 ulp(1) per weight; n e_w for the sums (acc, colours); for the distances
+        // (expected, median) n e_w t_far / acc, as they divide by the accumulation.
+        let e_w = 4.0 * f32::EPSILON as f64;
+        let (ww, wi) = worst_nan(&w_got, &w_want, 1e-5, e_w);
+        let mut wo = (0.0f64, 0usize);
+        for r in 0..rays {
+            let acc = out_want[r * 6 + 3] as f64;
+            let t_far = t[r * (n + 1) + n] as f64;
+            for k in 0..6 {
+                let abs = if k < 4 { n as f64 * e_w } else { n as f64 * e_w * t_far / acc.max(1e-30) };
+                let i = r * 6 + k;
+                let (v, _) = worst_nan(&out_got[i..i + 1], &out_want[i..i + 1], 1e-5, abs);
+                if !(v <= wo.0) {
+                    wo = (v, i);
+                }
+            }
+        }
+        let (wo, oi) = wo;
+        let (wg, gi) = worst(&g.read(&gs).unwrap(), &gs_want, &gs_scale, 1e-5, 1e-7);
+        eprintln!(
+            "composite rgb={with_rgb} {rays} rays x {n}: worst w {ww:.3}, outputs {wo:.3}, g_sigma {wg:.3} of the tolerance (forward {:.1} ms, backward {:.1} ms)",
+            t_fwd.as_secs_f64() * 1e3,
+            t_bwd.as_secs_f64() * 1e3
+        );
+        assert!(ww <= 1.0, "w {wi}: gpu {} cpu {}", w_got[wi], w_want[wi]);
+        assert!(wo <= 1.0, "ray {} output {}: gpu {} cpu {}", oi / 6, oi % 6, out_got[oi], out_want[oi]);
+        assert!(wg <= 1.0, "g_sigma {gi}: cpu {} (scale {})", gs_want[gi], gs_scale[gi]);
+        if with_rgb {
+            let gc_got = g.read(&gc).unwrap();
+            let (wc, ci) = worst_nan(&gc_got, &gc_want, 1e-5, 1e-6);
+            assert!(wc <= 1.0, "g_c {ci}: gpu {} cpu {}", gc_got[ci], gc_want[ci]);
         }
     }
 }

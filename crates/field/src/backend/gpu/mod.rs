@@ -11,6 +11,7 @@
 //! and readback.
 
 pub mod adam;
+pub mod composite;
 pub mod encode;
 pub mod mlp;
 
@@ -203,6 +204,14 @@ impl Gpu {
     /// Runs `f` inside validation, out-of-memory and internal error scopes; any captured error becomes
     /// [`GpuError::Wgpu`] naming `what`.
     pub fn scoped<T>(&self, what: &str, f: impl FnOnce() -> T) -> Result<T, GpuError> {
+        match self.scoped_keep(what, f) {
+            (_, Some(e)) => Err(e),
+            (out, None) => Ok(out),
+        }
+    }
+
+    /// [`Gpu::scoped`] that also returns what `f` made when an error was captured.
+    fn scoped_keep<T>(&self, what: &str, f: impl FnOnce() -> T) -> (T, Option<GpuError>) {
         let internal = self.device.push_error_scope(wgpu::ErrorFilter::Internal);
         let oom = self.device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
         let validation = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
@@ -210,10 +219,7 @@ impl Gpu {
         let v = pollster::block_on(validation.pop());
         let o = pollster::block_on(oom.pop());
         let i = pollster::block_on(internal.pop());
-        match v.or(o).or(i) {
-            Some(e) => Err(GpuError::Wgpu { what: what.to_string(), msg: e.to_string() }),
-            None => Ok(out),
-        }
+        (out, v.or(o).or(i).map(|e| GpuError::Wgpu { what: what.to_string(), msg: e.to_string() }))
     }
 
     fn storage<T>(&self, name: &str, len: usize, data: Option<&[u8]>) -> Result<DeviceBuffer<T>, GpuError> {
@@ -335,13 +341,25 @@ impl Gpu {
     }
 
     /// Compiles `source` and builds the compute pipeline of its entry point `entry` (auto layout).
+    /// A shader error names the line and column of each compiler message.
     pub fn pipeline(&self, label: &str, source: &str, entry: &str) -> Result<wgpu::ComputePipeline, GpuError> {
-        let module = self.scoped(&format!("compiling shader {label}"), || {
+        let what = format!("compiling shader {label}");
+        let (module, err) = self.scoped_keep(&what, || {
             self.device.create_shader_module(wgpu::ShaderModuleDescriptor {
                 label: Some(label),
                 source: wgpu::ShaderSource::Wgsl(source.into()),
             })
-        })?;
+        });
+        if let Some(mut e) = err {
+            if let GpuError::Wgpu { msg, .. } = &mut e {
+                for m in pollster::block_on(module.get_compilation_info()).messages {
+                    let at =
+                        m.location.map(|l| format!("line {}:{}: ", l.line_number, l.line_position)).unwrap_or_default();
+                    msg.push_str(&format!("\n  {:?}: {at}{}", m.message_type, m.message));
+                }
+            }
+            return Err(e);
+        }
         self.scoped(&format!("creating pipeline {label}"), || {
             self.device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
                 label: Some(label),
