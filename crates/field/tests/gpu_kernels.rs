@@ -566,3 +566,72 @@ fn composite_forward_backward_match_cpu() {
         }
     }
 }
+
+/// A tiny field step written once over the seam: an MLP maps per-sample inputs to (density, colour), the
+/// samples are composited per ray, an L2 colour loss is taken on the host, and the gradient flows back through
+/// compositing and the MLP. Returns the loss and the MLP's parameter gradient.
+fn mlp_composite_step<B: Backend>(
+    b: &B,
+    mlp: &MlpLayout,
+    params: &[f32],
+    x: &[f32],
+    t: &[f32],
+    rays: usize,
+    n: usize,
+) -> Result<(f64, Vec<f32>), B::Error> {
+    let rows = rays * n;
+    let bg = [0.1f32, 0.2, 0.3];
+    let maxw = *mlp.dims.iter().max().unwrap();
+    let pb = b.upload("params", params)?;
+    let xb = b.upload("x", x)?;
+    let mut acts = b.zeros::<f32>("acts", mlp.act_len(rows))?;
+    let off = b.mlp_forward(mlp, &pb, &xb, rows, &mut acts)?;
+    let raw = b.read(&acts)?[off..off + rows * 4].to_vec();
+    // density raw^2, colour as is (host activations, so both backends share them exactly)
+    let sigma: Vec<f32> = (0..rows).map(|i| raw[i * 4] * raw[i * 4]).collect();
+    let rgb: Vec<f32> = (0..rows).flat_map(|i| [raw[i * 4 + 1], raw[i * 4 + 2], raw[i * 4 + 3]]).collect();
+    let (tb, sb, cb) = (b.upload("t", t)?, b.upload("sigma", &sigma)?, b.upload("rgb", &rgb)?);
+    let (mut w, mut out) = (b.zeros::<f32>("w", rows)?, b.zeros::<f32>("out", rays * gpu::composite::RAY_OUT)?);
+    b.composite_forward(rays, n, &tb, &sb, Some(&cb), bg, &mut w, &mut out)?;
+    let o = b.read(&out)?;
+    let (mut loss, mut g_rgb) = (0.0f64, vec![0.0f32; rays * 3]);
+    for r in 0..rays {
+        for k in 0..3 {
+            let d = o[r * gpu::composite::RAY_OUT + k] - 0.5;
+            loss += (d * d) as f64;
+            g_rgb[r * 3 + k] = 2.0 * d;
+        }
+    }
+    let grb = b.upload("g_rgb", &g_rgb)?;
+    let (mut gs, mut gc) = (b.zeros::<f32>("g_sigma", rows)?, b.zeros::<f32>("g_c", rows * 3)?);
+    b.composite_backward(rays, n, &tb, &sb, Some(&cb), bg, &w, &grb, None, &mut gs, Some(&mut gc))?;
+    let (gs, gc) = (b.read(&gs)?, b.read(&gc)?);
+    let graw: Vec<f32> =
+        (0..rows).flat_map(|i| [gs[i] * 2.0 * raw[i * 4], gc[i * 3], gc[i * 3 + 1], gc[i * 3 + 2]]).collect();
+    let gout = b.upload("g_raw", &graw)?;
+    let mut grad = b.zeros::<f32>("grad", mlp.params)?;
+    let mut scratch = b.zeros::<f32>("scratch", 2 * rows * maxw)?;
+    b.mlp_backward(mlp, &pb, &xb, rows, &acts, &gout, &mut grad, None, &mut scratch)?;
+    Ok((loss, b.read(&grad)?))
+}
+
+#[test]
+fn backend_seam_mlp_and_composite_agree_on_cpu_and_gpu() {
+    let Some(g) = device("backend_seam_mlp_and_composite_agree_on_cpu_and_gpu") else { return };
+    let (rays, n) = (256usize, 16usize);
+    let mlp = MlpLayout::new(&[8, 32, 4], true);
+    let mut rng = ChaCha8Rng::seed_from_u64(31);
+    let mut params = vec![0.0f32; mlp.params];
+    mlp.init(&mut params, &mut rng);
+    let x: Vec<f32> = (0..rays * n * 8).map(|_| rng.random_range(-1.0..1.0)).collect();
+    let t: Vec<f32> = (0..rays).flat_map(|_| (0..=n).map(|i| 0.5 + 0.1 * i as f32)).collect();
+    let (cl, cg) = mlp_composite_step(&Cpu, &mlp, &params, &x, &t, rays, n).unwrap();
+    let (gl, gg) = mlp_composite_step(g, &mlp, &params, &x, &t, rays, n).unwrap();
+    let gmax = cg.iter().fold(0.0f32, |a, v| a.max(v.abs()));
+    let diff = cg.iter().zip(&gg).fold(0.0f32, |a, (x, y)| a.max((x - y).abs()));
+    eprintln!("seam mlp+composite: loss cpu {cl} gpu {gl}; gradient max |diff| {diff:e} of max |g| {gmax:e}");
+    assert!(gmax > 1e-3, "the step has a gradient ({gmax})");
+    assert!((cl - gl).abs() <= 1e-5 * cl, "loss cpu {cl} gpu {gl}");
+    // a chain of reductions and exps: normwise, 1e-4 of the largest gradient
+    assert!(diff <= 1e-4 * gmax, "gradient max |diff| {diff} against max |g| {gmax}");
+}

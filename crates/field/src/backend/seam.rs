@@ -1,10 +1,13 @@
 //! The [`Backend`] trait: the kernels ported to the GPU so far (hash-grid encode forward and backward to the
-//! table, Adam) over a backend's own buffers, implemented by [`Cpu`] (today's CPU kernels, unchanged, on host
+//! table, MLP forward and backward, compositing forward and backward, Adam) over a backend's own buffers, implemented by [`Cpu`] (today's CPU kernels, unchanged, on host
 //! vectors) and [`Gpu`] (the WGSL twins on device buffers). Code written once over the trait runs on either;
 //! `crates/field/tests/gpu_kernels.rs` runs one such round on both and compares them.
 
 use super::cpu::adam::{AdamHyper, Segment};
+use super::cpu::composite::{composite_backward, composite_forward};
 use super::cpu::encode::{EncodeBatch, GridLayout};
+use super::cpu::mlp::{MlpLayout, mlp_backward, mlp_forward};
+use super::gpu::composite::RAY_OUT;
 use super::gpu::{self, DeviceBuffer, Gpu, GpuError};
 use bytemuck::Pod;
 
@@ -47,6 +50,61 @@ pub trait Backend {
         aw: Option<&Self::Buffer<f32>>,
         gout: &Self::Buffer<f32>,
         grad: &mut Self::Buffer<f32>,
+    ) -> Result<(), Self::Error>;
+
+    /// MLP forward (as [`super::cpu::mlp::mlp_forward`]); returns the offset of the raw output in `acts`.
+    fn mlp_forward(
+        &self,
+        mlp: &MlpLayout,
+        params: &Self::Buffer<f32>,
+        x: &Self::Buffer<f32>,
+        rows: usize,
+        acts: &mut Self::Buffer<f32>,
+    ) -> Result<usize, Self::Error>;
+
+    /// MLP backward (as [`super::cpu::mlp::mlp_backward`]): parameter gradients added into `grad`, d loss / d x
+    /// of the first `cols` input columns into `gx` when given.
+    fn mlp_backward(
+        &self,
+        mlp: &MlpLayout,
+        params: &Self::Buffer<f32>,
+        x: &Self::Buffer<f32>,
+        rows: usize,
+        acts: &Self::Buffer<f32>,
+        gout: &Self::Buffer<f32>,
+        grad: &mut Self::Buffer<f32>,
+        gx: Option<(&mut Self::Buffer<f32>, usize)>,
+        scratch: &mut Self::Buffer<f32>,
+    ) -> Result<(), Self::Error>;
+
+    /// Compositing forward of `rays` rays of `n` samples (as [`super::cpu::composite::composite_forward`] per
+    /// ray): weights into `w`, [`RAY_OUT`] values per ray into `out` (see [`super::gpu::composite::ray_output`]).
+    fn composite_forward(
+        &self,
+        rays: usize,
+        n: usize,
+        t: &Self::Buffer<f32>,
+        sigma: &Self::Buffer<f32>,
+        rgb: Option<&Self::Buffer<f32>>,
+        bg: [f32; 3],
+        w: &mut Self::Buffer<f32>,
+        out: &mut Self::Buffer<f32>,
+    ) -> Result<(), Self::Error>;
+
+    /// Compositing backward (as [`super::cpu::composite::composite_backward`] per ray).
+    fn composite_backward(
+        &self,
+        rays: usize,
+        n: usize,
+        t: &Self::Buffer<f32>,
+        sigma: &Self::Buffer<f32>,
+        rgb: Option<&Self::Buffer<f32>>,
+        bg: [f32; 3],
+        w: &Self::Buffer<f32>,
+        g_rgb: &Self::Buffer<f32>,
+        g_w: Option<&Self::Buffer<f32>>,
+        g_sigma: &mut Self::Buffer<f32>,
+        g_c: Option<&mut Self::Buffer<f32>>,
     ) -> Result<(), Self::Error>;
 
     /// One Adam step (as [`super::cpu::adam::adam_step`]): the gradient is consumed and zeroed.
@@ -113,6 +171,86 @@ impl Backend for Cpu {
         super::cpu::encode::encode_backward(layout, &[part], grad);
         Ok(())
     }
+    fn mlp_forward(
+        &self,
+        mlp: &MlpLayout,
+        params: &Vec<f32>,
+        x: &Vec<f32>,
+        rows: usize,
+        acts: &mut Vec<f32>,
+    ) -> Result<usize, Self::Error> {
+        Ok(mlp_forward(mlp, params, x, rows, acts))
+    }
+    fn mlp_backward(
+        &self,
+        mlp: &MlpLayout,
+        params: &Vec<f32>,
+        x: &Vec<f32>,
+        rows: usize,
+        acts: &Vec<f32>,
+        gout: &Vec<f32>,
+        grad: &mut Vec<f32>,
+        gx: Option<(&mut Vec<f32>, usize)>,
+        scratch: &mut Vec<f32>,
+    ) -> Result<(), Self::Error> {
+        mlp_backward(mlp, params, x, rows, acts, gout, grad, gx.map(|(g, c)| (g.as_mut_slice(), c)), scratch);
+        Ok(())
+    }
+    fn composite_forward(
+        &self,
+        rays: usize,
+        n: usize,
+        t: &Vec<f32>,
+        sigma: &Vec<f32>,
+        rgb: Option<&Vec<f32>>,
+        bg: [f32; 3],
+        w: &mut Vec<f32>,
+        out: &mut Vec<f32>,
+    ) -> Result<(), Self::Error> {
+        for r in 0..rays {
+            let c = rgb.map(|c| &c[r * n * 3..(r + 1) * n * 3]);
+            let o = composite_forward(
+                &t[r * (n + 1)..(r + 1) * (n + 1)],
+                &sigma[r * n..(r + 1) * n],
+                c,
+                bg,
+                &mut w[r * n..(r + 1) * n],
+            );
+            out[r * RAY_OUT..(r + 1) * RAY_OUT]
+                .copy_from_slice(&[o.rgb[0], o.rgb[1], o.rgb[2], o.acc, o.expected, o.median, 0.0, 0.0]);
+        }
+        Ok(())
+    }
+    fn composite_backward(
+        &self,
+        rays: usize,
+        n: usize,
+        t: &Vec<f32>,
+        sigma: &Vec<f32>,
+        rgb: Option<&Vec<f32>>,
+        bg: [f32; 3],
+        w: &Vec<f32>,
+        g_rgb: &Vec<f32>,
+        g_w: Option<&Vec<f32>>,
+        g_sigma: &mut Vec<f32>,
+        mut g_c: Option<&mut Vec<f32>>,
+    ) -> Result<(), Self::Error> {
+        for r in 0..rays {
+            let (s3, e3) = (r * n * 3, (r + 1) * n * 3);
+            composite_backward(
+                &t[r * (n + 1)..(r + 1) * (n + 1)],
+                &sigma[r * n..(r + 1) * n],
+                rgb.map(|c| &c[s3..e3]),
+                bg,
+                &w[r * n..(r + 1) * n],
+                [g_rgb[r * 3], g_rgb[r * 3 + 1], g_rgb[r * 3 + 2]],
+                g_w.map(|g| &g[r * n..(r + 1) * n]),
+                &mut g_sigma[r * n..(r + 1) * n],
+                g_c.as_deref_mut().map(|g| &mut g[s3..e3]),
+            );
+        }
+        Ok(())
+    }
     fn adam_step(
         &self,
         params: &mut Vec<f32>,
@@ -169,6 +307,59 @@ impl Backend for Gpu {
         grad: &mut DeviceBuffer<f32>,
     ) -> Result<(), GpuError> {
         gpu::encode::encode_backward(self, layout, pts, group, aw, gout, grad, gpu::encode::Scatter::auto(self))
+    }
+    fn mlp_forward(
+        &self,
+        mlp: &MlpLayout,
+        params: &DeviceBuffer<f32>,
+        x: &DeviceBuffer<f32>,
+        rows: usize,
+        acts: &mut DeviceBuffer<f32>,
+    ) -> Result<usize, GpuError> {
+        gpu::mlp::mlp_forward(self, mlp, params, x, rows, acts)
+    }
+    fn mlp_backward(
+        &self,
+        mlp: &MlpLayout,
+        params: &DeviceBuffer<f32>,
+        x: &DeviceBuffer<f32>,
+        rows: usize,
+        acts: &DeviceBuffer<f32>,
+        gout: &DeviceBuffer<f32>,
+        grad: &mut DeviceBuffer<f32>,
+        gx: Option<(&mut DeviceBuffer<f32>, usize)>,
+        scratch: &mut DeviceBuffer<f32>,
+    ) -> Result<(), GpuError> {
+        gpu::mlp::mlp_backward(self, mlp, params, x, rows, acts, gout, grad, gx.map(|(g, c)| (&*g, c)), scratch)
+    }
+    fn composite_forward(
+        &self,
+        rays: usize,
+        n: usize,
+        t: &DeviceBuffer<f32>,
+        sigma: &DeviceBuffer<f32>,
+        rgb: Option<&DeviceBuffer<f32>>,
+        bg: [f32; 3],
+        w: &mut DeviceBuffer<f32>,
+        out: &mut DeviceBuffer<f32>,
+    ) -> Result<(), GpuError> {
+        gpu::composite::composite_forward(self, rays, n, t, sigma, rgb, bg, w, out)
+    }
+    fn composite_backward(
+        &self,
+        rays: usize,
+        n: usize,
+        t: &DeviceBuffer<f32>,
+        sigma: &DeviceBuffer<f32>,
+        rgb: Option<&DeviceBuffer<f32>>,
+        bg: [f32; 3],
+        w: &DeviceBuffer<f32>,
+        g_rgb: &DeviceBuffer<f32>,
+        g_w: Option<&DeviceBuffer<f32>>,
+        g_sigma: &mut DeviceBuffer<f32>,
+        g_c: Option<&mut DeviceBuffer<f32>>,
+    ) -> Result<(), GpuError> {
+        gpu::composite::composite_backward(self, rays, n, t, sigma, rgb, bg, w, g_rgb, g_w, g_sigma, g_c.map(|g| &*g))
     }
     fn adam_step(
         &self,
