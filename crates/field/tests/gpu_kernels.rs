@@ -33,7 +33,7 @@ fn worst(got: &[f32], want: &[f32], scale: &[f32], rel: f64, abs: f64) -> (f64, 
     let mut w = (0.0f64, 0usize);
     for i in 0..got.len() {
         let r = (got[i] as f64 - want[i] as f64).abs() / (scale[i].abs() as f64 * rel + abs);
-        if !(r <= w.0) {
+        if r > w.0 || r.is_nan() {
             w = (r, i);
         }
     }
@@ -49,7 +49,7 @@ struct Case {
 
 /// Dense and hashed levels, points inside the cube plus a few on and outside its faces (clamped).
 fn case(features: usize, group: usize, with_aw: bool, seed: u64) -> Case {
-    let primes = if seed % 2 == 0 { INSTANT_NGP_PRIMES } else { ZIPNERF_PRIMES };
+    let primes = if seed.is_multiple_of(2) { INSTANT_NGP_PRIMES } else { ZIPNERF_PRIMES };
     let layout = GridLayout::new(6, features, 13, 4.0, 512.0, true, primes);
     assert!(!layout.levels[0].hashed && layout.levels[5].hashed, "the case needs dense and hashed levels");
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
@@ -66,7 +66,10 @@ fn case(features: usize, group: usize, with_aw: bool, seed: u64) -> Case {
     Case { layout, table, pts, aw }
 }
 
-fn upload_case(g: &Gpu, c: &Case) -> Result<(gpu::DeviceBuffer<[f32; 3]>, Option<gpu::DeviceBuffer<f32>>), GpuError> {
+/// The case's points and weights on the device.
+type CaseBuffers = (gpu::DeviceBuffer<[f32; 3]>, Option<gpu::DeviceBuffer<f32>>);
+
+fn upload_case(g: &Gpu, c: &Case) -> Result<CaseBuffers, GpuError> {
     let pts = g.upload("points", &c.pts)?;
     let aw = c.aw.as_ref().map(|a| g.upload("weights", a)).transpose()?;
     Ok((pts, aw))
@@ -406,7 +409,7 @@ fn worst_nan(got: &[f32], want: &[f32], rel: f64, abs: f64) -> (f64, usize) {
         } else {
             (got[i] as f64 - want[i] as f64).abs() / (want[i].abs() as f64 * rel + abs)
         };
-        if !(r <= w.0) {
+        if r > w.0 || r.is_nan() {
             w = (r, i);
         }
     }
@@ -544,7 +547,7 @@ fn composite_forward_backward_match_cpu() {
                 let abs = if k < 4 { n as f64 * e_w } else { n as f64 * e_w * t_far / acc.max(1e-30) };
                 let i = r * 6 + k;
                 let (v, _) = worst_nan(&out_got[i..i + 1], &out_want[i..i + 1], 1e-5, abs);
-                if !(v <= wo.0) {
+                if v > wo.0 || v.is_nan() {
                     wo = (v, i);
                 }
             }
