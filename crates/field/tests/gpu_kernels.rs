@@ -638,3 +638,32 @@ fn backend_seam_mlp_and_composite_agree_on_cpu_and_gpu() {
     // a chain of reductions and exps: normwise, 1e-4 of the largest gradient
     assert!(diff <= 1e-4 * gmax, "gradient max |diff| {diff} against max |g| {gmax}");
 }
+
+/// Past 65535 workgroups the dispatch goes two-dimensional; every element must still be visited exactly once.
+#[test]
+fn two_dimensional_grids_cover_every_element() {
+    let Some(g) = device("two_dimensional_grids_cover_every_element") else { return };
+    let maxd = g.limits.max_compute_workgroups_per_dimension as usize;
+    let wg = gpu::WORKGROUP as usize;
+    assert_eq!(g.grid(maxd * wg).unwrap(), (maxd as u32, 1));
+    assert_eq!(g.grid(maxd * wg + 1).unwrap(), (maxd as u32, 2));
+    let n = maxd * wg + 1000;
+    if (n * 4) as u64 > g.limits.max_storage_buffer_binding_size {
+        eprintln!("{n} floats exceed {}'s binding limit: the dispatch part is not run", g.info.name);
+        return;
+    }
+    // Adam step 1 from m = v = 0 with the same gradient everywhere gives the same value everywhere; an element
+    // visited twice would be stepped twice, one never visited would keep its gradient
+    let h = AdamHyper { beta1: 0.9, beta2: 0.99, eps: 1e-15 };
+    let segments = [Segment { start: 0, end: n, l2: 0.0 }];
+    let (mut p1, mut g1, mut m1, mut v1) = (vec![1.0f32], vec![0.5f32], vec![0.0f32], vec![0.0f32]);
+    cpu_adam(&mut p1, &mut g1, &mut m1, &mut v1, 1, 1e-2, &h, &[Segment { start: 0, end: 1, l2: 0.0 }]);
+    let pb = g.upload("params", &vec![1.0f32; n]).unwrap();
+    let gb = g.upload("grad", &vec![0.5f32; n]).unwrap();
+    let (mb, vb) = (g.zeros::<f32>("m", n).unwrap(), g.zeros::<f32>("v", n).unwrap());
+    gpu::adam::adam_step(g, &pb, &gb, &mb, &vb, 1, 1e-2, &h, &segments).unwrap();
+    let (p, gr) = (g.read(&pb).unwrap(), g.read(&gb).unwrap());
+    let bad = p.iter().position(|x| (x - p1[0]).abs() > 1e-6 * p1[0].abs());
+    assert!(bad.is_none(), "element {bad:?} of {n}: {} against {}", p[bad.unwrap_or(0)], p1[0]);
+    assert!(gr.iter().all(|x| *x == 0.0), "every gradient element consumed");
+}
