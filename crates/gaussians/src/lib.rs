@@ -7,19 +7,19 @@
 //! its backward; [`train`] is the optimisation (Adam in [`adam`], densification in [`densify`]); [`ply`] reads
 //! and writes the standard 3DGS PLY.
 
-// TODO pub mod adam;
+pub mod adam;
 pub mod backward;
-// TODO pub mod data;
-// TODO pub mod densify;
-// TODO pub mod init;
-// TODO pub mod loss;
+pub mod data;
+pub mod densify;
+pub mod init;
+pub mod loss;
 pub mod model;
-// TODO pub mod ply;
+pub mod ply;
 pub mod project;
 pub mod raster;
 pub mod render;
 pub mod sh;
-// TODO pub mod train;
+pub mod train;
 
 pub use model::Gaussians;
 pub use render::{Rendered, render};

@@ -38,8 +38,11 @@ pub struct Splat {
     pub conic: [f64; 3],
     /// Camera z of the mean.
     pub depth: f64,
-    /// 3-sigma radius in pixels (0: culled).
+    /// 3-sigma radius in pixels along the major axis (0: culled).
     pub radius: u32,
+    /// Half-sides of the bounding box of the 3-sigma ellipse: 3 sqrt(Sigma_xx), 3 sqrt(Sigma_yy) (the tile
+    /// binning uses it, as gsplat's per-axis radii).
+    pub extent: [f64; 2],
     /// Activated opacity.
     pub opacity: f64,
     /// Colour from SH.
@@ -137,7 +140,8 @@ pub fn project_one(g: &Gaussians, i: usize, view: &View) -> Splat {
     }
     let (dir, _) = sh::normalize((g.mean(i) - view.pose.t).into());
     let (color, _) = sh::eval(g.sh_degree, &g.sh(i), dir);
-    Splat { mean: [u, v], conic, depth: p.z, radius: radius as u32, opacity: g.opacity(i), color }
+    let extent = [3.0 * c2[(0, 0)].sqrt(), 3.0 * c2[(1, 1)].sqrt()];
+    Splat { mean: [u, v], conic, depth: p.z, radius: radius as u32, extent, opacity: g.opacity(i), color }
 }
 
 /// Projects every Gaussian into `view` (in parallel).

@@ -34,13 +34,14 @@ pub struct Tiles {
 /// The tile rectangle `[x0, x1) x [y0, y1)` a splat covers.
 fn tile_rect(s: &Splat, tx: u32, ty: u32) -> [u32; 4] {
     let r = s.radius as f64;
+    let (rx, ry) = (s.extent[0].min(r), s.extent[1].min(r));
     let t = TILE as f64;
     let clampi = |v: f64, hi: u32| (v.max(0.0) as u32).min(hi);
     [
-        clampi(((s.mean[0] - r) / t).floor(), tx),
-        clampi(((s.mean[0] + r) / t).ceil(), tx),
-        clampi(((s.mean[1] - r) / t).floor(), ty),
-        clampi(((s.mean[1] + r) / t).ceil(), ty),
+        clampi(((s.mean[0] - rx) / t).floor(), tx),
+        clampi(((s.mean[0] + rx) / t).ceil(), tx),
+        clampi(((s.mean[1] - ry) / t).floor(), ty),
+        clampi(((s.mean[1] + ry) / t).ceil(), ty),
     ]
 }
 
@@ -81,6 +82,8 @@ pub(crate) struct Packed {
     pub opacity: f64,
     /// r, g, b, depth
     pub feat: [f64; 4],
+    /// sigma beyond which alpha is surely below [`ALPHA_MIN`] (skips the exponential in the tails).
+    pub sigma_max: f64,
 }
 
 pub(crate) fn pack(splats: &[Splat], ids: &[u32]) -> Vec<Packed> {
@@ -92,6 +95,7 @@ pub(crate) fn pack(splats: &[Splat], ids: &[u32]) -> Vec<Packed> {
                 conic: s.conic,
                 opacity: s.opacity,
                 feat: [s.color[0], s.color[1], s.color[2], s.depth],
+                sigma_max: (s.opacity / ALPHA_MIN).ln() + 1e-6,
             }
         })
         .collect()
@@ -103,7 +107,7 @@ pub(crate) fn alpha_at(p: &Packed, px: f64, py: f64) -> Option<(f64, f64, [f64; 
     let dx = p.mean[0] - px;
     let dy = p.mean[1] - py;
     let sigma = 0.5 * (p.conic[0] * dx * dx + p.conic[2] * dy * dy) + p.conic[1] * dx * dy;
-    if sigma < 0.0 {
+    if !(0.0..=p.sigma_max).contains(&sigma) {
         return None;
     }
     let e = (-sigma).exp();

@@ -205,6 +205,7 @@ fn blending_backward_matches_fd() {
                 color: [v[6], v[7], v[8]],
                 depth: v[9],
                 radius: s.radius,
+                extent: s.extent,
             };
         }
         pixel_loss(&blend(&s, &tiles, bg), &pg)
