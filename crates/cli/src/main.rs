@@ -10,6 +10,7 @@ mod demo;
 mod eval;
 mod export;
 mod fuse;
+mod gs_train;
 mod info;
 mod mvcg;
 mod pairs;
@@ -59,6 +60,8 @@ enum Command {
     Eval(eval::EvalArgs),
     /// Train the radiance field on a posed data set.
     Train(train::TrainArgs),
+    /// Train 3D Gaussian Splatting (CPU reference) on a posed data set; writes a standard 3DGS PLY.
+    GsTrain(gs_train::GsTrainArgs),
     /// Render a trained field at the data set's (or given) cameras.
     Render(render::RenderArgs),
     /// Render a rectified stereo pair at every camera of a data set with a trained field.
@@ -169,6 +172,7 @@ fn main() {
         Command::Synth(a) => synth::run(&a, cli.quiet),
         Command::Eval(a) => eval::run(&a),
         Command::Train(a) => train::run(a, cli.quiet),
+        Command::GsTrain(a) => gs_train::run(a, cli.quiet),
         Command::Render(a) => render::run(a),
         Command::Pairs(a) => pairs::run(a),
         Command::Stereo(a) => stereo::run(a),

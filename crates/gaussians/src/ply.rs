@@ -147,10 +147,7 @@ pub fn read(path: &Path) -> Result<Gaussians> {
         .iter()
         .filter(|w| !w.starts_with('n'))
         .map(|w| {
-            props
-                .iter()
-                .position(|(p, _)| p == w)
-                .ok_or_else(|| err(path, format!("missing vertex property '{w}'")))
+            props.iter().position(|(p, _)| p == w).ok_or_else(|| err(path, format!("missing vertex property '{w}'")))
         })
         .collect::<Result<_>>()?;
     let mut offs = vec![];

@@ -119,10 +119,24 @@ pub fn initial(data: &Dataset, cfg: &TrainConfig) -> (Gaussians, &'static str) {
     }
 }
 
-/// Trains Gaussians on `data.train`; `on_progress` is called every `report_every` steps (0: never).
+/// Trains Gaussians on `data.train` from [`initial`]; `on_progress` is called every `report_every` steps
+/// (0: never).
 pub fn train(
     data: &Dataset,
     cfg: &TrainConfig,
+    report_every: usize,
+    on_progress: impl FnMut(&Progress),
+) -> Result<Trained> {
+    let (g, init) = initial(data, cfg);
+    train_from(data, cfg, g, init, report_every, on_progress)
+}
+
+/// Trains the Gaussians `g` (their SH coefficients up to `cfg.sh_degree` are optimised) on `data.train`.
+pub fn train_from(
+    data: &Dataset,
+    cfg: &TrainConfig,
+    mut g: Gaussians,
+    init: &'static str,
     report_every: usize,
     mut on_progress: impl FnMut(&Progress),
 ) -> Result<Trained> {
@@ -134,7 +148,6 @@ pub fn train(
     }
     let t0 = Instant::now();
     let (scale, _) = scene_scale(&data.train);
-    let (mut g, init) = initial(data, cfg);
     g.check().map_err(|e| GsError::Input(format!("initial Gaussians: {e}")))?;
     let mut adam = Adam::new(&g);
     let mut st = DensifyState::default();
@@ -164,7 +177,13 @@ pub fn train(
         if step < dc.refine_stop_iter {
             if step > dc.refine_start_iter && step % dc.refine_every == 0 {
                 let c = densify::refine(&mut g, &mut adam, &mut st, dc, scale, step, &mut rng);
-                tracing::debug!("step {step}: cloned {} split {} pruned {} -> {}", c.cloned, c.split, c.pruned, g.len());
+                tracing::debug!(
+                    "step {step}: cloned {} split {} pruned {} -> {}",
+                    c.cloned,
+                    c.split,
+                    c.pruned,
+                    g.len()
+                );
             }
             if step > 0 && step % dc.reset_every == 0 {
                 densify::reset_opacity(&mut g, dc);
