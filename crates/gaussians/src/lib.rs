@@ -7,6 +7,9 @@
 //! its backward; [`train`] is the optimisation (Adam in [`adam`], densification in [`densify`]); [`ply`] reads
 //! and writes the standard 3DGS PLY.
 
+// index loops over small fixed-size arrays read as the formulas they implement
+#![allow(clippy::needless_range_loop)]
+
 pub mod adam;
 pub mod backward;
 pub mod data;

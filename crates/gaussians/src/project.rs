@@ -120,7 +120,7 @@ pub fn covariance2d(g: &Gaussians, i: usize, view: &View) -> Option<(Matrix2<f64
 pub fn project_one(g: &Gaussians, i: usize, view: &View) -> Splat {
     let Some((c2, p, _)) = covariance2d(g, i, view) else { return Splat::default() };
     let det = c2[(0, 0)] * c2[(1, 1)] - c2[(0, 1)] * c2[(0, 1)];
-    if !(det > 0.0) {
+    if det.partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater) {
         return Splat::default();
     }
     let conic = [c2[(1, 1)] / det, -c2[(0, 1)] / det, c2[(0, 0)] / det];
@@ -130,7 +130,7 @@ pub fn project_one(g: &Gaussians, i: usize, view: &View) -> Splat {
     let cam = &view.cam;
     let u = cam.fx * p.x / p.z + cam.cx;
     let v = cam.fy * p.y / p.z + cam.cy;
-    if !(radius > 0.0)
+    if radius.partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater)
         || u + radius <= 0.0
         || u - radius >= cam.width as f64
         || v + radius <= 0.0

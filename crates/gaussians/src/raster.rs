@@ -132,11 +132,14 @@ pub struct Blended {
     pub n_contrib: Vec<u32>,
 }
 
+/// One pixel's results: index, colour, depth sum, median depth, final T, contributors.
+type PixelOut = (usize, [f64; 3], f64, f64, f64, u32);
+
 /// Blends the binned splats front to back over the background `bg`.
 pub fn blend(splats: &[Splat], tiles: &Tiles, bg: [f64; 3]) -> Blended {
     let (w, h) = (tiles.width, tiles.height);
     let n = (w * h) as usize;
-    let per_tile: Vec<Vec<(usize, [f64; 3], f64, f64, f64, u32)>> = (0..tiles.ranges.len())
+    let per_tile: Vec<Vec<PixelOut>> = (0..tiles.ranges.len())
         .into_par_iter()
         .map(|t| {
             let [a, b] = tiles.ranges[t];

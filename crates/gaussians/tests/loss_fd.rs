@@ -33,7 +33,7 @@ fn loss_backward_matches_fd() {
 fn ssim_and_psnr_of_identical_and_different_images() {
     let a = img(20, 16, 3);
     assert!((ssim(&a, &a, 20, 16) - 1.0).abs() < 1e-12);
-    assert_eq!(loss(&a, &a, 20, 16, 0.2).0.abs() < 1e-12, true);
+    assert!(loss(&a, &a, 20, 16, 0.2).0.abs() < 1e-12);
     let b = img(20, 16, 4);
     let s = ssim(&a, &b, 20, 16);
     assert!(s < 0.3, "independent noise images have SSIM {s}");
