@@ -7,6 +7,7 @@
 //!   canonical hash-grid NeRF step of PEERS.md built from `nevstereo_field::backend::cpu`'s kernels.
 //! - [`stereo`]: SGM against OpenCV's StereoSGBM.
 //! - [`mvcg`]: Mv-CG on the synthetic room with exact ground truth ([`fixtures`]).
+//! - [`nvs`]: multi-baseline NVS stereo against one pair, and the final depth rule, with exact GT.
 //! - [`fusion`]: TSDF and marching cubes against Open3D and scikit-image.
 //! - [`peers`]: the peers' Python (`--python`, `$NEVSTEREO_PYTHON`, `python3`), install checks, runners.
 
@@ -19,6 +20,7 @@ pub mod field_step;
 pub mod fixtures;
 pub mod fusion;
 pub mod mvcg;
+pub mod nvs;
 pub mod peer_step;
 pub mod peers;
 pub mod stereo;

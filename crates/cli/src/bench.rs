@@ -28,6 +28,16 @@ pub enum BenchCmd {
     Mvcg(BenchMvcgArgs),
     /// TSDF integration and mesh extraction vs Open3D, dense marching cubes vs scikit-image.
     Fusion(BenchFusionArgs),
+    /// Multi-baseline NVS stereo (K > 1 virtual views per camera) against the paper's one pair (K = 1), and the
+    /// final depth rule, on synthetic scenes with exact GT.
+    ///
+    /// Two renderers make the pairs: `exact`, the synthetic ray tracer (every scene and size; its own depth is
+    /// exact, so only K = 1 against K > 1 is reported), and `field`, a radiance field trained with `[field]` of
+    /// `--preset` on every view at the true poses at `--field-size` (its own depth, K = 1, K > 1 and the final
+    /// rule of `[final_depth]` with the votes of `[final_confidence]`; no Mv-CG, no refinement). `[pairs]`,
+    /// `[matcher]` and `[mvcg]` are the preset's. Figures: AbsRel, delta < 1.05 and the valid share of each
+    /// product, and the ratio of the K > 1 AbsRel to the K = 1 AbsRel.
+    Nvs(BenchNvsArgs),
 }
 
 /// Runs a benchmark.
@@ -37,6 +47,7 @@ pub fn run(cmd: BenchCmd) -> anyhow::Result<()> {
         BenchCmd::Stereo(a) => nevstereo_bench::stereo::run(&a.into()),
         BenchCmd::Mvcg(a) => nevstereo_bench::mvcg::run(&a.into()),
         BenchCmd::Fusion(a) => nevstereo_bench::fusion::run(&a.into()),
+        BenchCmd::Nvs(a) => nevstereo_bench::nvs::run(&a.try_into()?),
     }
 }
 
@@ -111,6 +122,57 @@ pub struct BenchStereoArgs {
 impl From<BenchStereoArgs> for nevstereo_bench::stereo::Options {
     fn from(a: BenchStereoArgs) -> Self {
         Self { runs: a.runs, shared: a.shared, python: a.python, synthetic_only: a.synthetic_only, json: a.json }
+    }
+}
+
+/// Arguments of `nevstereo bench nvs` (see `BenchCmd::Nvs`).
+#[derive(Args, Debug)]
+pub struct BenchNvsArgs {
+    /// Scenes, comma-separated (tabletop, room, textureless-wall).
+    #[arg(long, value_delimiter = ',', default_value = "tabletop,room")]
+    pub scenes: Vec<crate::values::SceneArg>,
+    /// Image sizes of the exact-renderer cases, comma-separated WxH.
+    #[arg(long, value_delimiter = ',', default_value = "96x72,160x120")]
+    pub sizes: Vec<String>,
+    /// Cameras on the orbit of each scene.
+    #[arg(long, default_value_t = 24)]
+    pub cameras: usize,
+    /// K, the virtual views per camera of the multi-baseline stereo (at least 2; K = 1 is always measured).
+    #[arg(long, default_value_t = 4)]
+    pub k: usize,
+    /// The preset of `[pairs]`, `[matcher]`, `[mvcg]`, `[final_confidence]` and the field's `[field]`.
+    #[arg(long, default_value = "test", value_parser = ["cpu", "test", "paper", "nerfacto"])]
+    pub preset: String,
+    /// Size WxH of the trained-field cases (one per scene).
+    #[arg(long, default_value = "96x72")]
+    pub field_size: String,
+    /// Skip the trained-field cases (the exact renderer only).
+    #[arg(long)]
+    pub no_field: bool,
+    /// Print one JSON object on the last line.
+    #[arg(long)]
+    pub json: bool,
+}
+
+fn parse_size(s: &str) -> anyhow::Result<(u32, u32)> {
+    let (w, h) = s.split_once('x').ok_or_else(|| anyhow::anyhow!("size '{s}' is not WxH (e.g. 96x72)"))?;
+    let p =
+        |v: &str| v.trim().parse::<u32>().map_err(|e| anyhow::anyhow!("size '{s}': '{v}' is not a width/height: {e}"));
+    Ok((p(w)?, p(h)?))
+}
+
+impl TryFrom<BenchNvsArgs> for nevstereo_bench::nvs::Options {
+    type Error = anyhow::Error;
+    fn try_from(a: BenchNvsArgs) -> anyhow::Result<Self> {
+        Ok(Self {
+            scenes: a.scenes.into_iter().map(Into::into).collect(),
+            sizes: a.sizes.iter().map(|s| parse_size(s)).collect::<anyhow::Result<_>>()?,
+            cameras: a.cameras,
+            k: a.k,
+            preset: a.preset,
+            field_size: if a.no_field { None } else { Some(parse_size(&a.field_size)?) },
+            json: a.json,
+        })
     }
 }
 

@@ -8,8 +8,11 @@
 //! - [`onnx::OnnxMatcher`]: learned stereo models (FoundationStereo contract, CREStereo / RAFT-Stereo adapters)
 //!   through ONNX Runtime loaded at run time.
 //! - [`rig`]: rectified stereo pairs rendered through [`nevstereo_geom::ViewRenderer`].
+//! - [`multi`]: multi-baseline NVS stereo: K pairs per camera (several baselines, both sides, horizontal and
+//!   vertical), each matched, their depths fused in the view's inverse depth.
 //! - [`disparity_to_depth`]: `Z = f_x b / d`; invalid stays invalid.
 
+pub mod multi;
 pub mod onnx;
 pub mod post;
 pub mod rig;
@@ -19,6 +22,7 @@ pub mod synthetic;
 use nevstereo_geom::{DepthMap, Image};
 use serde::{Deserialize, Serialize};
 
+pub use multi::{FuseConfig, fuse_depths, match_views, synthesize_views};
 pub use onnx::{Adapter, FixedSize, OnnxConfig, OnnxMatcher};
 pub use rig::{PairConfig, Rotation, StereoPair, synthesize_pair};
 pub use sgm::{Sgm, SgmConfig};

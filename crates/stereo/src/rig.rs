@@ -32,6 +32,14 @@ pub struct PairConfig {
     pub near_percentile: f64,
     /// Margin on the largest expected disparity.
     pub disparity_margin: f64,
+    /// Virtual views rendered per camera (multi-baseline stereo, [`crate::multi`]); 4 by default (K = 4 against
+    /// K = 1: BENCHMARKS.md, NVS stereo). 1 is the paper's setting: one pair, shifted as above. With K > 1 the first pair is that same pair and the K - 1 others are the
+    /// candidates (every direction right / left, and down / up when `allow_vertical`, at every scale of
+    /// `baseline_scales`) whose shifted centre lies nearest to a camera centre, i.e. inside the trained region;
+    /// their depths are fused in the view's inverse depth by [`crate::multi::fuse_depths`].
+    pub views: usize,
+    /// Baselines of the virtual views as multiples of the first pair's (`disparity_frac`); used when `views > 1`.
+    pub baseline_scales: Vec<f64>,
 }
 
 impl Default for PairConfig {
@@ -43,6 +51,8 @@ impl Default for PairConfig {
             allow_vertical: true,
             near_percentile: 1.0,
             disparity_margin: 1.25,
+            views: 4,
+            baseline_scales: vec![1.0, 2.0],
         }
     }
 }
@@ -81,7 +91,7 @@ impl Rotation {
         }
     }
     /// Rotated camera axes (columns) in the view's camera frame.
-    fn matrix(self) -> Matrix3<f64> {
+    pub(crate) fn matrix(self) -> Matrix3<f64> {
         let x = self.direction();
         let z = Vector3::new(0.0, 0.0, 1.0);
         let y = z.cross(&x);
@@ -324,8 +334,7 @@ pub fn synthesize_pair_with_prior(
     let right = renderer.render_with_prior(&rcam, &right_pose, right_prior.as_ref()).map_err(StereoError::Render)?.rgb;
     let near_depths = if render_depths.is_empty() { depths } else { render_depths };
     let z_near = percentile(near_depths, cfg.near_percentile).unwrap_or(z_ref).max(1e-9);
-    let d_max = (cfg.disparity_margin * rcam.fx * baseline / z_near).ceil() as u32;
-    let max_disp = d_max.div_ceil(16).saturating_mul(16).clamp(16, rcam.width.saturating_sub(1).max(1));
+    let max_disp = search_range(cfg, &rcam, baseline, z_near);
     Ok(StereoPair {
         view_camera: *cam,
         view_pose: *pose,
@@ -340,6 +349,19 @@ pub fn synthesize_pair_with_prior(
         left,
         right,
     })
+}
+
+/// The disparities to search (`0 .. max_disp`) for a pair of camera `rcam` (rotated) and baseline `baseline`
+/// whose nearest depth is `z_near`: the disparity there with the margin, rounded up to 16, at most the width - 1.
+pub(crate) fn search_range(cfg: &PairConfig, rcam: &Pinhole, baseline: f64, z_near: f64) -> u32 {
+    let d_max = (cfg.disparity_margin * rcam.fx * baseline / z_near).ceil() as u32;
+    d_max.div_ceil(16).saturating_mul(16).clamp(16, rcam.width.saturating_sub(1).max(1))
+}
+
+/// The nearest depth of a render for the search range (`near_percentile` of its valid depths).
+pub(crate) fn near_depth(cfg: &PairConfig, depth: &DepthMap) -> Option<f64> {
+    let v: Vec<f64> = depth.data.iter().filter(|&&z| Image::<f32>::valid_depth(z)).map(|&z| z as f64).collect();
+    percentile(v, cfg.near_percentile).map(|z| z.max(1e-9))
 }
 
 /// Count of valid (matched) pixels of a disparity in the view's grid; a helper for reports.

@@ -10,8 +10,8 @@ pub use resolve::{NO_PRESET, PRESETS, Resolved, Source, preset_text, resolve, re
 use nevstereo_field::FieldConfig;
 use nevstereo_fusion::{AlignConfig, CompletionConfig, MeshConfig, TsdfConfig};
 use nevstereo_mvcg::MvcgConfig;
-use nevstereo_stereo::SgmConfig;
 use nevstereo_stereo::rig::PairConfig;
+use nevstereo_stereo::{FuseConfig, SgmConfig};
 use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
 
@@ -53,11 +53,19 @@ pub struct MatcherConfig {
     pub sgm: SgmConfig,
     /// Use pixels that the matcher filled by post-processing (marked apart from matched pixels) as depth.
     pub use_filled: bool,
+    /// How the depths of a camera's pairs are fused when `[pairs] views > 1` (multi-baseline stereo).
+    pub fuse: FuseConfig,
 }
 
 impl Default for MatcherConfig {
     fn default() -> Self {
-        Self { kind: MatcherKind::Sgm, model: None, sgm: SgmConfig::default(), use_filled: false }
+        Self {
+            kind: MatcherKind::Sgm,
+            model: None,
+            sgm: SgmConfig::default(),
+            use_filled: false,
+            fuse: FuseConfig::default(),
+        }
     }
 }
 
@@ -130,6 +138,45 @@ impl Default for OutputsConfig {
 /// surfaces, its noise a few percent, so Mv-CG's final thresholds (1%, 1 px) would reject most of it).
 pub type FinalConfidenceConfig = nevstereo_mvcg::VoteThresholds;
 
+/// Which depth is the run's final depth (`depth/` of the output folder, `final_depth` of the report)
+/// **[defined here]**.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FinalDepthRule {
+    /// The R2 stereo depth as it is (the paper's final depth): a pixel without a checked match has no depth.
+    Stereo,
+    /// Per pixel, where the R2 stereo depth's multi-view confidence supports it, the blend `w z_stereo + (1 - w)
+    /// z_field` (`w` = `stereo_weight`), and the refined field's own depth (its median depth, rendered without the
+    /// prior, as the refined field stage writes it) everywhere else. "Supports" is the mesh's rule: at least
+    /// `[final_confidence] min_votes` of the `[mvcg] num_neighbors` neighbouring R2 stereo depths agree within
+    /// `[final_confidence] tau_depth` (relative depth) and `tau_reproj` (pixels, forward-backward). A stereo
+    /// depth that fails those votes is unmatched or inconsistent with the other views, and the field's depth
+    /// (fitted to every view) is the estimate there; where it passes, the two are independent estimates, and
+    /// the blend's AbsRel is at most the mean of theirs on those pixels, so the final depth is never much worse
+    /// than the better input and better than both where their errors differ in sign.
+    ConfidentStereo,
+}
+
+/// The final depth's rule (the r2_stereo stage): the R2 stereo depth is written to `09_r2_stereo/stereo/`, the
+/// final depth to `09_r2_stereo/` (the mesh and the point cloud fuse only its confident pixels, which are the
+/// stereo ones under either rule).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct FinalDepthConfig {
+    /// `confident_stereo` (the default; BENCHMARKS.md, NVS stereo) or `stereo` (the paper's).
+    pub rule: FinalDepthRule,
+    /// `w` of `confident_stereo`, in [0, 1] (1: the confident stereo depth as it is). 0.5: at the sizes of the
+    /// `cpu` and `test` presets the confident stereo depth and the refined field's depth are of about the same
+    /// accuracy (BENCHMARKS.md, NVS stereo), and the mean of two such estimates is the safe choice.
+    pub stereo_weight: f64,
+}
+
+impl Default for FinalDepthConfig {
+    fn default() -> Self {
+        Self { rule: FinalDepthRule::ConfidentStereo, stereo_weight: 0.5 }
+    }
+}
+
 /// The whole run.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -148,6 +195,8 @@ pub struct RunConfig {
     pub completion_depth: CompletionConfig,
     /// Multi-view confidence of the final depth (which pixels the mesh fuses).
     pub final_confidence: FinalConfidenceConfig,
+    /// Which depth is the final depth.
+    pub final_depth: FinalDepthConfig,
     /// The final TSDF mesh (docs/method.md section 10).
     pub mesh: FusionStageConfig,
     /// The point cloud of the confident final depth (made with the mesh).
@@ -169,6 +218,7 @@ impl Default for RunConfig {
             completion: FusionStageConfig::default(),
             completion_depth: CompletionConfig { align: AlignConfig::default(), ..Default::default() },
             final_confidence: FinalConfidenceConfig::default(),
+            final_depth: FinalDepthConfig::default(),
             mesh: FusionStageConfig::default(),
             points: PointsConfig::default(),
             outputs: OutputsConfig::default(),
@@ -181,6 +231,13 @@ impl RunConfig {
     pub fn validate(&self) -> anyhow::Result<()> {
         self.field.validate().map_err(|e| anyhow::anyhow!("[field]: {}", e.0))?;
         self.mvcg.validate().map_err(|e| anyhow::anyhow!("[mvcg]: {e}"))?;
+        let w = self.final_depth.stereo_weight;
+        if !(0.0..=1.0).contains(&w) {
+            anyhow::bail!("[final_depth]: stereo_weight {w} must be in [0, 1]");
+        }
+        if self.pairs.views == 0 {
+            anyhow::bail!("[pairs]: views must be at least 1 (1 = the paper's single pair)");
+        }
         Ok(())
     }
 }

@@ -21,6 +21,7 @@ mod tsdf_mesh;
 pub use context::StageCtx;
 pub use r1_pairs::{PairInfo, render_pairs};
 pub use r1_stereo::matcher;
+pub use r2_stereo::final_depth;
 
 use crate::config::RunConfig;
 use crate::interrupt::RunInterrupted;
@@ -282,11 +283,15 @@ mod tests {
             ("field.iters=7", "coarse_field"),
             ("field.guided_share=0.5", "refined_field"),
             ("pairs.disparity_frac=0.2", "r1_pairs"),
+            ("pairs.views=3", "r1_pairs"),
+            ("pairs.baseline_scales=[1.0, 3.0]", "r1_pairs"),
             ("matcher.use_filled=true", "r1_stereo"),
+            ("matcher.fuse.tol_px=2.0", "r1_stereo"),
             ("mvcg.total_steps=7", "mvcg"),
             ("completion.voxels_per_extent=99.0", "completion"),
             ("completion_depth.align.max_iters=3", "completion"),
             ("final_confidence.min_votes=3", "r2_stereo"),
+            ("final_depth.rule=\"stereo\"", "r2_stereo"),
             ("mesh.voxels_per_extent=99.0", "tsdf_mesh"),
         ] {
             let k1 = keys(&resolve("test", None, &[set.to_string()]).unwrap());

@@ -1,5 +1,6 @@
 //! Stage 2a, R1 pairs: a rectified stereo pair rendered by the coarse field at every camera (`[pairs]`,
-//! docs/method.md section 5).
+//! docs/method.md section 5); with `[pairs] views = K > 1`, K - 1 more second images at other baselines and
+//! sides (`nevstereo_stereo::multi`).
 
 use super::context::{poses_of, write_depth_set, write_json};
 use super::{Outcome, StageDef, json};
@@ -34,10 +35,43 @@ pub struct PairInfo {
     pub z_ref: f64,
     pub z_ref_source: String,
     pub max_disp: u32,
+    /// The other virtual views of the camera (`[pairs] views > 1`), in order; the first pair is the one above.
+    #[serde(default)]
+    pub extra: Vec<ExtraView>,
+}
+
+/// One more virtual view of a camera: its second image `<stem>_v<k>_right.png` (k = 1, 2, ...) pairs with the
+/// reference image `<stem>_left.png` rotated to `rotation`.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct ExtraView {
+    pub rotation: Rotation,
+    pub camera: Pinhole,
+    pub baseline: f64,
+    pub max_disp: u32,
+}
+
+impl PairInfo {
+    /// The geometry of the first pair (`k = 0`) or of extra view `k`.
+    pub fn geometry(&self, k: usize) -> nevstereo_stereo::multi::PairGeometry {
+        let (rotation, camera, baseline, max_disp) = match k {
+            0 => (self.rotation, self.camera, self.baseline, self.max_disp),
+            _ => {
+                let e = &self.extra[k - 1];
+                (e.rotation, e.camera, e.baseline, e.max_disp)
+            }
+        };
+        nevstereo_stereo::multi::PairGeometry { view_camera: self.view_camera, camera, rotation, baseline, max_disp }
+    }
+}
+
+/// The file of the second image of view `k` of a camera (0: the first pair's).
+pub fn right_file(stem: &str, k: usize) -> String {
+    if k == 0 { format!("{stem}_right.png") } else { format!("{stem}_v{k}_right.png") }
 }
 
 /// Renders a rectified pair at every camera of `scene` into `dir` (`<stem>_left.png`, `<stem>_right.png`,
-/// `field_depth/<stem>.exr`, `pairs.json`).
+/// `field_depth/<stem>.exr`, `pairs.json`), and the second images of the other views (`<stem>_v<k>_right.png`)
+/// when `cfg.views > 1`.
 pub fn render_pairs(
     scene: &Scene,
     renderer: &dyn ViewRenderer,
@@ -66,7 +100,7 @@ pub fn render_pairs(
             let others: Vec<Pose> = poses.iter().enumerate().filter(|(j, _)| *j != i).map(|(_, p)| *p).collect();
             let pts = (!seen[i].is_empty()).then_some(seen[i].as_slice());
             let prior = priors.map(|p| DepthPrior { depth: p[i].0.clone(), sigma: p[i].1.clone() });
-            let pair = nevstereo_stereo::rig::synthesize_pair_with_prior(
+            let views = nevstereo_stereo::multi::synthesize_views(
                 renderer,
                 &scene.pinhole(i),
                 &poses[i],
@@ -75,10 +109,21 @@ pub fn render_pairs(
                 prior.as_ref(),
                 cfg,
             )
-            .with_context(|| format!("rendering the stereo pair of {}", f.name))?;
+            .with_context(|| format!("rendering the stereo pairs of {}", f.name))?;
             let stem = f.stem();
+            let mut extra = vec![];
+            for (k, v) in views.iter().enumerate().skip(1) {
+                image_io::write_rgb_png(&dir.join(right_file(&stem, k)), &v.right)?;
+                extra.push(ExtraView {
+                    rotation: v.rotation,
+                    camera: v.camera,
+                    baseline: v.baseline,
+                    max_disp: v.max_disp,
+                });
+            }
+            let pair = views.into_iter().next().context("no pair rendered")?;
             image_io::write_rgb_png(&dir.join(format!("{stem}_left.png")), &pair.left.rgb)?;
-            image_io::write_rgb_png(&dir.join(format!("{stem}_right.png")), &pair.right)?;
+            image_io::write_rgb_png(&dir.join(right_file(&stem, 0)), &pair.right)?;
             write_depth_set(&dir.join("field_depth"), &stem, &pair.to_view(&pair.left.depth), false)?;
             Ok(PairInfo {
                 name: f.name.clone(),
@@ -89,10 +134,15 @@ pub fn render_pairs(
                 z_ref: pair.z_ref,
                 z_ref_source: pair.z_ref_source,
                 max_disp: pair.max_disp,
+                extra,
             })
         })
         .collect::<Result<_>>()?;
     let rotated = infos.iter().filter(|p| p.rotation != Rotation::R0).count();
     notes.push(format!("{} pairs ({} with a rotated shift direction)", infos.len(), rotated));
+    if cfg.views > 1 {
+        let n: usize = infos.iter().map(|p| p.extra.len()).sum();
+        notes.push(format!("multi-baseline: {n} more virtual views ({} per camera)", cfg.views - 1));
+    }
     write_json(&dir.join("pairs.json"), &infos)
 }
