@@ -14,7 +14,8 @@ pub struct PairsArgs {
     #[arg(long)]
     pub data: PathBuf,
     /// Output folder: `<stem>_left.png`, `<stem>_right.png`, `field_depth/`, `pairs.json` (intrinsics, baseline,
-    /// direction and disparity range per view).
+    /// direction and disparity range per view), and with `[pairs] views = K > 1` the second images of the other
+    /// virtual views, `<stem>_v<k>_right.png` (k = 1 .. K - 1, listed in `pairs.json`'s `extra`).
     #[arg(long)]
     pub out: PathBuf,
     /// The configuration: `pairs` reads `[pairs]` (e.g. `--set pairs.disparity_frac=0.15`).
