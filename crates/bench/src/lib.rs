@@ -8,6 +8,7 @@
 //! - [`stereo`]: SGM against OpenCV's StereoSGBM.
 //! - [`fidelity`]: the whole pipeline on a matrix of scenes, sizes and pose states, against their GT.
 //! - [`mvcg`]: Mv-CG on the synthetic room with exact ground truth ([`fixtures`]).
+//! - [`nvs`]: multi-baseline NVS stereo against one pair, and the final depth rule, with exact GT.
 //! - [`fusion`]: TSDF and marching cubes against Open3D and scikit-image.
 //! - [`peers`]: the peers' Python (`--python`, `$NEVSTEREO_PYTHON`, `python3`), install checks, runners.
 
@@ -21,6 +22,7 @@ pub mod field_step;
 pub mod fixtures;
 pub mod fusion;
 pub mod mvcg;
+pub mod nvs;
 pub mod peer_step;
 pub mod peers;
 pub mod stereo;
