@@ -70,6 +70,11 @@ pub fn demo(
     let (metrics, figures) = nevstereo_pipeline::evaluate::evaluate_run(&run_dir, &data)?;
     report.metrics = metrics;
     report.figures.extend(figures);
+    report.gt = Some(data.display().to_string());
+    report.claims = summary(&report)
+        .into_iter()
+        .map(|(claim, measured, holds)| nevstereo_pipeline::report::Claim { claim, measured, holds })
+        .collect();
     report.write(&run_dir)?;
     drop(lock);
     Ok(report)

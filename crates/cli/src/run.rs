@@ -139,6 +139,7 @@ pub fn run(a: RunArgs, quiet: bool) -> Result<()> {
         let (m, figs) = nevstereo_pipeline::evaluate::evaluate_run(&a.out, gt)?;
         r.metrics = m;
         r.figures.extend(figs);
+        r.gt = Some(gt.display().to_string());
         r.write(&a.out)?;
     }
     drop(lock);
