@@ -48,7 +48,7 @@ impl Scale {
             let [r, g, b] = turbo(k as f32 / 10.0);
             stops.push_str(&format!("<stop offset=\"{}%\" stop-color=\"rgb({r},{g},{b})\"/>", k * 10));
         }
-        let (top, bar_h) = (8.0, height as f64 - 16.0);
+        let (top, bar_h) = (8.0, height as f64 - 26.0);
         let mut ticks = String::new();
         for k in 0..=4 {
             let f = k as f64 / 4.0;

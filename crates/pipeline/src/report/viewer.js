@@ -119,7 +119,7 @@
       const h = [dot(d, e1), dot(d, e2)], hz = dot(d, up), cd = Math.hypot(d[0], d[1], d[2]);
       if (Math.hypot(h[0], h[1]) > 1e-9) cam.yaw = Math.atan2(h[1], h[0]);
       cam.pitch = Math.max(-1.4, Math.min(1.4, Math.atan2(hz, Math.hypot(h[0], h[1])) + 0.25));
-      if (cd > 0) cam.dist = cd * 1.45;
+      if (cd > 0) cam.dist = cd * 2.2;
     }
     let selected = -1, mvp = null;
     function eye() {

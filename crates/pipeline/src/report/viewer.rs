@@ -73,8 +73,8 @@ fn cluster(mesh: &Mesh, res: f32) -> Mesh {
         let s = &mut sums[id as usize];
         s.0 += v.cast::<f64>();
         if let Some(c) = mesh.colors.get(i) {
-            for k in 0..3 {
-                s.1[k] += c[k] as u32;
+            for (sum, x) in s.1.iter_mut().zip(c) {
+                *sum += *x as u32;
             }
         }
         s.2 += 1;
@@ -183,7 +183,7 @@ pub fn data(rf: &RunFolder, views: &[ViewFiles], limits: &ViewerLimits) -> Resul
     let mut dists: Vec<f32> = centres.iter().map(|c| (c - centre).norm()).collect();
     dists.sort_by(|a, b| a.total_cmp(b));
     let cam_dist = dists.get(dists.len() / 2).copied().unwrap_or(radius);
-    let frustum_depth = (0.12 * cam_dist.max(radius)) as f64;
+    let frustum_depth = (0.12 * cam_dist) as f64;
     // the scene's up: the cameras' mean up axis (-y in OpenCV's camera axes)
     let up: Vector3<f64> = scene.frames.iter().filter_map(|f| f.pose).map(|p| -p.r.column(1).into_owned()).sum();
     let up = if up.norm() > 1e-9 { up.normalize() } else { Vector3::new(0.0, 0.0, 1.0) };
