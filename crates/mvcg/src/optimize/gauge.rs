@@ -1,11 +1,12 @@
-//! The gauge of the optimisation: one view fixed per connected component, the scale gauge on the mean depth
-//! scale, and the weak pose prior towards the initial poses.
+//! The gauge of the optimisation: one view per connected component whose pose and depth correction are held fixed
+//! (its pose fixes the rigid motion, its depth the global scale: depth-only BA cannot see a common scale of all
+//! depths and camera baselines), and the weak pose prior towards the initial poses.
 
 use super::Problem;
+use super::hessian::BlockHessian;
 use crate::MvcgError;
 use crate::config::MvcgConfig;
-use crate::correction::DepthCorrection;
-use nalgebra::{DMatrix, DVector, Matrix6, Vector6};
+use nalgebra::{DVector, Matrix6, Vector6};
 use nevstereo_geom::Pose;
 
 /// One gauge per connected component of the (undirected) neighbour graph of the refinable views:
@@ -75,33 +76,6 @@ pub(super) fn choose_gauges(
     Ok(gauge)
 }
 
-/// The scale gauge `scale_gauge * (mean_i (a_i - 1))^2` over the refinable views: depth-only BA cannot see a
-/// common scale of all depths and camera baselines, so its mean is held at 1 (each view's own scale stays free).
-pub(super) fn scale_gauge(prob: &Problem, corr: &[DepthCorrection]) -> f64 {
-    if prob.cfg.scale_gauge == 0.0 {
-        return 0.0;
-    }
-    let refin: Vec<usize> = (0..corr.len()).filter(|&i| prob.refinable[i]).collect();
-    let m = refin.iter().map(|&i| corr[i].a - 1.0).sum::<f64>() / refin.len().max(1) as f64;
-    prob.cfg.scale_gauge * m * m
-}
-
-/// Adds the scale gauge's gradient and Gauss-Newton Hessian (on the `a` entries of the refinable views) to `(h, g)`.
-pub(super) fn add_scale_gauge(prob: &Problem, corr: &[DepthCorrection], h: &mut DMatrix<f64>, g: &mut DVector<f64>) {
-    let (cfg, v, bsz) = (prob.cfg, corr.len(), prob.bsz);
-    if cfg.scale_gauge > 0.0 {
-        let refin: Vec<usize> = (0..v).filter(|&i| prob.refinable[i]).collect();
-        let nr = refin.len().max(1) as f64;
-        let m = refin.iter().map(|&i| corr[i].a - 1.0).sum::<f64>() / nr;
-        for &i in &refin {
-            g[i * bsz + 6] += 2.0 * cfg.scale_gauge * m / nr;
-            for &j in &refin {
-                h[(i * bsz + 6, j * bsz + 6)] += 2.0 * cfg.scale_gauge / (nr * nr);
-            }
-        }
-    }
-}
-
 /// `(loss, weight)` of the weak prior `weight * sum |r_i|^2` (`weight = pose_prior / V`, `r_i` from
 /// [`prior_residual`]) that keeps the directions the data do not determine near the initial poses.
 pub(super) fn pose_prior(poses: &[Pose], init: &[Pose], scale: f64, cfg: &MvcgConfig) -> (f64, f64) {
@@ -125,7 +99,7 @@ pub(super) fn add_pose_prior(
     poses: &[Pose],
     init_poses: &[Pose],
     prior_w: f64,
-    h: &mut DMatrix<f64>,
+    h: &mut BlockHessian,
     g: &mut DVector<f64>,
 ) {
     let (cfg, bsz) = (prob.cfg, prob.bsz);
@@ -136,7 +110,7 @@ pub(super) fn add_pose_prior(
         for a in 0..6 {
             g[i * bsz + a] += 2.0 * prior_w * jr[a];
             for b in 0..6 {
-                h[(i * bsz + a, i * bsz + b)] += 2.0 * prior_w * jj[(a, b)];
+                h.add_diag(i, a, b, 2.0 * prior_w * jj[(a, b)]);
             }
         }
     }

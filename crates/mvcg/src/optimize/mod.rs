@@ -9,12 +9,14 @@
 //! photometric term (`photometric`) and the output types (`report`).
 
 mod gauge;
+mod hessian;
 mod inputs;
 mod lm;
 mod normals;
 mod photometric;
 mod report;
 mod samples;
+mod solve;
 mod system;
 mod votes;
 
@@ -65,6 +67,8 @@ struct State {
     snapshot: Option<(Vec<Pose>, Vec<DepthCorrection>)>,
     reverted_intervals: usize,
     nerf: Photometric,
+    /// The sparse solver (its symbolic factorisation is reused while the active set is unchanged).
+    solver: solve::SparseSolver,
 }
 
 /// The inputs of every step.
@@ -103,6 +107,7 @@ pub fn run(
         snapshot: None,
         reverted_intervals: 0,
         nerf,
+        solver: solve::SparseSolver::default(),
     };
     let inp = Inputs { prob: &prob, views, renderer, init_poses: &init_poses };
     let mut log = Vec::with_capacity(cfg.total_steps);

@@ -3,11 +3,12 @@
 //! pose; the input-pose test that switches the term off when the field has fitted the input poses.
 
 use super::Problem;
+use super::hessian::BlockHessian;
 use super::samples::step_rng;
 use crate::config::MvcgConfig;
 use crate::geo::huber;
 use crate::{MvcgError, ViewInput};
-use nalgebra::{DMatrix, DVector, Matrix6, Vector6};
+use nalgebra::{DVector, Matrix6, Vector6};
 use nevstereo_geom::{Pose, ViewRenderer};
 use rand::Rng;
 use rayon::prelude::*;
@@ -118,7 +119,7 @@ impl Photometric {
         &self,
         prob: &Problem,
         poses: &[Pose],
-        h: &mut DMatrix<f64>,
+        h: &mut BlockHessian,
         g: &mut DVector<f64>,
     ) -> Option<f64> {
         let bsz = prob.bsz;
@@ -131,7 +132,7 @@ impl Photometric {
                 for r in 0..6 {
                     g[i * bsz + r] += wn * m.w * gr[r];
                     for c in 0..6 {
-                        h[(i * bsz + r, i * bsz + c)] += wn * m.w * m.h[(r, c)];
+                        h.add_diag(i, r, c, wn * m.w * m.h[(r, c)]);
                     }
                 }
             }

@@ -1,13 +1,14 @@
 //! The normal equations of a step: the dense BA's geometric term and the vote term linearised per view, the ridge
-//! on the correction grid, the pose prior and the scale gauge; the loss of a candidate on the same samples; the
-//! damped solve.
+//! on the correction grid and the pose prior, assembled into the block-sparse Hessian ([`BlockHessian`]); the loss
+//! of a candidate on the same samples.
 
 use super::Problem;
-use super::gauge::{add_pose_prior, add_scale_gauge, pose_prior, scale_gauge};
+use super::gauge::{add_pose_prior, pose_prior};
+use super::hessian::BlockHessian;
 use crate::config::MvcgConfig;
 use crate::correction::DepthCorrection;
 use crate::geo::{GeoCorr, SparseRow, ViewState, VoteSample, geo_linearise, geo_residual, huber};
-use nalgebra::{DMatrix, DVector};
+use nalgebra::DVector;
 use nevstereo_geom::Pose;
 use rayon::prelude::*;
 
@@ -16,8 +17,8 @@ pub(super) type Samples = (Vec<GeoCorr>, Vec<VoteSample>);
 
 /// The linearised depth problem of one step (the photometric term is added by the caller).
 pub(super) struct System {
-    /// Gauss-Newton Hessian (all views' blocks).
-    pub(super) h: DMatrix<f64>,
+    /// Gauss-Newton Hessian (block-sparse: a view's own block and one per neighbouring pair).
+    pub(super) h: BlockHessian,
     /// Gradient.
     pub(super) g: DVector<f64>,
     /// Geometric correspondences over all views.
@@ -30,15 +31,14 @@ pub(super) struct System {
     pub(super) lv: f64,
     /// The depth cost (geometric + vote + ridge) on this step's samples, as [`evaluate`] computes it.
     pub(super) depth_cost: f64,
-    /// Pose prior and scale gauge losses.
+    /// Pose prior loss.
     pub(super) loss_prior: f64,
-    pub(super) loss_scale: f64,
     /// Total loss at the start of the step.
     pub(super) loss: f64,
 }
 
-/// Linearises every view on its samples and assembles the normal equations with the ridge, the pose prior (when
-/// the poses are free) and the scale gauge.
+/// Linearises every view on its samples and assembles the normal equations with the ridge and the pose prior (when
+/// the poses are free).
 pub(super) fn assemble(
     prob: &Problem,
     poses: &[Pose],
@@ -55,54 +55,44 @@ pub(super) fn assemble(
     // linearise
     let acc: Vec<ViewAcc> =
         (0..v).into_par_iter().map(|i| linearise_view(prob, poses, corr, i, &samples[i], bsz)).collect();
-    let p = v * bsz;
-    let mut h = DMatrix::<f64>::zeros(p, p);
-    let mut g = DVector::<f64>::zeros(p);
+    let mut h = BlockHessian::new(bsz, &prob.nbrs);
+    let mut g = DVector::<f64>::zeros(v * bsz);
     let (mut lg, mut lv) = (0.0, 0.0);
     for (i, a) in acc.iter().enumerate() {
         lg += a.loss_geo;
         lv += a.loss_vote;
         let e2 = 2 * bsz;
         for (slot, &j) in prob.nbrs[i].iter().enumerate() {
-            let map = |k: usize| if k < bsz { i * bsz + k } else { j * bsz + k - bsz };
-            let hb = &a.edge_h[slot * e2 * e2..(slot + 1) * e2 * e2];
             let gb = &a.edge_g[slot * e2..(slot + 1) * e2];
-            for r in 0..e2 {
-                g[map(r)] += gb[r] / ng;
-                for c in 0..e2 {
-                    let val = hb[r * e2 + c];
-                    if val != 0.0 {
-                        h[(map(r), map(c))] += val / ng;
-                    }
-                }
+            for (r, gv) in gb.iter().enumerate() {
+                let idx = if r < bsz { i * bsz + r } else { j * bsz + r - bsz };
+                g[idx] += gv / ng;
             }
+            h.add_edge(i, j, &a.edge_h[slot * e2 * e2..(slot + 1) * e2 * e2], 1.0 / ng);
         }
         let wv = cfg.lambda_vote / nv;
         for r in 0..bsz {
             g[i * bsz + r] += a.self_g[r] * wv;
             for c in 0..bsz {
-                h[(i * bsz + r, i * bsz + c)] += a.self_h[r * bsz + c] * wv;
+                h.add_diag(i, r, c, a.self_h[r * bsz + c] * wv);
             }
         }
     }
     let (loss_reg, reg_w) = grid_reg(corr, cfg);
     for (i, c) in corr.iter().enumerate() {
         for (k, gv) in c.grid.iter().enumerate() {
-            let idx = i * bsz + 8 + k;
-            h[(idx, idx)] += 2.0 * reg_w;
-            g[idx] += 2.0 * reg_w * gv;
+            h.add_diag(i, 8 + k, 8 + k, 2.0 * reg_w);
+            g[i * bsz + 8 + k] += 2.0 * reg_w * gv;
         }
     }
     let (loss_prior, prior_w) = pose_prior(poses, init_poses, prob.scale, cfg);
     if poses_free && prior_w > 0.0 {
         add_pose_prior(prob, poses, init_poses, prior_w, &mut h, &mut g);
     }
-    let loss_scale = scale_gauge(prob, corr);
-    add_scale_gauge(prob, corr, &mut h, &mut g);
     // the depth cost (geometric + vote + ridge) on this step's samples, as `evaluate` computes it
     let depth_cost = lg / ng + cfg.lambda_vote * lv / nv + loss_reg;
-    let loss = depth_cost + loss_prior + loss_scale;
-    System { h, g, num_geo, ng, nv, lg, lv, depth_cost, loss_prior, loss_scale, loss }
+    let loss = depth_cost + loss_prior;
+    System { h, g, num_geo, ng, nv, lg, lv, depth_cost, loss_prior, loss }
 }
 
 /// The normal-equation blocks of one view: one `2 bsz x 2 bsz` block per neighbour edge, its own vote block.
@@ -201,21 +191,4 @@ pub(super) fn evaluate(
         .collect();
     let (lg, lv) = per.iter().fold((0.0, 0.0), |a, b| (a.0 + b.0, a.1 + b.1));
     lg / ng + prob.cfg.lambda_vote * lv / nv + grid_reg(corr, prob.cfg).0
-}
-
-/// Solves `(H_aa + lambda diag(H_aa)) d = -g_a` over the active indices by Cholesky.
-pub(super) fn solve_damped(h: &DMatrix<f64>, g: &DVector<f64>, active: &[usize], lambda: f64) -> Option<DVector<f64>> {
-    let n = active.len();
-    let mut m = DMatrix::<f64>::zeros(n, n);
-    let mut b = DVector::<f64>::zeros(n);
-    for (a, &ia) in active.iter().enumerate() {
-        b[a] = -g[ia];
-        for (c, &ic) in active.iter().enumerate() {
-            m[(a, c)] = h[(ia, ic)];
-        }
-        m[(a, a)] += lambda * h[(ia, ia)] + 1e-12;
-    }
-    let ch = m.cholesky()?;
-    let x = ch.solve(&b);
-    x.iter().all(|v| v.is_finite()).then_some(x)
 }
