@@ -6,7 +6,8 @@
 //! - [`field`]: training throughput of the radiance field; [`field_step`] times the steps, [`peer_step`] is the
 //!   canonical hash-grid NeRF step of PEERS.md built from `nevstereo_field::backend::cpu`'s kernels.
 //! - [`stereo`]: SGM against OpenCV's StereoSGBM.
-//! - [`mvcg`]: Mv-CG on the synthetic room with exact ground truth ([`fixtures`]).
+//! - [`mvcg`]: Mv-CG on the synthetic room with exact ground truth ([`fixtures`]); [`mvcg_matrix`] its robustness
+//!   matrix and its scaling in the number of views.
 //! - [`fusion`]: TSDF and marching cubes against Open3D and scikit-image.
 //! - [`peers`]: the peers' Python (`--python`, `$NEVSTEREO_PYTHON`, `python3`), install checks, runners.
 
@@ -19,6 +20,7 @@ pub mod field_step;
 pub mod fixtures;
 pub mod fusion;
 pub mod mvcg;
+pub mod mvcg_matrix;
 pub mod peer_step;
 pub mod peers;
 pub mod stereo;

@@ -31,6 +31,10 @@ pub struct Options {
     pub field_dir: Option<PathBuf>,
     /// With `photometric`: skip the run with the photometric term off.
     pub coupled_only: bool,
+    /// Run the robustness matrix instead (`Some(true)`: its quick cells, [`crate::mvcg_matrix::cells`]).
+    pub matrix: Option<bool>,
+    /// Run the scaling bench at these view counts instead.
+    pub scaling: Option<Vec<usize>>,
     /// Print only the JSON line.
     pub json: bool,
 }
@@ -49,6 +53,8 @@ impl Default for Options {
             field_preset: None,
             field_dir: None,
             coupled_only: false,
+            matrix: None,
+            scaling: None,
             json: false,
         }
     }
@@ -67,6 +73,12 @@ pub fn mvcg_config(o: &Options) -> Result<nevstereo_mvcg::MvcgConfig> {
 
 /// Runs `nevstereo bench mvcg`.
 pub fn run(a: &Options) -> Result<()> {
+    if let Some(quick) = a.matrix {
+        return run_matrix(a, quick);
+    }
+    if let Some(views) = &a.scaling {
+        return run_scaling(a, views);
+    }
     // the photometric run needs the images (rendered at the true poses); the depth-only run ignores them
     let sc = SynthCaseConfig {
         num_views: a.views,
@@ -178,6 +190,67 @@ pub fn run(a: &Options) -> Result<()> {
         "photometric_renderer": if field.is_some() { "radiance field trained on the perturbed poses" } else if a.photometric { "exact ray tracer" } else { "none" },
         "field": field_info,
         "runs": runs,
+    });
+    println!("{j}");
+    Ok(())
+}
+
+/// `--matrix` / `--matrix-quick`: the table on stderr (stdout without `--json`), the JSON object on stdout.
+fn run_matrix(a: &Options, quick: bool) -> Result<()> {
+    let cfg = mvcg_config(a)?;
+    let t = std::time::Instant::now();
+    let res = crate::mvcg_matrix::run_matrix(quick, &cfg, !a.json)?;
+    let table = crate::mvcg_matrix::table(&res);
+    let (we, wn) = crate::mvcg_matrix::worst(&res);
+    if a.json {
+        let j = serde_json::json!({
+            "bench": "mvcg_matrix",
+            "quick": quick,
+            "threads": rayon::current_num_threads(),
+            "seconds": t.elapsed().as_secs_f64(),
+            "schedule": {"warmup_steps": cfg.warmup_steps, "coupling_interval": cfg.coupling_interval, "total_steps": cfg.total_steps},
+            "cells": res,
+            "worst_exact": we,
+            "worst_noisy": wn,
+            "all_meet_bounds": res.iter().all(|r| r.meets_bounds()),
+        });
+        println!("{j}");
+    } else {
+        print!("{table}");
+        println!(
+            "{} of {} cells meet the bounds; {:.0} s",
+            res.iter().filter(|r| r.meets_bounds()).count(),
+            res.len(),
+            t.elapsed().as_secs_f64()
+        );
+    }
+    Ok(())
+}
+
+/// `--scaling`: time per step and peak memory per view count.
+fn run_scaling(a: &Options, views: &[usize]) -> Result<()> {
+    let cfg = mvcg_config(a)?;
+    let rows = crate::mvcg_matrix::run_scaling(views, &cfg)?;
+    if !a.json {
+        eprintln!("views  steps  s/step   ms/step/view  peak RSS (MiB)");
+        for r in &rows {
+            eprintln!(
+                "{:>5}  {:>5}  {:.4}  {:.3}         {}",
+                r.views,
+                r.steps,
+                r.seconds_per_step,
+                r.ms_per_step_per_view,
+                r.peak_rss_bytes.map_or("?".into(), |b| format!("{:.0}", b as f64 / (1 << 20) as f64))
+            );
+        }
+    }
+    let j = serde_json::json!({
+        "bench": "mvcg_scaling",
+        "width": 96,
+        "height": 72,
+        "threads": rayon::current_num_threads(),
+        "schedule": {"warmup_steps": cfg.warmup_steps, "coupling_interval": cfg.coupling_interval, "total_steps": cfg.total_steps},
+        "rows": rows,
     });
     println!("{j}");
     Ok(())

@@ -25,6 +25,11 @@ pub enum BenchCmd {
     /// Mv-CG's defaults), then `--config FILE.toml`, then `--set mvcg.key=value`; `--schedule-div` divides the
     /// result's schedule. With `--field-preset P`, the field is `[field]` of preset P resolved with the same
     /// `--config` and `--set` (so `--set field.iters=1500` configures it).
+    ///
+    /// `--matrix` runs the robustness matrix instead (rooms and tabletops, 24/48 views, 96x72/160x120, three seeds,
+    /// 1deg/1% and 3deg/3% pose noise, exact and stereo-like depth: 96 cells) and prints its table (and, with
+    /// `--json`, one JSON object); `--matrix-quick` its 8 cells at 24 views, 96x72, one seed; `--scaling 50,100,300`
+    /// the time per step and the peak memory at those view counts.
     Mvcg(BenchMvcgArgs),
     /// TSDF integration and mesh extraction vs Open3D, dense marching cubes vs scikit-image.
     Fusion(BenchFusionArgs),
@@ -151,6 +156,16 @@ pub struct BenchMvcgArgs {
     /// comparison needs both).
     #[arg(long)]
     pub coupled_only: bool,
+    /// Run the robustness matrix (96 cells) and print its table.
+    #[arg(long, conflicts_with_all = ["matrix_quick", "scaling", "photometric"])]
+    pub matrix: bool,
+    /// Run the quick matrix (8 cells: both scenes, 24 views at 96x72, seed 1).
+    #[arg(long, conflicts_with_all = ["scaling", "photometric"])]
+    pub matrix_quick: bool,
+    /// Time per step and peak memory (VmHWM) on the synthetic room at 96x72 at these view counts (e.g.
+    /// `50,100,300`).
+    #[arg(long, value_delimiter = ',', conflicts_with = "photometric")]
+    pub scaling: Option<Vec<usize>>,
     /// Print only the JSON line.
     #[arg(long)]
     pub json: bool,
@@ -170,6 +185,14 @@ impl From<BenchMvcgArgs> for nevstereo_bench::mvcg::Options {
             field_preset: a.field_preset,
             field_dir: a.field_dir,
             coupled_only: a.coupled_only,
+            matrix: if a.matrix {
+                Some(false)
+            } else if a.matrix_quick {
+                Some(true)
+            } else {
+                None
+            },
+            scaling: a.scaling,
             json: a.json,
         }
     }
