@@ -84,7 +84,6 @@ fn poses_improve_on_exact_depth_with_grid() {
     let g: Vec<usize> = (0..out.views.len()).filter(|&i| out.views[i].gauge).collect();
     assert_eq!(g.len(), 1, "one gauge view in the one connected component");
     assert_eq!(out.poses[g[0]], case.views[g[0]].pose);
-    assert_eq!(out.views[g[0]].correction, nevstereo_mvcg::DepthCorrection::identity(4, 3));
     let c = |p: &[nevstereo_geom::Pose]| p.iter().map(|x| x.center()).collect::<Vec<_>>();
     let sim = nevstereo_geom::umeyama(&c(&out.poses), &c(&case.gt_poses), true).unwrap();
     eprintln!("Sim(3) scale {}", sim.s);

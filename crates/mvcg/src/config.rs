@@ -71,7 +71,7 @@ pub struct MvcgConfig {
     /// Weight of a prior of the poses towards the initial poses, `pose_prior / V * sum_i (|c_i - c0_i|^2 / s^2 +
     /// |log(R_i R0_i^T)|^2)` with the camera centres c, the median depth s and rotations in radians
     /// [defined here: 0, off: it pulls towards the noisy
-    /// input; the gauge view (its pose and its depth) fixes the gauge. The `test` and `cpu` presets use 1.0: on the
+    /// input; the scale gauge and the gauge view fix the gauge. The `test` and `cpu` presets use 1.0: on the
     /// pipeline's coarse stereo depth, depth-only BA is nearly flat in the poses and lets them wander by degrees].
     pub pose_prior: f64,
     /// The pose prior's centre term is weighted by this factor over its rotation term [defined here: 1.0]. With
@@ -80,6 +80,9 @@ pub struct MvcgConfig {
     /// separates a small turn from a small sideways move (the image shift is nearly the same; only the parallax
     /// differs), so a prior that holds the centres harder puts the photometric correction into the rotations.
     pub pose_prior_centre_factor: f64,
+    /// Weight of the scale gauge: the mean affine depth scale of the refinable views is held at 1 (depth-only BA
+    /// cannot see a common scale of all depths and baselines; without it the scale drifts) [defined here].
+    pub scale_gauge: f64,
     /// Reset the depth corrections to the identity when the poses are released after the warm-up: corrections
     /// fitted to the unrefined poses absorb the pose errors (on depth alone a small rotation is nearly a tilt of
     /// the depth, i.e. a grid ramp) and hold the poses there [defined here: true].
@@ -142,7 +145,7 @@ pub struct MvcgConfig {
     /// the photometric term starts near it.
     pub nerf_first_coupling: usize,
     /// The geometric guard: while the photometric term is active, a step is accepted only when it does not raise
-    /// the loss without the photometric term (depth cost on the step's samples and pose prior: the
+    /// the loss without the photometric term (depth cost on the step's samples, pose prior, scale gauge: the
     /// depth-only path's own acceptance test) as well as lowering the total loss [defined here: true]. A field fitted to perturbed poses has absorbed part of their error and its photometric
     /// optimum is biased towards them; with the guard the photometric term only chooses among the steps that the
     /// depth consistency accepts. Off where the depth carries no pose information of its own: in the pipeline
@@ -170,8 +173,7 @@ pub struct MvcgConfig {
     /// Median loss ratio (input pose / current pose) below which the input-pose test switches the photometric
     /// term off [defined here: 0.75, between the two measured cases above].
     pub nerf_input_pose_ratio: f64,
-    /// The view whose pose and depth correction are held fixed as the gauge (the pose fixes the rigid motion, the
-    /// depth the global scale); `None`: the refinable view with the most neighbour links.
+    /// The view whose pose is held fixed as the gauge; `None`: the refinable view with the most neighbour links.
     pub gauge_view: Option<usize>,
     /// Seed of the pixel sampling.
     pub seed: u64,
@@ -203,6 +205,7 @@ impl Default for MvcgConfig {
             geo_target_kept: true,
             pose_prior: 0.0,
             pose_prior_centre_factor: 1.0,
+            scale_gauge: 1.0,
             reset_corrections_after_warmup: true,
             revert_inconsistent_intervals: true,
             revert_margin: 0.005,
@@ -278,6 +281,7 @@ impl MvcgConfig {
             ("grid_reg", self.grid_reg),
             ("pose_prior", self.pose_prior),
             ("pose_prior_centre_factor", self.pose_prior_centre_factor),
+            ("scale_gauge", self.scale_gauge),
             ("revert_margin", self.revert_margin),
             ("nerf_input_pose_ratio", self.nerf_input_pose_ratio),
             ("lm_lambda_init", self.lm_lambda_init),

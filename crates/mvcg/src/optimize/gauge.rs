@@ -1,11 +1,12 @@
-//! The gauge of the optimisation: one view per connected component whose pose and depth correction are held fixed
-//! (its pose fixes the rigid motion, its depth the global scale: depth-only BA cannot see a common scale of all
-//! depths and camera baselines), and the weak pose prior towards the initial poses.
+//! The gauge of the optimisation: one view fixed per connected component, the scale gauge on the mean depth
+//! scale (a rank-one term of the normal equations, solved by the sparse solver through Sherman-Morrison), and the
+//! weak pose prior towards the initial poses.
 
 use super::Problem;
 use super::hessian::BlockHessian;
 use crate::MvcgError;
 use crate::config::MvcgConfig;
+use crate::correction::DepthCorrection;
 use nalgebra::{DVector, Matrix6, Vector6};
 use nevstereo_geom::Pose;
 
@@ -74,6 +75,38 @@ pub(super) fn choose_gauges(
         gauge[b] = true;
     }
     Ok(gauge)
+}
+
+/// The scale gauge `scale_gauge * (mean_i (a_i - 1))^2` over the refinable views: depth-only BA cannot see a
+/// common scale of all depths and camera baselines, so its mean is held at 1 (each view's own scale stays free).
+pub(super) fn scale_gauge(prob: &Problem, corr: &[DepthCorrection]) -> f64 {
+    if prob.cfg.scale_gauge == 0.0 {
+        return 0.0;
+    }
+    let refin: Vec<usize> = (0..corr.len()).filter(|&i| prob.refinable[i]).collect();
+    let m = refin.iter().map(|&i| corr[i].a - 1.0).sum::<f64>() / refin.len().max(1) as f64;
+    prob.cfg.scale_gauge * m * m
+}
+
+/// The scale gauge's Gauss-Newton term: its gradient is added to `g`; its Hessian `c u u^T` (`u` the indicator of
+/// the refinable views' `a` entries) is returned as `(c, indices of u)` for the solver (a dense block over all views
+/// if it were added to the block-sparse Hessian).
+pub(super) fn add_scale_gauge(
+    prob: &Problem,
+    corr: &[DepthCorrection],
+    g: &mut DVector<f64>,
+) -> Option<(f64, Vec<usize>)> {
+    let (cfg, v, bsz) = (prob.cfg, corr.len(), prob.bsz);
+    if cfg.scale_gauge <= 0.0 {
+        return None;
+    }
+    let refin: Vec<usize> = (0..v).filter(|&i| prob.refinable[i]).collect();
+    let nr = refin.len().max(1) as f64;
+    let m = refin.iter().map(|&i| corr[i].a - 1.0).sum::<f64>() / nr;
+    for &i in &refin {
+        g[i * bsz + 6] += 2.0 * cfg.scale_gauge * m / nr;
+    }
+    Some((2.0 * cfg.scale_gauge / (nr * nr), refin.iter().map(|&i| i * bsz + 6).collect()))
 }
 
 /// `(loss, weight)` of the weak prior `weight * sum |r_i|^2` (`weight = pose_prior / V`, `r_i` from

@@ -1,7 +1,7 @@
 //! One damped Gauss-Newton (Levenberg-Marquardt) step: the active parameters, up to four damped solves with the
 //! pose update capped per view, the candidate's loss on the step's samples and its acceptance.
 
-use super::gauge::pose_prior;
+use super::gauge::{pose_prior, scale_gauge};
 use super::hessian::BlockHessian;
 use super::system::{Samples, System, evaluate};
 use super::{Problem, State};
@@ -24,17 +24,17 @@ pub(super) struct StepOutcome {
     pub(super) guard_rejections: usize,
 }
 
-/// The parameters the step optimises (ascending): per refinable view that is not a gauge its pose (when free) and
-/// the correction entries the data touch. A gauge view's pose and depth correction stay fixed: its pose fixes the
-/// rigid motion of its component, its depth the scale.
+/// The parameters the step optimises (ascending): per refinable view its pose (when free and not the gauge) and the
+/// correction entries the data touch. The gauge view's pose fixes the rigid motion of its component; the scale
+/// gauge the common scale.
 pub(super) fn active_parameters(prob: &Problem, h: &BlockHessian, poses_free: bool) -> Vec<usize> {
     let (v, bsz) = (prob.cams.len(), prob.bsz);
     let mut active = Vec::with_capacity(v * bsz);
     for i in 0..v {
-        if !prob.refinable[i] || prob.gauge[i] {
+        if !prob.refinable[i] {
             continue;
         }
-        if poses_free {
+        if poses_free && !prob.gauge[i] {
             active.extend(i * bsz..i * bsz + 6);
         }
         active.extend((i * bsz + 6..(i + 1) * bsz).filter(|&k| h.diag(k) > 0.0));
@@ -66,22 +66,24 @@ pub(super) fn damped_step(
     let lm_before = st.lm_lambda;
     if !active.is_empty() && sys.num_geo > 0 {
         for _attempt in 0..4 {
-            let Some(delta) = st.solver.solve_damped(&sys.h, &sys.g, active, st.lm_lambda) else {
+            let Some(delta) = st.solver.solve_damped(&sys.h, &sys.g, active, st.lm_lambda, sys.rank1.as_ref()) else {
                 st.lm_lambda = (st.lm_lambda * 10.0).min(1e8);
                 continue;
             };
             let (cand_poses, cand_corr) = candidate(prob, &st.poses, &st.corr, active, delta.as_slice());
             let depth_cand = evaluate(prob, &cand_poses, &cand_corr, samples, sys.ng, sys.nv);
-            let base_cand = depth_cand + pose_prior(&cand_poses, init_poses, prob.scale, cfg).0;
+            let base_cand =
+                depth_cand + pose_prior(&cand_poses, init_poses, prob.scale, cfg).0 + scale_gauge(prob, &cand_corr);
             let mut lc = base_cand;
             if nerf_on {
                 lc += cfg.lambda_nerf * st.nerf.model_loss(&cand_poses, cfg);
             }
             o.loss_candidate = lc;
             // the geometric guard: with the photometric term active a step must not raise the loss without
-            // it (depth cost and pose prior: the acceptance test of the depth-only path, so that
+            // it (depth cost, pose prior, scale gauge: the acceptance test of the depth-only path, so that
             // a vanishing lambda_nerf gives the depth-only result)
-            let guard_ok = !(cfg.nerf_geo_guard && nerf_on) || base_cand <= sys.depth_cost + sys.loss_prior;
+            let guard_ok =
+                !(cfg.nerf_geo_guard && nerf_on) || base_cand <= sys.depth_cost + sys.loss_prior + sys.loss_scale;
             if !guard_ok {
                 o.guard_rejections += 1;
             }

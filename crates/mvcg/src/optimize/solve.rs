@@ -31,14 +31,18 @@ pub(super) struct SparseSolver {
 }
 
 impl SparseSolver {
-    /// Solves `(H_aa + lambda diag(H_aa)) d = -g_a` over the active indices (ascending). `None` when the damped
-    /// matrix is not positive definite or the solution is not finite.
+    /// Solves `(H_aa + lambda diag(H_aa)) d = -g_a` over the active indices (ascending), where `H = h + c u u^T`
+    /// with the rank-one term `rank1 = (c, indices where u is 1)` (the scale gauge): the sparse part is factorised
+    /// (its diagonal damped with the rank-one term's diagonal too, as a dense `H` would be) and the rank-one term is
+    /// applied by Sherman-Morrison, `x = y - z (c u.y) / (1 + c u.z)` with `y = S^-1 b`, `z = S^-1 u`. `None` when the
+    /// damped matrix is not positive definite or the solution is not finite.
     pub(super) fn solve_damped(
         &mut self,
         h: &BlockHessian,
         g: &DVector<f64>,
         active: &[usize],
         lambda: f64,
+        rank1: Option<&(f64, Vec<usize>)>,
     ) -> Option<DVector<f64>> {
         let n = active.len();
         if n == 0 {
@@ -51,13 +55,32 @@ impl SparseSolver {
         let p = self.pattern.as_ref().expect("built above");
         let hv = h.values();
         let mut val: Vec<f64> = p.src.iter().map(|&k| hv[k]).collect();
-        for &d in &p.diag {
-            val[d] += lambda * val[d] + 1e-12;
+        // the rank-one term over the active indices: u as positions in `active`
+        let (c, u): (f64, Vec<usize>) = match rank1 {
+            Some((c, idx)) if *c > 0.0 => (*c, idx.iter().filter_map(|i| active.binary_search(i).ok()).collect()),
+            _ => (0.0, vec![]),
+        };
+        let mut in_u = vec![false; n];
+        for &k in &u {
+            in_u[k] = true;
+        }
+        for (col, &d) in p.diag.iter().enumerate() {
+            let rank1_diag = if in_u[col] { c } else { 0.0 };
+            val[d] += lambda * (val[d] + rank1_diag) + 1e-12;
         }
         let mat = SparseColMatRef::new(p.csc.as_ref(), &val);
         let llt = Llt::try_new_with_symbolic(p.symbolic.clone(), mat, Side::Lower).ok()?;
         let mut b = faer::Col::<f64>::from_fn(n, |k| -g[active[k]]);
         llt.solve_in_place(b.as_mat_mut());
+        if !u.is_empty() {
+            let mut z = faer::Col::<f64>::from_fn(n, |k| if in_u[k] { 1.0 } else { 0.0 });
+            llt.solve_in_place(z.as_mat_mut());
+            let (uy, uz): (f64, f64) = (u.iter().map(|&k| b[k]).sum(), u.iter().map(|&k| z[k]).sum());
+            let f = c * uy / (1.0 + c * uz);
+            for k in 0..n {
+                b[k] -= f * z[k];
+            }
+        }
         let x = DVector::from_fn(n, |k, _| b[k]);
         x.iter().all(|v| v.is_finite()).then_some(x)
     }
@@ -106,7 +129,8 @@ fn build_pattern(h: &BlockHessian, active: &[usize]) -> Option<Pattern> {
 mod tests {
     use super::*;
 
-    /// The sparse damped solve equals the dense Cholesky solve of the same damped system.
+    /// The sparse damped solve (with the rank-one term by Sherman-Morrison) equals the dense Cholesky solve of the same
+    /// damped system.
     #[test]
     fn sparse_solve_matches_dense() {
         let bsz = 4;
@@ -129,7 +153,14 @@ mod tests {
         // view 2 fixed, one more parameter inactive
         let active: Vec<usize> = (0..h.dim()).filter(|&k| k / bsz != 2 && k != 5).collect();
         let lambda = 0.3;
-        let dense = h.to_dense();
+        let mut dense = h.to_dense();
+        // the rank-one term c u u^T over one entry per view (one of them inactive: k = 5)
+        let (c, u) = (0.7, vec![1, 5, 9, 13, 17]);
+        for &i in &u {
+            for &j in &u {
+                dense[(i, j)] += c;
+            }
+        }
         let n = active.len();
         let mut m = nalgebra::DMatrix::<f64>::zeros(n, n);
         let mut b = DVector::<f64>::zeros(n);
@@ -142,12 +173,15 @@ mod tests {
         }
         let want = m.cholesky().unwrap().solve(&b);
         let mut s = SparseSolver::default();
-        let got = s.solve_damped(&h, &g, &active, lambda).unwrap();
+        let got = s.solve_damped(&h, &g, &active, lambda, Some(&(c, u.clone()))).unwrap();
         assert!((&got - &want).norm() < 1e-9 * want.norm(), "{got} vs {want}");
+        // without the rank-one term the solution differs (the test sees the term)
+        let plain = s.solve_damped(&h, &g, &active, lambda, None).unwrap();
+        assert!((&plain - &want).norm() > 1e-3 * want.norm());
         // the symbolic factorisation is reused for the same active set, rebuilt for another
-        let _ = s.solve_damped(&h, &g, &active, 1.0).unwrap();
+        let _ = s.solve_damped(&h, &g, &active, 1.0, None).unwrap();
         assert_eq!(s.symbolic_count, 1);
-        let _ = s.solve_damped(&h, &g, &active[1..], 1.0).unwrap();
+        let _ = s.solve_damped(&h, &g, &active[1..], 1.0, None).unwrap();
         assert_eq!(s.symbolic_count, 2);
     }
 }

@@ -3,7 +3,7 @@
 //! of a candidate on the same samples.
 
 use super::Problem;
-use super::gauge::{add_pose_prior, pose_prior};
+use super::gauge::{add_pose_prior, add_scale_gauge, pose_prior, scale_gauge};
 use super::hessian::BlockHessian;
 use crate::config::MvcgConfig;
 use crate::correction::DepthCorrection;
@@ -31,14 +31,17 @@ pub(super) struct System {
     pub(super) lv: f64,
     /// The depth cost (geometric + vote + ridge) on this step's samples, as [`evaluate`] computes it.
     pub(super) depth_cost: f64,
-    /// Pose prior loss.
+    /// Pose prior and scale gauge losses.
     pub(super) loss_prior: f64,
+    pub(super) loss_scale: f64,
+    /// The scale gauge's rank-one Hessian `c u u^T`: `(c, the indices where u is 1)` ([`add_scale_gauge`]).
+    pub(super) rank1: Option<(f64, Vec<usize>)>,
     /// Total loss at the start of the step.
     pub(super) loss: f64,
 }
 
-/// Linearises every view on its samples and assembles the normal equations with the ridge and the pose prior (when
-/// the poses are free).
+/// Linearises every view on its samples and assembles the normal equations with the ridge, the pose prior (when
+/// the poses are free) and the scale gauge (its gradient; its rank-one Hessian kept apart for the solver).
 pub(super) fn assemble(
     prob: &Problem,
     poses: &[Pose],
@@ -89,10 +92,12 @@ pub(super) fn assemble(
     if poses_free && prior_w > 0.0 {
         add_pose_prior(prob, poses, init_poses, prior_w, &mut h, &mut g);
     }
+    let loss_scale = scale_gauge(prob, corr);
+    let rank1 = add_scale_gauge(prob, corr, &mut g);
     // the depth cost (geometric + vote + ridge) on this step's samples, as `evaluate` computes it
     let depth_cost = lg / ng + cfg.lambda_vote * lv / nv + loss_reg;
-    let loss = depth_cost + loss_prior;
-    System { h, g, num_geo, ng, nv, lg, lv, depth_cost, loss_prior, loss }
+    let loss = depth_cost + loss_prior + loss_scale;
+    System { h, g, num_geo, ng, nv, lg, lv, depth_cost, loss_prior, loss_scale, rank1, loss }
 }
 
 /// The normal-equation blocks of one view: one `2 bsz x 2 bsz` block per neighbour edge, its own vote block.
