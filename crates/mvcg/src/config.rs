@@ -51,7 +51,7 @@ pub struct MvcgConfig {
     /// [defined here: 1024; fewer samples leave a sampling noise of the solution comparable to the input pose
     /// error along the directions depth determines weakly].
     pub samples_per_view: usize,
-    /// Huber threshold of the geometric residual (point-to-plane distance relative to depth) [defined here].
+    /// Huber threshold of the geometric residual (point-to-plane distance relative to depth) [defined here: 0.01].
     pub huber_geo: f64,
     /// Huber threshold of the vote residual (relative depth change) [defined here: 0.001, nearly L1: views whose
     /// depth needs no correction stay at the identity while a warped view's correction of a few percent is pulled

@@ -1,11 +1,13 @@
 //! The gauge of the optimisation: one view fixed per connected component, the scale gauge on the mean depth
-//! scale, and the weak pose prior towards the initial poses.
+//! scale (a rank-one term of the normal equations, solved by the sparse solver through Sherman-Morrison), and the
+//! weak pose prior towards the initial poses.
 
 use super::Problem;
+use super::hessian::BlockHessian;
 use crate::MvcgError;
 use crate::config::MvcgConfig;
 use crate::correction::DepthCorrection;
-use nalgebra::{DMatrix, DVector, Matrix6, Vector6};
+use nalgebra::{DVector, Matrix6, Vector6};
 use nevstereo_geom::Pose;
 
 /// One gauge per connected component of the (undirected) neighbour graph of the refinable views:
@@ -86,20 +88,25 @@ pub(super) fn scale_gauge(prob: &Problem, corr: &[DepthCorrection]) -> f64 {
     prob.cfg.scale_gauge * m * m
 }
 
-/// Adds the scale gauge's gradient and Gauss-Newton Hessian (on the `a` entries of the refinable views) to `(h, g)`.
-pub(super) fn add_scale_gauge(prob: &Problem, corr: &[DepthCorrection], h: &mut DMatrix<f64>, g: &mut DVector<f64>) {
+/// The scale gauge's Gauss-Newton term: its gradient is added to `g`; its Hessian `c u u^T` (`u` the indicator of
+/// the refinable views' `a` entries) is returned as `(c, indices of u)` for the solver (a dense block over all views
+/// if it were added to the block-sparse Hessian).
+pub(super) fn add_scale_gauge(
+    prob: &Problem,
+    corr: &[DepthCorrection],
+    g: &mut DVector<f64>,
+) -> Option<(f64, Vec<usize>)> {
     let (cfg, v, bsz) = (prob.cfg, corr.len(), prob.bsz);
-    if cfg.scale_gauge > 0.0 {
-        let refin: Vec<usize> = (0..v).filter(|&i| prob.refinable[i]).collect();
-        let nr = refin.len().max(1) as f64;
-        let m = refin.iter().map(|&i| corr[i].a - 1.0).sum::<f64>() / nr;
-        for &i in &refin {
-            g[i * bsz + 6] += 2.0 * cfg.scale_gauge * m / nr;
-            for &j in &refin {
-                h[(i * bsz + 6, j * bsz + 6)] += 2.0 * cfg.scale_gauge / (nr * nr);
-            }
-        }
+    if cfg.scale_gauge <= 0.0 {
+        return None;
     }
+    let refin: Vec<usize> = (0..v).filter(|&i| prob.refinable[i]).collect();
+    let nr = refin.len().max(1) as f64;
+    let m = refin.iter().map(|&i| corr[i].a - 1.0).sum::<f64>() / nr;
+    for &i in &refin {
+        g[i * bsz + 6] += 2.0 * cfg.scale_gauge * m / nr;
+    }
+    Some((2.0 * cfg.scale_gauge / (nr * nr), refin.iter().map(|&i| i * bsz + 6).collect()))
 }
 
 /// `(loss, weight)` of the weak prior `weight * sum |r_i|^2` (`weight = pose_prior / V`, `r_i` from
@@ -125,7 +132,7 @@ pub(super) fn add_pose_prior(
     poses: &[Pose],
     init_poses: &[Pose],
     prior_w: f64,
-    h: &mut DMatrix<f64>,
+    h: &mut BlockHessian,
     g: &mut DVector<f64>,
 ) {
     let (cfg, bsz) = (prob.cfg, prob.bsz);
@@ -136,7 +143,7 @@ pub(super) fn add_pose_prior(
         for a in 0..6 {
             g[i * bsz + a] += 2.0 * prior_w * jr[a];
             for b in 0..6 {
-                h[(i * bsz + a, i * bsz + b)] += 2.0 * prior_w * jj[(a, b)];
+                h.add_diag(i, a, b, 2.0 * prior_w * jj[(a, b)]);
             }
         }
     }

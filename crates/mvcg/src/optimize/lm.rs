@@ -2,10 +2,11 @@
 //! pose update capped per view, the candidate's loss on the step's samples and its acceptance.
 
 use super::gauge::{pose_prior, scale_gauge};
-use super::system::{Samples, System, evaluate, solve_damped};
+use super::hessian::BlockHessian;
+use super::system::{Samples, System, evaluate};
 use super::{Problem, State};
 use crate::correction::DepthCorrection;
-use nalgebra::{DMatrix, Vector6};
+use nalgebra::Vector6;
 use nevstereo_geom::Pose;
 
 /// What a step did.
@@ -23,9 +24,10 @@ pub(super) struct StepOutcome {
     pub(super) guard_rejections: usize,
 }
 
-/// The parameters the step optimises: per refinable view its pose (when free and not the gauge) and the correction
-/// entries the data touch.
-pub(super) fn active_parameters(prob: &Problem, h: &DMatrix<f64>, poses_free: bool) -> Vec<usize> {
+/// The parameters the step optimises (ascending): per refinable view its pose (when free and not the gauge) and the
+/// correction entries the data touch. The gauge view's pose fixes the rigid motion of its component; the scale
+/// gauge the common scale.
+pub(super) fn active_parameters(prob: &Problem, h: &BlockHessian, poses_free: bool) -> Vec<usize> {
     let (v, bsz) = (prob.cams.len(), prob.bsz);
     let mut active = Vec::with_capacity(v * bsz);
     for i in 0..v {
@@ -35,7 +37,7 @@ pub(super) fn active_parameters(prob: &Problem, h: &DMatrix<f64>, poses_free: bo
         if poses_free && !prob.gauge[i] {
             active.extend(i * bsz..i * bsz + 6);
         }
-        active.extend((i * bsz + 6..(i + 1) * bsz).filter(|&k| h[(k, k)] > 0.0));
+        active.extend((i * bsz + 6..(i + 1) * bsz).filter(|&k| h.diag(k) > 0.0));
     }
     active
 }
@@ -64,7 +66,7 @@ pub(super) fn damped_step(
     let lm_before = st.lm_lambda;
     if !active.is_empty() && sys.num_geo > 0 {
         for _attempt in 0..4 {
-            let Some(delta) = solve_damped(&sys.h, &sys.g, active, st.lm_lambda) else {
+            let Some(delta) = st.solver.solve_damped(&sys.h, &sys.g, active, st.lm_lambda, sys.rank1.as_ref()) else {
                 st.lm_lambda = (st.lm_lambda * 10.0).min(1e8);
                 continue;
             };
