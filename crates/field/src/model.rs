@@ -379,7 +379,7 @@ impl Workspace {
                             gfeat: vec![0.0; rows * grid.out_dim()],
                             gout_d: vec![0.0; rows * m.out_dim()],
                             g_sigma: vec![0.0; n],
-                            g_w: vec![0.0; n],
+                            g_w: vec![0.0; rows],
                         }
                     })
                     .collect(),

@@ -18,39 +18,38 @@ impl Workspace {
         let group = model.group();
         let lvs = &self.lv;
         let bgs = &self.bg;
-        let cp = model.cmlp_params(params);
         let mlp_start = model.mlp_start();
         self.chunks[..nchunks].par_iter_mut().enumerate().for_each(|(ci, ch)| {
             ch.grad_mlp.iter_mut().for_each(|v| *v = 0.0);
             ch.losses = [0.0; 4];
             let nk = lvs[kn].n;
-            let rows_k = RAYS_PER_CHUNK * nk;
-            // per-ray losses and the compositing backward of every level
+            let mut g_rgb = [[0.0f32; 3]; RAYS_PER_CHUNK];
+            // per-ray losses and the compositing backward of the proposal levels
             for r in 0..RAYS_PER_CHUNK {
                 let ray = ci * RAYS_PER_CHUNK + r;
                 let valid = ray < n_rays;
                 let sk = &lvs[kn].s[ray * (nk + 1)..(ray + 1) * (nk + 1)];
                 let wk = &lvs[kn].w[ray * nk..(ray + 1) * nk];
-                let mut g_rgb = [0.0f32; 3];
                 {
-                    let lc = &mut ch.lv[kn];
-                    lc.g_w.iter_mut().for_each(|v| *v = 0.0);
+                    let gw = &mut ch.lv[kn].g_w[r * nk..(r + 1) * nk];
+                    gw.iter_mut().for_each(|v| *v = 0.0);
                     if valid {
                         let out = self_rgb(&ch.rgb[r * nk * 3..(r + 1) * nk * 3], wk, bgs[ray]);
-                        let l = charbonnier(out, target[ray], eps, 1.0 / (3.0 * b), &mut g_rgb);
+                        let l = charbonnier(out, target[ray], eps, 1.0 / (3.0 * b), &mut g_rgb[r]);
                         ch.losses[0] += l as f64 / 3.0;
                         for c in 0..3 {
                             let e = (out[c] - target[ray][c]) as f64;
                             ch.losses[1] += e * e / 3.0;
                         }
-                        let dl = distortion(sk, wk, cfg.distortion_weight as f32 / b, &mut lc.g_w);
+                        let dl = distortion(sk, wk, cfg.distortion_weight as f32 / b, gw);
                         ch.losses[2] += dl as f64;
                     }
                 }
                 for k in 0..kn {
                     let n = lvs[k].n;
                     let lc = &mut ch.lv[k];
-                    lc.g_w.iter_mut().for_each(|v| *v = 0.0);
+                    let gw = &mut lc.g_w[r * n..(r + 1) * n];
+                    gw.iter_mut().for_each(|v| *v = 0.0);
                     if valid {
                         let l = interlevel(
                             sk,
@@ -60,7 +59,7 @@ impl Workspace {
                             cfg.interlevel_blurs[k] as f32,
                             f32::EPSILON,
                             cfg.interlevel_weight as f32 / (b * n as f32),
-                            &mut lc.g_w,
+                            gw,
                             &mut ch.tmp,
                         );
                         ch.losses[3] += l as f64 / n as f64;
@@ -73,79 +72,18 @@ impl Workspace {
                         [0.0; 3],
                         &lvs[k].w[ray * n..(ray + 1) * n],
                         [0.0; 3],
-                        Some(&lc.g_w),
+                        Some(&lc.g_w[r * n..(r + 1) * n]),
                         &mut lc.g_sigma,
                         None,
                     );
-                    let dout = model.dmlps[k].out_dim();
-                    for j in 0..n {
-                        let i = r * n + j;
-                        lc.gout_d[i * dout] = lc.g_sigma[j] * lc.sigma[i] * (lc.sigma[i] < 1.0e13) as u8 as f32;
-                    }
-                }
-                let lc = &mut ch.lv[kn];
-                let t = &lvs[kn].t[ray * (nk + 1)..(ray + 1) * (nk + 1)];
-                composite_backward(
-                    t,
-                    &lc.sigma[r * nk..(r + 1) * nk],
-                    Some(&ch.rgb[r * nk * 3..(r + 1) * nk * 3]),
-                    bgs[ray],
-                    wk,
-                    g_rgb,
-                    Some(&lc.g_w),
-                    &mut lc.g_sigma,
-                    Some(&mut ch.g_c[r * nk * 3..(r + 1) * nk * 3]),
-                );
-                let dout = model.dmlps[kn].out_dim();
-                for j in 0..nk {
-                    let i = r * nk + j;
-                    lc.gout_d[i * dout] = lc.g_sigma[j] * lc.sigma[i] * (lc.sigma[i] < 1.0e13) as u8 as f32;
+                    sigma_to_raw(lc, model.dmlps[k].out_dim(), r, n);
                 }
             }
-            // colour head
-            for ((g, gc), c) in ch.g_out_c.iter_mut().zip(&ch.g_c).zip(&ch.rgb) {
-                *g = gc * c * (1.0 - c);
-            }
-            let bn = cfg.bottleneck;
-            let (gdm, gcm) = ch.grad_mlp.split_at_mut(model.cmlp_off - mlp_start);
-            mlp_backward(
-                &model.cmlp,
-                cp,
-                &ch.xc,
-                rows_k,
-                &ch.acts_c,
-                &ch.g_out_c,
-                gcm,
-                Some((&mut ch.g_xc, bn)),
-                &mut ch.scratch,
-            );
-            {
-                let lc = &mut ch.lv[kn];
-                let dout = model.dmlps[kn].out_dim();
-                for i in 0..rows_k {
-                    lc.gout_d[i * dout + 1..(i + 1) * dout].copy_from_slice(&ch.g_xc[i * bn..(i + 1) * bn]);
-                }
-            }
-            // density MLPs, then the features back into the level-major chunk blocks
-            for k in 0..=kn {
-                let n = lvs[k].n;
-                let rows = RAYS_PER_CHUNK * n;
-                let grid = &model.grids[k];
-                let lf = grid.out_dim();
-                let lc = &mut ch.lv[k];
-                let off = model.dmlp_off[k] - mlp_start;
-                let dm = &model.dmlps[k];
-                mlp_backward(
-                    dm,
-                    model.dmlp_params(params, k),
-                    &lc.feat,
-                    rows,
-                    &lc.acts_d,
-                    &lc.gout_d,
-                    &mut gdm[off..off + dm.params],
-                    Some((&mut lc.gfeat, lf)),
-                    &mut ch.scratch,
-                );
+            // the NeRF level (compositing, colour head, its density MLP), then the proposals' density MLPs
+            nerf_backward(model, params, &lvs[kn], bgs, ci, &g_rgb, true, cfg.bottleneck, ch);
+            let gdm = &mut ch.grad_mlp[..model.cmlp_off - mlp_start];
+            for k in 0..kn {
+                density_backward(model, params, k, &mut ch.lv[k], gdm, &mut ch.scratch);
             }
         });
         // scatter feature gradients into level-major chunk blocks (parallel over chunks, per level)
@@ -158,14 +96,7 @@ impl Workspace {
             let rows_c = RAYS_PER_CHUNK * n;
             let chunks = &self.chunks;
             self.lv[k].gfeat[..padded * n * lf].par_chunks_mut(rows_c * lf).enumerate().for_each(|(ci, gl)| {
-                let src = &chunks[ci].lv[k].gfeat;
-                for l in 0..nl {
-                    for i in 0..rows_c {
-                        for f in 0..nf {
-                            gl[(l * rows_c + i) * nf + f] = src[i * lf + l * nf + f];
-                        }
-                    }
-                }
+                to_level_major(&chunks[ci].lv[k].gfeat, rows_c, nl, nf, gl);
             });
         }
         // MLP gradients in chunk order
@@ -226,82 +157,28 @@ impl Workspace {
         let n = lb.n;
         let grid = &model.grids[kn];
         let nl = grid.num_levels();
-        let lf = grid.out_dim();
         let nf = grid.features;
         let res: Vec<f32> = grid.levels.iter().map(|l| l.res as f32).collect();
-        let cp = model.cmlp_params(params);
         let gp = model.grid_params(params, kn);
         let bgs = &self.bg;
-        let mlp_start = model.mlp_start();
         let per_chunk: Vec<Vec<([f64; 3], [f64; 3])>> = self.chunks[..nchunks]
             .par_iter_mut()
             .enumerate()
             .map(|(ci, ch)| {
                 let rows = RAYS_PER_CHUNK * n;
-                let lc = &mut ch.lv[kn];
-                for r in 0..RAYS_PER_CHUNK {
+                let mut g = [[0.0f32; 3]; RAYS_PER_CHUNK];
+                for (r, gr) in g.iter_mut().enumerate() {
                     let ray = ci * RAYS_PER_CHUNK + r;
-                    let g = if ray < n_rays { g_rgb[ray] } else { [0.0; 3] };
-                    composite_backward(
-                        &lb.t[ray * (n + 1)..(ray + 1) * (n + 1)],
-                        &lc.sigma[r * n..(r + 1) * n],
-                        Some(&ch.rgb[r * n * 3..(r + 1) * n * 3]),
-                        bgs[ray],
-                        &lb.w[ray * n..(ray + 1) * n],
-                        g,
-                        None,
-                        &mut lc.g_sigma,
-                        Some(&mut ch.g_c[r * n * 3..(r + 1) * n * 3]),
-                    );
-                    let dout = model.dmlps[kn].out_dim();
-                    for j in 0..n {
-                        let i = r * n + j;
-                        lc.gout_d[i * dout] = lc.g_sigma[j] * lc.sigma[i] * (lc.sigma[i] < 1.0e13) as u8 as f32;
+                    if ray < n_rays {
+                        *gr = g_rgb[ray];
                     }
-                }
-                for ((g, gc), c) in ch.g_out_c.iter_mut().zip(&ch.g_c).zip(&ch.rgb) {
-                    *g = gc * c * (1.0 - c);
                 }
                 let cin = model.cmlp.in_dim();
                 let bn = cfg.bottleneck;
-                let (gdm, gcm) = ch.grad_mlp.split_at_mut(model.cmlp_off - mlp_start);
-                mlp_backward(
-                    &model.cmlp,
-                    cp,
-                    &ch.xc,
-                    rows,
-                    &ch.acts_c,
-                    &ch.g_out_c,
-                    gcm,
-                    Some((&mut ch.g_xc, cin)),
-                    &mut ch.scratch,
-                );
-                let dout = model.dmlps[kn].out_dim();
-                for i in 0..rows {
-                    lc.gout_d[i * dout + 1..(i + 1) * dout].copy_from_slice(&ch.g_xc[i * cin..i * cin + bn]);
-                }
-                let off = model.dmlp_off[kn] - mlp_start;
-                let dm = &model.dmlps[kn];
-                mlp_backward(
-                    dm,
-                    model.dmlp_params(params, kn),
-                    &lc.feat,
-                    rows,
-                    &lc.acts_d,
-                    &lc.gout_d,
-                    &mut gdm[off..off + dm.params],
-                    Some((&mut lc.gfeat, lf)),
-                    &mut ch.scratch,
-                );
+                nerf_backward(model, params, lb, bgs, ci, &g, false, cin, ch);
                 // row-major feature gradient -> level-major
-                let mut glm = vec![0.0f32; rows * lf];
-                for l in 0..nl {
-                    for i in 0..rows {
-                        for f in 0..nf {
-                            glm[(l * rows + i) * nf + f] = lc.gfeat[i * lf + l * nf + f];
-                        }
-                    }
-                }
+                let mut glm = vec![0.0f32; rows * grid.out_dim()];
+                to_level_major(&ch.lv[kn].gfeat, rows, nl, nf, &mut glm);
                 let p0 = ci * rows * group;
                 let pts = &lb.pts[p0..p0 + rows * group];
                 let aw = &lb.aw[p0 * nl..(p0 + rows * group) * nl];
@@ -357,6 +234,116 @@ impl Workspace {
             })
             .collect();
         per_chunk.into_iter().flatten().collect()
+    }
+}
+
+/// The one backward of the NeRF level for chunk `ci`, shared by the training and the ray backward: per ray the
+/// compositing backward from the colour gradient `g_rgb[r]` (plus, when `with_gw`, the weight gradients the
+/// losses left in the chunk's `g_w`), the colour head (its input gradient, `gx_cols` columns, into `ch.g_xc`;
+/// its parameter gradients into `gcm`), the bottleneck gradient into the density output gradient, and the
+/// level's density MLP ([`density_backward`], parameter gradients into `gdm`, feature gradients row-major into
+/// the chunk's `gfeat`).
+fn nerf_backward(
+    model: &Model,
+    params: &[f32],
+    lb: &LevelBuf,
+    bgs: &[[f32; 3]],
+    ci: usize,
+    g_rgb: &[[f32; 3]; RAYS_PER_CHUNK],
+    with_gw: bool,
+    gx_cols: usize,
+    ch: &mut Chunk,
+) {
+    let kn = model.num_levels() - 1;
+    let n = lb.n;
+    let rows = RAYS_PER_CHUNK * n;
+    let dout = model.dmlps[kn].out_dim();
+    let Chunk { lv, xc, acts_c, rgb, g_c, g_out_c, g_xc, scratch, grad_mlp, .. } = ch;
+    let (gdm, gcm) = grad_mlp.split_at_mut(model.cmlp_off - model.mlp_start());
+    let lc = &mut lv[kn];
+    for r in 0..RAYS_PER_CHUNK {
+        let ray = ci * RAYS_PER_CHUNK + r;
+        let g_w = if with_gw { Some(&lc.g_w[r * n..(r + 1) * n]) } else { None };
+        composite_backward(
+            &lb.t[ray * (n + 1)..(ray + 1) * (n + 1)],
+            &lc.sigma[r * n..(r + 1) * n],
+            Some(&rgb[r * n * 3..(r + 1) * n * 3]),
+            bgs[ray],
+            &lb.w[ray * n..(ray + 1) * n],
+            g_rgb[r],
+            g_w,
+            &mut lc.g_sigma,
+            Some(&mut g_c[r * n * 3..(r + 1) * n * 3]),
+        );
+        sigma_to_raw(lc, dout, r, n);
+    }
+    // colour head: sigmoid, MLP, the bottleneck columns of its input gradient into the density output gradient
+    for ((g, gc), c) in g_out_c.iter_mut().zip(g_c.iter()).zip(rgb.iter()) {
+        *g = gc * c * (1.0 - c);
+    }
+    let bn = model.cfg.bottleneck;
+    mlp_backward(
+        &model.cmlp,
+        model.cmlp_params(params),
+        xc,
+        rows,
+        acts_c,
+        g_out_c,
+        gcm,
+        Some((g_xc.as_mut_slice(), gx_cols)),
+        scratch,
+    );
+    for i in 0..rows {
+        lc.gout_d[i * dout + 1..(i + 1) * dout].copy_from_slice(&g_xc[i * gx_cols..i * gx_cols + bn]);
+    }
+    density_backward(model, params, kn, lc, gdm, scratch);
+}
+
+/// The density-MLP backward of level `k` for one chunk (the only one, for every level and both backward
+/// passes): from the chunk's output gradient `gout_d`, parameter gradients added into the level's part of
+/// `gdm` (the density MLPs' gradients, from the first), feature gradients row-major into `gfeat`.
+fn density_backward(
+    model: &Model,
+    params: &[f32],
+    k: usize,
+    lc: &mut LevelChunk,
+    gdm: &mut [f32],
+    scratch: &mut [f32],
+) {
+    let rows = lc.sigma.len();
+    let off = model.dmlp_off[k] - model.mlp_start();
+    let dm = &model.dmlps[k];
+    mlp_backward(
+        dm,
+        model.dmlp_params(params, k),
+        &lc.feat,
+        rows,
+        &lc.acts_d,
+        &lc.gout_d,
+        &mut gdm[off..off + dm.params],
+        Some((&mut lc.gfeat, model.grids[k].out_dim())),
+        scratch,
+    );
+}
+
+/// The density column of ray `r`'s output gradient from its `g_sigma`: sigma = exp(raw - 1), so d / d raw =
+/// sigma (zero where the forward clamped).
+fn sigma_to_raw(lc: &mut LevelChunk, dout: usize, r: usize, n: usize) {
+    for j in 0..n {
+        let i = r * n + j;
+        lc.gout_d[i * dout] = lc.g_sigma[j] * lc.sigma[i] * (lc.sigma[i] < 1.0e13) as u8 as f32;
+    }
+}
+
+/// Row-major features (`rows` x levels x features) into the level-major layout of the encoding.
+fn to_level_major(src: &[f32], rows: usize, nl: usize, nf: usize, dst: &mut [f32]) {
+    let lf = nl * nf;
+    for l in 0..nl {
+        for i in 0..rows {
+            for f in 0..nf {
+                dst[(l * rows + i) * nf + f] = src[i * lf + l * nf + f];
+            }
+        }
     }
 }
 
