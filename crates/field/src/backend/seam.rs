@@ -1,12 +1,15 @@
 //! The [`Backend`] trait: the kernels ported to the GPU so far (hash-grid encode forward and backward to the
-//! table, MLP forward and backward, compositing forward and backward, Adam) over a backend's own buffers, implemented by [`Cpu`] (today's CPU kernels, unchanged, on host
+//! table, MLP forward and backward, compositing forward and backward, proposal resampling, the colour,
+//! distortion and interlevel losses, Adam) over a backend's own buffers, implemented by [`Cpu`] (today's CPU kernels, unchanged, on host
 //! vectors) and [`Gpu`] (the WGSL twins on device buffers). Code written once over the trait runs on either;
 //! `crates/field/tests/gpu_kernels.rs` runs one such round on both and compares them.
 
 use super::cpu::adam::{AdamHyper, Segment};
 use super::cpu::composite::{composite_backward, composite_forward};
 use super::cpu::encode::{EncodeBatch, GridLayout};
+use super::cpu::losses::{charbonnier, distortion, interlevel, squared};
 use super::cpu::mlp::{MlpLayout, mlp_backward, mlp_forward};
+use super::cpu::resample::sample_intervals;
 use super::gpu::composite::RAY_OUT;
 use super::gpu::{self, DeviceBuffer, Gpu, GpuError};
 use bytemuck::Pod;
@@ -105,6 +108,67 @@ pub trait Backend {
         g_w: Option<&Self::Buffer<f32>>,
         g_sigma: &mut Self::Buffer<f32>,
         g_c: Option<&mut Self::Buffer<f32>>,
+    ) -> Result<(), Self::Error>;
+
+    /// Proposal resampling of `rays` rays (as [`super::cpu::resample::sample_intervals`] per ray): step
+    /// functions `s` (rays x (m + 1)), `w` (rays x m) annealed by `anneal`, the ray's `jitter` (rays); `n + 1`
+    /// edges per ray into `out` (rays x (n + 1)).
+    fn sample_intervals(
+        &self,
+        rays: usize,
+        m: usize,
+        n: usize,
+        s: &Self::Buffer<f32>,
+        w: &Self::Buffer<f32>,
+        anneal: f32,
+        jitter: &Self::Buffer<f32>,
+        out: &mut Self::Buffer<f32>,
+    ) -> Result<(), Self::Error>;
+
+    /// Colour losses per ray (as [`super::cpu::losses::charbonnier`] and [`super::cpu::losses::squared`]):
+    /// the Charbonnier gradient times `scale` into `g` (rays x 3), `[charbonnier, squared error]` per ray into
+    /// `loss` (rays x 2).
+    fn rgb_losses(
+        &self,
+        rays: usize,
+        pred: &Self::Buffer<f32>,
+        target: &Self::Buffer<f32>,
+        eps: f32,
+        scale: f32,
+        g: &mut Self::Buffer<f32>,
+        loss: &mut Self::Buffer<f32>,
+    ) -> Result<(), Self::Error>;
+
+    /// Distortion loss per ray of `n` intervals (as [`super::cpu::losses::distortion`]): `scale * d/d w` added
+    /// into `g` (rays x n), the loss per ray into `loss` (rays).
+    fn distortion(
+        &self,
+        rays: usize,
+        n: usize,
+        s: &Self::Buffer<f32>,
+        w: &Self::Buffer<f32>,
+        scale: f32,
+        g: &mut Self::Buffer<f32>,
+        loss: &mut Self::Buffer<f32>,
+    ) -> Result<(), Self::Error>;
+
+    /// Interlevel loss per ray for one proposal level of `m` intervals against the NeRF level's `n` (as
+    /// [`super::cpu::losses::interlevel`]): `scale * d/d w_prop` added into `g` (rays x m), the loss per ray
+    /// into `loss` (rays).
+    fn interlevel(
+        &self,
+        rays: usize,
+        n: usize,
+        m: usize,
+        s_nerf: &Self::Buffer<f32>,
+        w_nerf: &Self::Buffer<f32>,
+        s_prop: &Self::Buffer<f32>,
+        w_prop: &Self::Buffer<f32>,
+        radius: f32,
+        eps: f32,
+        scale: f32,
+        g: &mut Self::Buffer<f32>,
+        loss: &mut Self::Buffer<f32>,
     ) -> Result<(), Self::Error>;
 
     /// One Adam step (as [`super::cpu::adam::adam_step`]): the gradient is consumed and zeroed.
@@ -251,6 +315,91 @@ impl Backend for Cpu {
         }
         Ok(())
     }
+    fn sample_intervals(
+        &self,
+        rays: usize,
+        m: usize,
+        n: usize,
+        s: &Vec<f32>,
+        w: &Vec<f32>,
+        anneal: f32,
+        jitter: &Vec<f32>,
+        out: &mut Vec<f32>,
+    ) -> Result<(), Self::Error> {
+        let mut tmp = vec![0.0f32; m + 1 + n];
+        for r in 0..rays {
+            let (sr, wr) = (&s[r * (m + 1)..(r + 1) * (m + 1)], &w[r * m..(r + 1) * m]);
+            sample_intervals(sr, wr, anneal, n, jitter[r], &mut out[r * (n + 1)..(r + 1) * (n + 1)], &mut tmp);
+        }
+        Ok(())
+    }
+    fn rgb_losses(
+        &self,
+        rays: usize,
+        pred: &Vec<f32>,
+        target: &Vec<f32>,
+        eps: f32,
+        scale: f32,
+        g: &mut Vec<f32>,
+        loss: &mut Vec<f32>,
+    ) -> Result<(), Self::Error> {
+        for r in 0..rays {
+            let p = [pred[r * 3], pred[r * 3 + 1], pred[r * 3 + 2]];
+            let t = [target[r * 3], target[r * 3 + 1], target[r * 3 + 2]];
+            let mut gr = [0.0f32; 3];
+            loss[r * 2] = charbonnier(p, t, eps, scale, &mut gr);
+            g[r * 3..r * 3 + 3].copy_from_slice(&gr);
+            loss[r * 2 + 1] = squared(p, t, 1.0, &mut gr);
+        }
+        Ok(())
+    }
+    fn distortion(
+        &self,
+        rays: usize,
+        n: usize,
+        s: &Vec<f32>,
+        w: &Vec<f32>,
+        scale: f32,
+        g: &mut Vec<f32>,
+        loss: &mut Vec<f32>,
+    ) -> Result<(), Self::Error> {
+        for r in 0..rays {
+            let (sr, wr) = (&s[r * (n + 1)..(r + 1) * (n + 1)], &w[r * n..(r + 1) * n]);
+            loss[r] = distortion(sr, wr, scale, &mut g[r * n..(r + 1) * n]);
+        }
+        Ok(())
+    }
+    fn interlevel(
+        &self,
+        rays: usize,
+        n: usize,
+        m: usize,
+        s_nerf: &Vec<f32>,
+        w_nerf: &Vec<f32>,
+        s_prop: &Vec<f32>,
+        w_prop: &Vec<f32>,
+        radius: f32,
+        eps: f32,
+        scale: f32,
+        g: &mut Vec<f32>,
+        loss: &mut Vec<f32>,
+    ) -> Result<(), Self::Error> {
+        let mut tmp = vec![0.0f32; 2 * (n + 1)];
+        for r in 0..rays {
+            loss[r] = interlevel(
+                &s_nerf[r * (n + 1)..(r + 1) * (n + 1)],
+                &w_nerf[r * n..(r + 1) * n],
+                &s_prop[r * (m + 1)..(r + 1) * (m + 1)],
+                &w_prop[r * m..(r + 1) * m],
+                radius,
+                eps,
+                scale,
+                &mut g[r * m..(r + 1) * m],
+                &mut tmp,
+            );
+        }
+        Ok(())
+    }
     fn adam_step(
         &self,
         params: &mut Vec<f32>,
@@ -360,6 +509,60 @@ impl Backend for Gpu {
         g_c: Option<&mut DeviceBuffer<f32>>,
     ) -> Result<(), GpuError> {
         gpu::composite::composite_backward(self, rays, n, t, sigma, rgb, bg, w, g_rgb, g_w, g_sigma, g_c.map(|g| &*g))
+    }
+    fn sample_intervals(
+        &self,
+        rays: usize,
+        m: usize,
+        n: usize,
+        s: &DeviceBuffer<f32>,
+        w: &DeviceBuffer<f32>,
+        anneal: f32,
+        jitter: &DeviceBuffer<f32>,
+        out: &mut DeviceBuffer<f32>,
+    ) -> Result<(), GpuError> {
+        gpu::resample::sample_intervals(self, rays, m, n, s, w, anneal, jitter, out)
+    }
+    fn rgb_losses(
+        &self,
+        rays: usize,
+        pred: &DeviceBuffer<f32>,
+        target: &DeviceBuffer<f32>,
+        eps: f32,
+        scale: f32,
+        g: &mut DeviceBuffer<f32>,
+        loss: &mut DeviceBuffer<f32>,
+    ) -> Result<(), GpuError> {
+        gpu::losses::rgb_losses(self, rays, pred, target, eps, scale, g, loss)
+    }
+    fn distortion(
+        &self,
+        rays: usize,
+        n: usize,
+        s: &DeviceBuffer<f32>,
+        w: &DeviceBuffer<f32>,
+        scale: f32,
+        g: &mut DeviceBuffer<f32>,
+        loss: &mut DeviceBuffer<f32>,
+    ) -> Result<(), GpuError> {
+        gpu::losses::distortion(self, rays, n, s, w, scale, g, loss)
+    }
+    fn interlevel(
+        &self,
+        rays: usize,
+        n: usize,
+        m: usize,
+        s_nerf: &DeviceBuffer<f32>,
+        w_nerf: &DeviceBuffer<f32>,
+        s_prop: &DeviceBuffer<f32>,
+        w_prop: &DeviceBuffer<f32>,
+        radius: f32,
+        eps: f32,
+        scale: f32,
+        g: &mut DeviceBuffer<f32>,
+        loss: &mut DeviceBuffer<f32>,
+    ) -> Result<(), GpuError> {
+        gpu::losses::interlevel(self, rays, n, m, s_nerf, w_nerf, s_prop, w_prop, radius, eps, scale, g, loss)
     }
     fn adam_step(
         &self,

@@ -13,7 +13,10 @@
 pub mod adam;
 pub mod composite;
 pub mod encode;
+pub mod losses;
 pub mod mlp;
+pub mod resample;
+pub mod select;
 
 use std::collections::HashMap;
 use std::marker::PhantomData;
@@ -130,8 +133,13 @@ fn acquire() -> Result<Gpu, GpuError> {
         force_fallback_adapter: false,
         ..Default::default()
     };
-    let adapter =
-        pollster::block_on(instance.request_adapter(&opts)).map_err(|e| GpuError::NoAdapter(e.to_string()))?;
+    // hardware before software: the best-ranked adapter found, else wgpu's own pick (its error names the cause)
+    let mut all = pollster::block_on(instance.enumerate_adapters(wgpu::Backends::VULKAN));
+    all.sort_by_key(|a| select::rank(a.get_info().device_type));
+    let adapter = match all.into_iter().next() {
+        Some(a) => a,
+        None => pollster::block_on(instance.request_adapter(&opts)).map_err(|e| GpuError::NoAdapter(e.to_string()))?,
+    };
     let info = adapter.get_info();
     let limits = adapter.limits();
     let features = adapter.features() & WANTED_FEATURES;
