@@ -37,6 +37,16 @@ fn load_view(scene: &Scene, i: usize) -> Result<ImageView> {
     Ok(ImageView { name: f.name.clone(), view: View { cam: scene.pinhole(i), pose }, rgb })
 }
 
+/// The views of an already read `scene` (its split as it is).
+pub fn from_scene(scene: &Scene) -> Result<Dataset> {
+    let train = scene.train_indices().into_iter().map(|i| load_view(scene, i)).collect::<Result<Vec<_>>>()?;
+    let val = scene.val_indices().into_iter().map(|i| load_view(scene, i)).collect::<Result<Vec<_>>>()?;
+    if train.is_empty() {
+        return Err(GsError::File { path: scene.root.clone(), msg: "no training views".into() });
+    }
+    Ok(Dataset { train, val, points: scene.points.clone().filter(|p| !p.points.is_empty()) })
+}
+
 /// Reads the data set at `path`; `holdout` as everywhere (the data set's own split first, else every
 /// `holdout`-th frame held out).
 pub fn load(path: &Path, holdout: usize) -> Result<Dataset> {

@@ -13,7 +13,8 @@ use rand::Rng;
 use rand_distr::StandardNormal;
 
 /// Densification settings (gsplat defaults).
-#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct DensifyConfig {
     pub prune_opa: f64,
     pub grow_grad2d: f64,

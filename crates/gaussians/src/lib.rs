@@ -5,7 +5,8 @@
 //! [`raster`] (16x16 tile binning, per-tile depth sort, front-to-back blending with early termination).
 //! Hand-written backward passes of every step live in [`backward`] and [`sh`]; [`loss`] is L1 + D-SSIM with
 //! its backward; [`train`] is the optimisation (Adam in [`adam`], densification in [`densify`]); [`ply`] reads
-//! and writes the standard 3DGS PLY.
+//! and writes the standard 3DGS PLY. [`renderer`] is the `ViewRenderer` of trained Gaussians (pixel renders and
+//! the colour's pose Jacobian in [`pose`]); [`depth_loss`] is the refined backbone's depth guidance.
 
 // index loops over small fixed-size arrays read as the formulas they implement
 #![allow(clippy::needless_range_loop)]
@@ -14,18 +15,22 @@ pub mod adam;
 pub mod backward;
 pub mod data;
 pub mod densify;
+pub mod depth_loss;
 pub mod init;
 pub mod loss;
 pub mod model;
 pub mod ply;
+pub mod pose;
 pub mod project;
 pub mod raster;
 pub mod render;
+pub mod renderer;
 pub mod sh;
 pub mod train;
 
 pub use model::Gaussians;
 pub use render::{Rendered, render};
+pub use renderer::GsRenderer;
 
 /// Errors of the Gaussian splatting crate.
 #[derive(Debug, thiserror::Error)]

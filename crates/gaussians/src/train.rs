@@ -7,6 +7,7 @@ use crate::adam::Adam;
 use crate::backward::{PixelGrads, backward};
 use crate::data::{Dataset, ImageView};
 use crate::densify::{self, DensifyConfig, DensifyState};
+use crate::depth_loss::{DepthTarget, depth_loss};
 use crate::loss;
 use crate::model::Gaussians;
 use crate::render::forward;
@@ -18,7 +19,8 @@ use rand_chacha::ChaCha8Rng;
 use std::time::Instant;
 
 /// Training settings (gsplat / Inria defaults).
-#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct TrainConfig {
     pub iters: usize,
     pub sh_degree: usize,
@@ -39,6 +41,8 @@ pub struct TrainConfig {
     pub init_extent: f64,
     pub background: [f64; 3],
     pub seed: u64,
+    /// Weight of the depth loss on a supervisory depth ([`crate::depth_loss`]), when one is given.
+    pub depth_weight: f64,
 }
 
 impl Default for TrainConfig {
@@ -60,6 +64,7 @@ impl Default for TrainConfig {
             init_extent: 3.0,
             background: [0.0; 3],
             seed: 0,
+            depth_weight: 0.1,
         }
     }
 }
@@ -135,11 +140,30 @@ pub fn train(
 pub fn train_from(
     data: &Dataset,
     cfg: &TrainConfig,
+    g: Gaussians,
+    init: &'static str,
+    report_every: usize,
+    on_progress: impl FnMut(&Progress),
+) -> Result<Trained> {
+    train_guided(data, cfg, g, init, None, report_every, on_progress)
+}
+
+/// [`train_from`] with a supervisory depth per training view (`priors[i]` for `data.train[i]`, `None`: no
+/// prior for that view), weighted by `cfg.depth_weight` ([`crate::depth_loss`]).
+pub fn train_guided(
+    data: &Dataset,
+    cfg: &TrainConfig,
     mut g: Gaussians,
     init: &'static str,
+    priors: Option<&[Option<DepthTarget>]>,
     report_every: usize,
     mut on_progress: impl FnMut(&Progress),
 ) -> Result<Trained> {
+    if let Some(p) = priors
+        && p.len() != data.train.len()
+    {
+        return Err(GsError::Input(format!("{} depth priors for {} training views", p.len(), data.train.len())));
+    }
     if data.train.is_empty() {
         return Err(GsError::Input("no training views".into()));
     }
@@ -159,15 +183,27 @@ pub fn train_from(
             order = (0..data.train.len()).collect();
             order.shuffle(&mut rng);
         }
-        let v = &data.train[order.pop().expect("non-empty")];
+        let vi = order.pop().expect("non-empty");
+        let v = &data.train[vi];
         g.sh_degree = cfg.sh_degree.min(step / cfg.sh_degree_interval.max(1));
         let fwd = forward(&g, &v.view, cfg.background);
         let (w, h) = (v.view.cam.width, v.view.cam.height);
         if v.rgb.len() != (w * h) as usize {
             return Err(GsError::Input(format!("view {}: image size differs from its camera", v.name)));
         }
-        let (l, gimg) = loss::loss(&fwd.blended.color, &v.rgb, w as usize, h as usize, cfg.ssim_lambda);
-        let pg = PixelGrads { color: gimg, depth: vec![], alpha: vec![] };
+        let (mut l, gimg) = loss::loss(&fwd.blended.color, &v.rgb, w as usize, h as usize, cfg.ssim_lambda);
+        let mut pg = PixelGrads { color: gimg, depth: vec![], alpha: vec![] };
+        if let Some(t) = priors.and_then(|p| p[vi].as_ref())
+            && cfg.depth_weight > 0.0
+        {
+            if t.depth.len() != v.rgb.len() || t.sigma.len() != v.rgb.len() {
+                return Err(GsError::Input(format!("view {}: depth prior size differs from its image", v.name)));
+            }
+            let (ld, gs, ga) = depth_loss(&fwd.blended.depth, &fwd.blended.final_t, t, cfg.depth_weight);
+            l += ld;
+            pg.depth = gs;
+            pg.alpha = ga;
+        }
         let mut grad = g.zeros_like();
         let g2d = backward(&g, &v.view, &fwd, &pg, &mut grad);
         if step < dc.refine_stop_iter {

@@ -26,11 +26,21 @@ pub fn conic_backward(conic: [f64; 3], g: [f64; 3]) -> Matrix2<f64> {
     -(k * gk * k)
 }
 
-fn one(g: &Gaussians, i: usize, view: &View, s: &Splat, sg: &SplatGrad) -> One {
+/// The gradients of one Gaussian's view-dependent quantities, before they reach its parameters: the camera
+/// point `p = W (m - t)`, the world-space 3D covariance (through `Sigma_cam = W Sigma W^T`), the camera-to-mean
+/// vector `v = m - t` (through the SH view direction) and the SH coefficients. Both the parameter backward
+/// ([`project_backward`]) and the pose backward ([`crate::pose`]) continue from here.
+pub(crate) struct ViewGrads {
+    pub gp: Vector3<f64>,
+    pub g_sigma: nalgebra::Matrix3<f64>,
+    pub g_v: Vector3<f64>,
+    pub gsh: [[f64; 3]; SH_COEFFS],
+}
+
+pub(crate) fn view_grads(g: &Gaussians, i: usize, view: &View, s: &Splat, sg: &SplatGrad) -> ViewGrads {
     let cam = &view.cam;
     let w = view.w();
-    let (c2, p, j) = covariance2d(g, i, view).expect("a visible Gaussian is in the near/far range");
-    let _ = c2;
+    let (_, p, j) = covariance2d(g, i, view).expect("a visible Gaussian is in the near/far range");
     // conic -> Sigma_2d -> (J, Sigma_cam)
     let g2 = conic_backward(s.conic, sg.conic);
     let (sigma, _) = crate::project::covariance3d(g, i);
@@ -38,9 +48,6 @@ fn one(g: &Gaussians, i: usize, view: &View, s: &Splat, sg: &SplatGrad) -> One {
     let g_sc = j.transpose() * g2 * j;
     let g_j: Matrix2x3<f64> = 2.0 * g2 * j * sc;
     let g_sigma = w.transpose() * g_sc * w;
-    let q = g.quat(i);
-    let ls = [g.log_scales[3 * i], g.log_scales[3 * i + 1], g.log_scales[3 * i + 2]];
-    let (gls, gq) = covariance3d_backward(ls, q, &g_sigma);
     // camera point: pixel mean, depth, Jacobian
     let lim = jacobian_limits(cam);
     let iz = 1.0 / p.z;
@@ -66,14 +73,28 @@ fn one(g: &Gaussians, i: usize, view: &View, s: &Splat, sg: &SplatGrad) -> One {
         gp.y += g_j[(1, 2)] * (-cam.fy * iz) * iz;
         gp.z += g_j[(1, 2)] * (-cam.fy * iz) * (-p.y * iz2);
     }
-    let mut gmean = w.transpose() * gp;
     // colour -> SH and view direction
     let mut gsh = [[0.0; 3]; SH_COEFFS];
     let (dir, len) = sh::normalize((g.mean(i) - view.pose.t).into());
     let gdir = sh::eval_backward(g.sh_degree, &g.sh(i), dir, sg.color, &mut gsh);
-    let gm = sh::normalize_backward(dir, len, gdir);
-    gmean += Vector3::from(gm);
-    One { mean: gmean.into(), log_scale: gls, quat: gq, opacity: sigmoid_backward(g.opacities[i], sg.opacity), sh: gsh }
+    let g_v = Vector3::from(sh::normalize_backward(dir, len, gdir));
+    ViewGrads { gp, g_sigma, g_v, gsh }
+}
+
+fn one(g: &Gaussians, i: usize, view: &View, s: &Splat, sg: &SplatGrad) -> One {
+    let vg = view_grads(g, i, view, s, sg);
+    let q = g.quat(i);
+    let ls = [g.log_scales[3 * i], g.log_scales[3 * i + 1], g.log_scales[3 * i + 2]];
+    let (gls, gq) = covariance3d_backward(ls, q, &vg.g_sigma);
+    let mut gmean = view.w().transpose() * vg.gp;
+    gmean += vg.g_v;
+    One {
+        mean: gmean.into(),
+        log_scale: gls,
+        quat: gq,
+        opacity: sigmoid_backward(g.opacities[i], sg.opacity),
+        sh: vg.gsh,
+    }
 }
 
 /// Adds the parameter gradients of every visible Gaussian to `grad` (same shape as `g`).
