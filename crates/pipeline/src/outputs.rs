@@ -125,7 +125,13 @@ pub fn collect_outputs(cx: &StageCtx) -> Result<()> {
     let mesh_dir = cx.dir("tsdf_mesh")?;
     nevstereo_io::atomic::copy_atomic(&mesh_dir.join("mesh.ply"), &out.join("mesh.ply"))?;
     nevstereo_io::atomic::copy_atomic(&mesh_dir.join("points.ply"), &out.join("points.ply"))?;
-    copy_dir(&cx.dir("refined_field")?.join("field"), &out.join("field"))?;
+    let refined_dir = cx.dir("refined_field")?;
+    if cx.cfg.backbone.kind == crate::backbone::BackboneKind::Gaussians {
+        let ply = crate::backbone::GAUSSIANS_PLY;
+        nevstereo_io::atomic::copy_atomic(&refined_dir.join(ply), &out.join(ply))?;
+    } else {
+        copy_dir(&refined_dir.join("field"), &out.join("field"))?;
+    }
     let mode = cx.cfg.outputs.images;
     let poses = out.join("poses");
     if poses.exists() {

@@ -187,6 +187,8 @@ pub struct RunConfig {
     pub sfm: crate::sfm::SfmConfig,
     /// The radiance field (coarse and refined fields use the same configuration, docs/method.md section 9).
     pub field: FieldConfig,
+    /// Which backbone the coarse and refined field stages train (`zipnerf`, `nerfacto`, `3dgs`).
+    pub backbone: crate::backbone::BackboneConfig,
     pub pairs: PairConfig,
     pub matcher: MatcherConfig,
     pub mvcg: MvcgConfig,
@@ -212,6 +214,7 @@ impl Default for RunConfig {
             ingest: IngestConfig::default(),
             sfm: Default::default(),
             field: FieldConfig::default(),
+            backbone: Default::default(),
             pairs: PairConfig::default(),
             matcher: MatcherConfig::default(),
             mvcg: MvcgConfig::default(),
@@ -231,6 +234,7 @@ impl RunConfig {
     pub fn validate(&self) -> anyhow::Result<()> {
         self.field.validate().map_err(|e| anyhow::anyhow!("[field]: {}", e.0))?;
         self.mvcg.validate().map_err(|e| anyhow::anyhow!("[mvcg]: {e}"))?;
+        self.backbone.validate().map_err(|e| anyhow::anyhow!("[backbone]: {e}"))?;
         let w = self.final_depth.stereo_weight;
         if !(0.0..=1.0).contains(&w) {
             anyhow::bail!("[final_depth]: stereo_weight {w} must be in [0, 1]");

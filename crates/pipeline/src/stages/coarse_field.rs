@@ -1,8 +1,9 @@
 //! Stage 1b, coarse field: the radiance field trained on the images at the input poses (`[field]`), its
-//! held-out renders and its own depth of every view.
+//! held-out renders and its own depth of every view; with `[backbone] kind = "3dgs"` the Gaussians instead
+//! (`crate::backbone`).
 
 use super::context::write_depth_set;
-use super::{Outcome, StageDef, json};
+use super::{Outcome, StageDef};
 use anyhow::Result;
 use nevstereo_field::{FieldConfig, TrainOptions, TrainView, TrainedField};
 use nevstereo_geom::{DepthMap, Image};
@@ -13,9 +14,16 @@ use std::path::Path;
 pub const STAGE: StageDef = StageDef {
     name: "coarse_field",
     inputs: &["sfm", "ingest"],
-    config: |c| json(&coarse_config(&c.field)),
+    config: crate::backbone::coarse_stage_config,
     body: |cx, dir, notes| {
-        train_field(cx.scene()?, &coarse_config(&cx.cfg.field), cx.progress, None, dir, notes)?;
+        let b = &cx.cfg.backbone;
+        if b.kind == crate::backbone::BackboneKind::Gaussians {
+            let gs = crate::backbone::coarse_gs(&b.gs);
+            crate::backbone::train_gaussians(cx.scene()?, &gs, cx.progress, None, dir, notes)?;
+        } else {
+            let field = coarse_config(&crate::backbone::field_of(cx.cfg));
+            train_field(cx.scene()?, &field, cx.progress, None, dir, notes)?;
+        }
         Ok(Outcome::Done)
     },
 };

@@ -91,6 +91,12 @@ impl<'a> StageCtx<'a> {
             .collect()
     }
 
+    /// The trained backbone of a field stage (`[backbone] kind`) as a renderer.
+    pub fn renderer(&self, stage: &str) -> Result<Box<dyn nevstereo_geom::ViewRenderer>> {
+        let b = &self.cfg.backbone;
+        crate::backbone::load(b.kind, self.dir(stage)?, &b.gs)
+    }
+
     /// The trained field of a field stage.
     pub fn field(&self, stage: &str) -> Result<TrainedField> {
         let p = self.dir(stage)?.join("field");

@@ -18,6 +18,7 @@ mod refined_field;
 mod sfm;
 mod tsdf_mesh;
 
+pub use coarse_field::coarse_config as coarse_field_config;
 pub use context::StageCtx;
 pub use r1_pairs::{PairInfo, render_pairs};
 pub use r1_stereo::matcher;
@@ -282,6 +283,8 @@ mod tests {
             ("sfm.camera_model=\"PINHOLE\"", "sfm"),
             ("field.iters=7", "coarse_field"),
             ("field.guided_share=0.5", "refined_field"),
+            ("backbone.kind=\"3dgs\"", "coarse_field"),
+            ("backbone.kind=\"nerfacto\"", "coarse_field"),
             ("pairs.disparity_frac=0.2", "r1_pairs"),
             ("pairs.views=3", "r1_pairs"),
             ("pairs.baseline_scales=[1.0, 3.0]", "r1_pairs"),

@@ -16,7 +16,7 @@ pub const STAGE: StageDef = StageDef {
 fn body(cx: &StageCtx, dir: &Path, notes: &mut Vec<String>) -> Result<Outcome> {
     let scene = cx.scene()?;
     let r1_depth = cx.depths("r1_stereo", "")?;
-    let coarse = cx.field("coarse_field")?;
+    let coarse = cx.renderer("coarse_field")?;
     let views: Vec<nevstereo_mvcg::ViewInput> = (0..scene.frames.len())
         .map(|i| -> Result<_> {
             Ok(nevstereo_mvcg::ViewInput {
@@ -28,7 +28,8 @@ fn body(cx: &StageCtx, dir: &Path, notes: &mut Vec<String>) -> Result<Outcome> {
             })
         })
         .collect::<Result<_>>()?;
-    let o = nevstereo_mvcg::run(&views, scene.points.as_ref(), Some(&coarse as &dyn ViewRenderer), &cx.cfg.mvcg)?;
+    let o =
+        nevstereo_mvcg::run(&views, scene.points.as_ref(), Some(coarse.as_ref() as &dyn ViewRenderer), &cx.cfg.mvcg)?;
     notes.extend(nevstereo_mvcg::write_outputs(dir, scene, &o, &cx.cfg.mvcg)?);
     Ok(Outcome::Done)
 }

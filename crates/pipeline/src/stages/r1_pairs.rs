@@ -18,8 +18,8 @@ pub const STAGE: StageDef = StageDef {
     inputs: &["coarse_field"],
     config: |c| json(&c.pairs),
     body: |cx, dir, notes| {
-        let field = cx.field("coarse_field")?;
-        render_pairs(cx.scene()?, &field, &cx.cfg.pairs, None, dir, notes)?;
+        let field = cx.renderer("coarse_field")?;
+        render_pairs(cx.scene()?, field.as_ref(), &cx.cfg.pairs, None, dir, notes)?;
         Ok(Outcome::Done)
     },
 };

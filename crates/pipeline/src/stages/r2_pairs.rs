@@ -9,10 +9,10 @@ pub const STAGE: StageDef = StageDef {
     inputs: &["refined_field", "completion"],
     config: |c| json(&c.pairs),
     body: |cx, dir, notes| {
-        let field = cx.field("refined_field")?;
+        let field = cx.renderer("refined_field")?;
         let priors = cx.priors()?;
         notes.push("depth-guided: left views use d^, right views d^ forward-warped from the left".into());
-        render_pairs(cx.refined_scene()?, &field, &cx.cfg.pairs, Some(&priors), dir, notes)?;
+        render_pairs(cx.refined_scene()?, field.as_ref(), &cx.cfg.pairs, Some(&priors), dir, notes)?;
         Ok(Outcome::Done)
     },
 };

@@ -1,0 +1,204 @@
+//! The backbone of the coarse and the refined field stages (`[backbone]`): the ZipNeRF-style radiance field
+//! (`zipnerf`), its Nerfacto variant (`nerfacto`), or 3D Gaussian Splatting (`3dgs`, `nevstereo-gaussians`).
+//! The later stages use whichever was trained through [`nevstereo_geom::ViewRenderer`] ([`load`]): the stereo
+//! pairs, Mv-CG's photometric term (with the colour's pose Jacobians) and the held-out renders.
+
+use anyhow::{Context, Result};
+use nevstereo_field::FieldConfig;
+use nevstereo_field::config::HashPrimes;
+use nevstereo_gaussians::GsRenderer;
+use nevstereo_gaussians::depth_loss::DepthTarget;
+use nevstereo_gaussians::train::TrainConfig;
+use nevstereo_geom::{DepthMap, Image, ViewRenderer};
+use nevstereo_io::{Scene, image_io};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+/// The file a 3DGS field stage writes its Gaussians to (the standard 3DGS PLY layout).
+pub const GAUSSIANS_PLY: &str = "gaussians.ply";
+
+/// Which backbone the field stages train.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub enum BackboneKind {
+    /// The ZipNeRF-style field with the `[field]` settings as they are.
+    #[serde(rename = "zipnerf")]
+    Zipnerf,
+    /// The same field with Nerfacto's algorithmic choices (see [`nerfacto_field`]), sizes from `[field]`.
+    #[serde(rename = "nerfacto")]
+    Nerfacto,
+    /// 3D Gaussian Splatting with the `[backbone.gs]` settings.
+    #[serde(rename = "3dgs")]
+    Gaussians,
+}
+
+impl BackboneKind {
+    /// The name in the configuration.
+    pub fn name(self) -> &'static str {
+        match self {
+            BackboneKind::Zipnerf => "zipnerf",
+            BackboneKind::Nerfacto => "nerfacto",
+            BackboneKind::Gaussians => "3dgs",
+        }
+    }
+}
+
+/// `[backbone]`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct BackboneConfig {
+    /// `zipnerf` (the default), `nerfacto` or `3dgs`.
+    pub kind: BackboneKind,
+    /// 3DGS training (gsplat's defaults; the refined stage adds the depth loss with `depth_weight`).
+    pub gs: TrainConfig,
+}
+
+impl Default for BackboneConfig {
+    fn default() -> Self {
+        Self { kind: BackboneKind::Zipnerf, gs: TrainConfig::default() }
+    }
+}
+
+impl BackboneConfig {
+    /// Checks the 3DGS settings (the field's are checked by `[field]`).
+    pub fn validate(&self) -> Result<(), String> {
+        let g = &self.gs;
+        if g.iters == 0 {
+            return Err("gs.iters must be at least 1".into());
+        }
+        if g.sh_degree > 3 {
+            return Err(format!("gs.sh_degree {} is above 3", g.sh_degree));
+        }
+        if !(g.depth_weight.is_finite() && g.depth_weight >= 0.0) {
+            return Err(format!("gs.depth_weight {} must be finite and >= 0", g.depth_weight));
+        }
+        if !(0.0..=1.0).contains(&g.ssim_lambda) {
+            return Err(format!("gs.ssim_lambda {} must be in [0, 1]", g.ssim_lambda));
+        }
+        Ok(())
+    }
+}
+
+/// The Nerfacto variant of a field configuration **[defined here]**: nerfstudio's nerfacto samples one point
+/// per interval (no ZipNeRF multisampling), hashes with instant-ngp's primes and has no grid-feature weight
+/// decay; every size (grids, samples, networks, iterations) stays as `[field]` sets it, so that at a preset's
+/// size the two backbones differ only in those choices (the paper-size Nerfacto sizes are the `nerfacto`
+/// preset).
+pub fn nerfacto_field(f: &FieldConfig) -> FieldConfig {
+    FieldConfig { multisample: false, primes: HashPrimes::InstantNgp, grid_l2: 0.0, ..f.clone() }
+}
+
+/// The coarse stage's 3DGS settings: without the depth loss (there is no supervisory depth yet).
+pub fn coarse_gs(gs: &TrainConfig) -> TrainConfig {
+    TrainConfig { depth_weight: 0.0, ..gs.clone() }
+}
+
+/// The trained backbone of a field stage's folder `dir`, as a renderer.
+pub fn load(kind: BackboneKind, dir: &Path, gs: &TrainConfig) -> Result<Box<dyn ViewRenderer>> {
+    Ok(match kind {
+        BackboneKind::Zipnerf | BackboneKind::Nerfacto => {
+            let p = dir.join("field");
+            Box::new(
+                nevstereo_field::TrainedField::load(&p)
+                    .with_context(|| format!("loading the field {}", p.display()))?,
+            )
+        }
+        BackboneKind::Gaussians => {
+            let p = dir.join(GAUSSIANS_PLY);
+            let g =
+                nevstereo_gaussians::ply::read(&p).with_context(|| format!("loading the Gaussians {}", p.display()))?;
+            Box::new(GsRenderer::new(g, gs.background))
+        }
+    })
+}
+
+/// Trains 3DGS on the scene's training views (with the supervisory depth `priors` of every frame when
+/// given), writes the Gaussians (`dir/gaussians.ply`), their median depth of every view (`dir/depth`) and
+/// their renders of the held-out views (`dir/val`), as the field stages do for the field.
+pub fn train_gaussians(
+    scene: &Scene,
+    cfg: &TrainConfig,
+    progress: bool,
+    priors: Option<&[(DepthMap, Image<f32>)]>,
+    dir: &Path,
+    notes: &mut Vec<String>,
+) -> Result<()> {
+    let data = nevstereo_gaussians::data::from_scene(scene).context("reading the views for 3DGS")?;
+    let train_idx = scene.train_indices();
+    let targets: Option<Vec<Option<DepthTarget>>> = priors.map(|p| {
+        train_idx
+            .iter()
+            .map(|&i| {
+                let (d, s) = &p[i];
+                Some(DepthTarget { depth: d.data.clone(), sigma: s.data.clone() })
+            })
+            .collect()
+    });
+    let every = if progress { (cfg.iters / 20).max(1) } else { 0 };
+    let (g0, init) = nevstereo_gaussians::train::initial(&data, cfg);
+    let t = nevstereo_gaussians::train::train_guided(&data, cfg, g0, init, targets.as_deref(), every, |p| {
+        tracing::info!("3dgs step {} loss {:.4} gaussians {} {:.1} s", p.step, p.loss, p.gaussians, p.seconds)
+    })?;
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    nevstereo_gaussians::ply::write(&dir.join(GAUSSIANS_PLY), &t.gaussians)?;
+    notes.push(format!(
+        "3dgs: {} training views, {} held out, {} iterations, {} Gaussians (initialised from {}){}, {:.1} s",
+        data.train.len(),
+        data.val.len(),
+        cfg.iters,
+        t.gaussians.len(),
+        t.init,
+        if targets.is_some() { format!(", depth loss weight {}", cfg.depth_weight) } else { String::new() },
+        t.seconds
+    ));
+    let r = GsRenderer::new(t.gaussians, cfg.background);
+    let val_idx = scene.val_indices();
+    let renders: Vec<_> = (0..scene.frames.len())
+        .into_par_iter()
+        .map(|i| -> Result<_> {
+            crate::interrupt::check()?;
+            let v = r
+                .render(&scene.pinhole(i), &scene.frames[i].pose.unwrap_or_default())
+                .map_err(|e| anyhow::anyhow!("rendering {}: {e}", scene.frames[i].name))?;
+            Ok((i, v))
+        })
+        .collect::<Result<_>>()?;
+    for (i, v) in renders {
+        let f = &scene.frames[i];
+        crate::stages::context::write_depth_set(&dir.join("depth"), &f.stem(), &v.depth, false)?;
+        if val_idx.contains(&i) {
+            image_io::write_rgb_png(&dir.join("val").join(format!("{}.png", f.stem())), &v.rgb)?;
+        }
+    }
+    Ok(())
+}
+
+/// The configuration the coarse field stage reads (its cache key): for `zipnerf` the `[field]` table without
+/// its depth guidance, as before the backbone choice existed (a run's keys are unchanged by it).
+pub fn coarse_stage_config(c: &crate::RunConfig) -> serde_json::Value {
+    use crate::stages::coarse_field_config as coarse;
+    match c.backbone.kind {
+        BackboneKind::Zipnerf => serde_json::json!(coarse(&c.field)),
+        BackboneKind::Nerfacto => {
+            serde_json::json!({"backbone": "nerfacto", "field": coarse(&nerfacto_field(&c.field))})
+        }
+        BackboneKind::Gaussians => serde_json::json!({"backbone": "3dgs", "gs": coarse_gs(&c.backbone.gs)}),
+    }
+}
+
+/// The configuration the refined field stage reads (its cache key).
+pub fn refined_stage_config(c: &crate::RunConfig) -> serde_json::Value {
+    match c.backbone.kind {
+        BackboneKind::Zipnerf => serde_json::json!(c.field),
+        BackboneKind::Nerfacto => serde_json::json!({"backbone": "nerfacto", "field": nerfacto_field(&c.field)}),
+        BackboneKind::Gaussians => serde_json::json!({"backbone": "3dgs", "gs": c.backbone.gs}),
+    }
+}
+
+/// The field configuration the field stages train with for a field backbone.
+pub fn field_of(c: &crate::RunConfig) -> FieldConfig {
+    match c.backbone.kind {
+        BackboneKind::Nerfacto => nerfacto_field(&c.field),
+        _ => c.field.clone(),
+    }
+}
