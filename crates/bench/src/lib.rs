@@ -6,6 +6,8 @@
 //! - [`field`]: training throughput of the radiance field; [`field_step`] times the steps, [`peer_step`] is the
 //!   canonical hash-grid NeRF step of PEERS.md built from `nevstereo_field::backend::cpu`'s kernels.
 //! - [`stereo`]: SGM against OpenCV's StereoSGBM.
+//! - [`backbones`]: the NVS-stereo depth of each backbone against the SfM depth (the paper's Tables 9/10).
+//! - [`gs_render`]: the render time of trained Gaussians against a preset's field.
 //! - [`fidelity`]: the whole pipeline on a matrix of scenes, sizes and pose states, against their GT.
 //! - [`mvcg`]: Mv-CG on the synthetic room with exact ground truth ([`fixtures`]); [`mvcg_matrix`] its robustness
 //!   matrix and its scaling in the number of views.
@@ -17,11 +19,13 @@
 // nevstereo-field's kernels, which it is built from).
 #![allow(clippy::needless_range_loop, clippy::too_many_arguments)]
 
+pub mod backbones;
 pub mod fidelity;
 pub mod field;
 pub mod field_step;
 pub mod fixtures;
 pub mod fusion;
+pub mod gs_render;
 pub mod mvcg;
 pub mod mvcg_matrix;
 pub mod nvs;

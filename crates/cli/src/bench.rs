@@ -38,6 +38,14 @@ pub enum BenchCmd {
     /// held-out PSNR of both fields, pose ATE, mesh F1; the worst cell of each figure last. Cells run one after
     /// another; a stopped bench resumes (the pipeline reuses finished stages).
     Fidelity(crate::bench_fidelity::BenchFidelityArgs),
+    /// The NVS-stereo depth of each backbone (zipnerf, nerfacto, 3dgs) against the SfM depth, as the paper's
+    /// Tables 9/10 (KS, 1-Wasserstein, median difference, standard deviations of the per-frame AbsRel and delta <
+    /// 1.05) and Figs. 10/11 (histograms, SVG), on a synthetic tabletop with good (HOPE-like) and with noisy
+    /// (Redwood-like) SfM points, with the AbsRel against the GT depth.
+    Backbones(crate::bench_backbones::BenchBackbonesArgs),
+    /// The render time of a view with trained Gaussians (a 3DGS PLY) against the field of a preset (default cpu)
+    /// at the same cameras; one JSON object.
+    GsRender(crate::bench_backbones::BenchGsRenderArgs),
     /// Multi-baseline NVS stereo (K > 1 virtual views per camera) against the paper's one pair (K = 1), and the
     /// final depth rule, on synthetic scenes with exact GT.
     ///
@@ -58,6 +66,8 @@ pub fn run(cmd: BenchCmd, quiet: bool) -> anyhow::Result<()> {
         BenchCmd::Mvcg(a) => nevstereo_bench::mvcg::run(&a.into()),
         BenchCmd::Fusion(a) => nevstereo_bench::fusion::run(&a.into()),
         BenchCmd::Fidelity(a) => crate::bench_fidelity::run(a, quiet),
+        BenchCmd::Backbones(a) => crate::bench_backbones::run(a, quiet),
+        BenchCmd::GsRender(a) => crate::bench_backbones::run_gs_render(a),
         BenchCmd::Nvs(a) => nevstereo_bench::nvs::run(&a.try_into()?),
     }
 }

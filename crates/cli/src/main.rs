@@ -3,6 +3,7 @@
 use clap::{CommandFactory, FromArgMatches, Parser, Subcommand};
 
 mod bench;
+mod bench_backbones;
 mod bench_fidelity;
 mod complete;
 mod config_args;
