@@ -95,6 +95,6 @@ fn depth_loss_through_the_renderer_matches_fd() {
             h.groups_mut()[k].copy_from_slice(x);
             loss(&h).0
         });
-        assert_close(&format!("depth loss / {name}"), &grad.groups()[k], &num, 1e-5);
+        assert_close(&format!("depth loss / {name}"), grad.groups()[k], &num, 1e-5);
     }
 }

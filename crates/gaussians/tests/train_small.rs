@@ -59,7 +59,17 @@ fn trains_small_tabletop_to_a_held_out_psnr() {
     assert_eq!(init, "sfm");
     // jitter the SfM points by 5 cm so that the positions must be optimised, not only the colours
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
-    let n = Normal::new(0.0, 0.05).unwrap();
+    let jitter: f64 = std::env::var("GS_TEST_JITTER").ok().and_then(|s| s.parse().ok()).unwrap_or(0.05);
+    let n = Normal::new(0.0, jitter).unwrap();
+    // the position learning rate as a multiple of gsplat's (tuned for 30k steps), for measuring the margin
+    let lr_scale: f64 = std::env::var("GS_TEST_LR_MEANS_SCALE").ok().and_then(|s| s.parse().ok()).unwrap_or(1.0);
+    tc.lr_means *= lr_scale;
+    tc.lr_means_final *= lr_scale;
+    if std::env::var_os("GS_TEST_BROKEN_MEANS").is_some() {
+        // the broken-gradient reference: the positions do not move (as with a zeroed mean gradient)
+        tc.lr_means = 1e-30;
+        tc.lr_means_final = 1e-30;
+    }
     g0.means.iter_mut().for_each(|m| *m += n.sample(&mut rng));
     let (psnr0, _) = evaluate(&g0, &data.val, tc.background);
     let log = std::env::var_os("GS_TEST_LOG").is_some();
@@ -77,7 +87,10 @@ fn trains_small_tabletop_to_a_held_out_psnr() {
     // Measured (training is deterministic: every reduction runs in a fixed order): PSNR 17.65, SSIM 0.700,
     // AbsRel 0.084 (from 10.48 / 0.150 initially). With the mean gradient zeroed (a broken projection
     // backward; colours, scales and densification still work) the same run gives 17.05, 0.662 and 0.090:
-    // each bound below fails for it.
+    // each bound below fails for it. That reference is `GS_TEST_BROKEN_MEANS=1` (the positions' learning rate
+    // set to 1e-30: Adam moves them by nothing, as with a zeroed gradient; measured 17.05 / 0.662 / 0.0901, the
+    // same figures). A larger jitter does not widen the margin at 500 steps: with `GS_TEST_JITTER=0.1` the run
+    // gives 16.21 / 0.608 / 0.142 and the broken one 15.86 / 0.577 / 0.133 (better depth).
     assert!(psnr > psnr0 + 6.5, "held-out PSNR {psnr:.2} vs initial {psnr0:.2}");
     assert!(psnr > 17.35, "held-out PSNR {psnr:.2}");
     assert!(ssim > 0.68, "held-out SSIM {ssim:.3}");
