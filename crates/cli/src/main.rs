@@ -16,12 +16,14 @@ mod info;
 mod mvcg;
 mod pairs;
 mod render;
+mod render_path;
 mod run;
 mod sfm_args;
 mod stereo;
 mod synth;
 mod train;
 mod values;
+mod view;
 
 #[derive(Parser)]
 #[command(
@@ -65,6 +67,8 @@ enum Command {
     GsTrain(gs_train::GsTrainArgs),
     /// Render a trained field at the data set's (or given) cameras.
     Render(render::RenderArgs),
+    /// Serve a live view of a run (or a field) on 127.0.0.1: the 3D view beside the field rendered at its camera.
+    View(view::ViewArgs),
     /// Render a rectified stereo pair at every camera of a data set with a trained field.
     Pairs(pairs::PairsArgs),
     /// Match one rectified stereo pair (SGM or an ONNX model) and write the left disparity.
@@ -175,6 +179,7 @@ fn main() {
         Command::Train(a) => train::run(a, cli.quiet),
         Command::GsTrain(a) => gs_train::run(a, cli.quiet),
         Command::Render(a) => render::run(a),
+        Command::View(a) => view::run(&a),
         Command::Pairs(a) => pairs::run(a),
         Command::Stereo(a) => stereo::run(a),
         Command::Mvcg(a) => mvcg::run(a),

@@ -1,5 +1,6 @@
 //! `nevstereo render CKPT --data DATA --out DIR`: renders a trained field at a data set's cameras (RGB PNG,
-//! depth PNG16 (mm) + PFM + preview, accumulation) and scores the renders when the images exist.
+//! depth PNG16 (mm) + PFM + preview, accumulation) and scores the renders when the images exist; with `--orbit`,
+//! `--interpolate` or `--path`, along a camera path instead (`render_path.rs`).
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
@@ -11,9 +12,9 @@ use std::path::PathBuf;
 pub struct RenderArgs {
     /// Checkpoint folder (or its field.json).
     pub ckpt: PathBuf,
-    /// The data set whose cameras are rendered.
-    #[arg(long)]
-    pub data: PathBuf,
+    /// The data set whose cameras are rendered (with --orbit / --interpolate: the cameras the path follows).
+    #[arg(long, required_unless_present = "path")]
+    pub data: Option<PathBuf>,
     /// Which frames (the data set's split, else the `[ingest]` holdout rule).
     #[arg(long, value_enum, default_value = "all")]
     pub split: crate::values::SplitArg,
@@ -32,12 +33,45 @@ pub struct RenderArgs {
     /// Print a JSON summary on the last line.
     #[arg(long)]
     pub json: bool,
+    /// Render N frames around an orbit fitted to the data set's cameras (centre: where their optical axes meet).
+    #[arg(long, value_name = "N", group = "trajectory")]
+    pub orbit: Option<usize>,
+    /// Render K frames between each pair of consecutive data-set poses, and the poses (slerp, linear centres).
+    #[arg(long, value_name = "K", group = "trajectory")]
+    pub interpolate: Option<usize>,
+    /// Render the cameras of a nerfstudio camera path (camera_path.json: camera_to_world, fov, render_width/height).
+    #[arg(long, value_name = "FILE", group = "trajectory", conflicts_with_all = ["cameras", "split"])]
+    pub path: Option<PathBuf>,
+    /// Frames per second of a camera path's MP4 (and its camera_path.json).
+    #[arg(long, default_value_t = 24.0)]
+    pub fps: f64,
+}
+
+impl RenderArgs {
+    /// The camera path asked for, if any.
+    fn trajectory(&self) -> Option<crate::render_path::Trajectory> {
+        use crate::render_path::Trajectory;
+        self.orbit
+            .map(Trajectory::Orbit)
+            .or(self.interpolate.map(Trajectory::Interpolate))
+            .or(self.path.clone().map(Trajectory::File))
+    }
 }
 
 /// Runs `nevstereo render`.
 pub fn run(args: RenderArgs) -> Result<()> {
+    if let Some(t) = args.trajectory() {
+        let cams = crate::render_path::cameras(&t, args.data.as_deref(), args.max_width)?;
+        let field = TrainedField::load(&args.ckpt).with_context(|| format!("loading {}", args.ckpt.display()))?;
+        let summary = crate::render_path::render(&field, &cams, &args.out, args.fps)?;
+        if args.json {
+            println!("{summary}");
+        }
+        return Ok(());
+    }
     let field = TrainedField::load(&args.ckpt).with_context(|| format!("loading {}", args.ckpt.display()))?;
-    let src = args.cameras.as_ref().unwrap_or(&args.data);
+    let data = args.data.as_ref().context("--data is needed")?;
+    let src = args.cameras.as_ref().unwrap_or(data);
     let scene = nevstereo_io::read_scene(src).with_context(|| format!("reading {}", src.display()))?;
     if !scene.has_poses() {
         bail!("{}: no camera poses to render", src.display());

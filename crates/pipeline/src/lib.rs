@@ -3,6 +3,7 @@
 //! driver (`sfm`, COLMAP), the one run configuration and its resolver (`config`), the evaluation of a run against ground truth (`evaluate`) and the reports
 //! (`report`); the built-in demo is the CLI's (`nevstereo demo`, on `nevstereo_synth`).
 
+pub mod camera_path;
 pub mod config;
 pub mod data;
 pub mod evaluate;

@@ -4,7 +4,9 @@
 //!   relative to `poses/`) with the refined poses, the (undistorted) `images/` they name, `depth/<stem>.png` (the
 //!   final depth, 16-bit mm, each frame's `depth_file_path`), `points.ply` (`ply_file_path`) and `split.json`;
 //! - `depth/` (EXR in metres, 16-bit PNG in mm, previews), `confidence/`, `mesh.ply`, `points.ply` (the
-//!   confident final-depth pixels, coloured, voxel-downsampled, with normals) and `field/`.
+//!   confident final-depth pixels, coloured, voxel-downsampled, with normals) and `field/`;
+//! - `orbit.gif`: the refined field along an orbit fitted to the cameras (`[outputs] orbit_frames`, shown in the
+//!   report).
 
 use crate::config::LinkMode;
 use crate::stages::StageCtx;
@@ -126,6 +128,18 @@ pub fn collect_outputs(cx: &StageCtx) -> Result<()> {
     nevstereo_io::atomic::copy_atomic(&mesh_dir.join("mesh.ply"), &out.join("mesh.ply"))?;
     nevstereo_io::atomic::copy_atomic(&mesh_dir.join("points.ply"), &out.join("points.ply"))?;
     copy_dir(&cx.dir("refined_field")?.join("field"), &out.join("field"))?;
+    let o = &cx.cfg.outputs;
+    let gif = out.join("orbit.gif");
+    if o.orbit_frames > 0 {
+        let t0 = std::time::Instant::now();
+        let field = nevstereo_field::TrainedField::load(&out.join("field"))?;
+        crate::report::write_orbit_gif(&field, refined, &gif, o.orbit_frames, o.orbit_width)
+            .with_context(|| format!("writing {}", gif.display()))?;
+        tracing::info!("orbit.gif: {} frames in {:.1} s", o.orbit_frames, t0.elapsed().as_secs_f64());
+    } else if gif.exists() {
+        // an earlier run's orbit
+        std::fs::remove_file(&gif).with_context(|| format!("removing {}", gif.display()))?;
+    }
     let mode = cx.cfg.outputs.images;
     let poses = out.join("poses");
     if poses.exists() {

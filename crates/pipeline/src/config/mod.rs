@@ -124,11 +124,16 @@ pub enum LinkMode {
 pub struct OutputsConfig {
     /// How `poses/images/` and `poses/depth/` are filled: `copy`, `hardlink` or `symlink`.
     pub images: LinkMode,
+    /// Frames of `orbit.gif`, the refined field along an orbit fitted to the cameras (shown in the report);
+    /// 0 = none.
+    pub orbit_frames: usize,
+    /// Width in pixels of `orbit.gif` (the height follows the first camera's aspect).
+    pub orbit_width: u32,
 }
 
 impl Default for OutputsConfig {
     fn default() -> Self {
-        Self { images: LinkMode::Copy }
+        Self { images: LinkMode::Copy, orbit_frames: 24, orbit_width: 160 }
     }
 }
 

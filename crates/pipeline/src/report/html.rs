@@ -122,6 +122,13 @@ pub fn page(r: &Report, out: &Path, limits: &ViewerLimits) -> Result<String> {
         h.push_str(&tables::claims(&r.claims));
     }
     h.push_str(&section("the 3D view", viewer_section(&rf, &files, limits)));
+    if out.join("orbit.gif").is_file() {
+        h.push_str(
+            "<h2>The refined field from around the scene</h2><figure><img src=\"orbit.gif\" alt=\"an orbit of the \
+             refined field\" style=\"width:320px;image-rendering:pixelated\"><figcaption>an orbit fitted to the \
+             cameras (<code>nevstereo render field --orbit N</code> renders more)</figcaption></figure>",
+        );
+    }
     let plots = section("the depth plots", plots_section(r));
     if !plots.is_empty() {
         h.push_str(&format!("<h2>Depth, stage by stage</h2>{plots}"));

@@ -5,6 +5,7 @@
 
 mod colour;
 mod html;
+mod orbit;
 mod pictures;
 mod plots;
 mod run_folder;
@@ -15,7 +16,20 @@ use crate::stage::StageRecord;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
+pub use orbit::write_orbit_gif;
 pub use viewer::{VIEWER_JS, ViewerLimits};
+
+/// The report's 3D view data (the JSON `viewer.js` reads) of a posed scene, with the refined poses, a mesh and
+/// points (PLY files) when given, and no per-view pictures; `nevstereo view` serves it.
+pub fn scene_view_data(
+    scene: &nevstereo_io::Scene,
+    refined: Option<&nevstereo_io::Scene>,
+    mesh: Option<&Path>,
+    points: Option<&Path>,
+    limits: &ViewerLimits,
+) -> anyhow::Result<serde_json::Value> {
+    viewer::scene_data(scene, refined, mesh, points, &[], limits)
+}
 
 /// Folder of the report's previews, beside `report.html` (rewritten by every [`Report::write`]).
 pub const REPORT_FILES: &str = "report_files";

@@ -2,6 +2,8 @@
 // colours, shaded by face normals), the points and the camera frusta (input and refined poses); orbit (drag),
 // pan (right or shift drag), zoom (wheel); a toggle per layer; clicking a frustum (or a thumbnail) shows that
 // view's image, depth and confidence. With #selftest in the URL it writes its checks into <pre id="selftest">.
+// For a page around it (nevstereo view's live panel): nevstereoViewer.camera() is the camera (eye, target, up,
+// vertical field of view in radians, aspect), and nevstereoViewer.onChange, when set, is called after each draw.
 (function () {
   'use strict';
   const errors = [];
@@ -122,6 +124,9 @@
       if (cd > 0) cam.dist = cd * 2.2;
     }
     let selected = -1, mvp = null;
+    const FOVY = 0.8;
+    V.camera = () => ({ eye: eye(), target: cam.target.slice(), up: up.slice(), fovy: FOVY,
+      aspect: Math.max(1, canvas.clientWidth) / Math.max(1, canvas.clientHeight) });
     function eye() {
       const dir = add(scl(add(scl(e1, Math.cos(cam.yaw)), scl(e2, Math.sin(cam.yaw))), Math.cos(cam.pitch)), scl(up, Math.sin(cam.pitch)));
       return add(cam.target, scl(dir, cam.dist));
@@ -137,7 +142,7 @@
       gl.enable(gl.DEPTH_TEST);
       gl.useProgram(prog);
       const E = eye();
-      mvp = mul(perspective(0.8, w / h, cam.dist * 0.01, cam.dist * 10 + radius * 4), lookAt(E, cam.target, up));
+      mvp = mul(perspective(FOVY, w / h, cam.dist * 0.01, cam.dist * 10 + radius * 4), lookAt(E, cam.target, up));
       gl.uniformMatrix4fv(U.m, false, mvp);
       gl.uniform3fv(U.L, norm(sub(E, cam.target)));
       if (layers.mesh && on('mesh')) {
@@ -161,6 +166,7 @@
         }
       }
       gl.bindVertexArray(null);
+      if (V.onChange) V.onChange();
     };
     let pending = false;
     function redraw() { if (!pending) { pending = true; requestAnimationFrame(() => { pending = false; draw(); }); } }

@@ -9,6 +9,7 @@ use nalgebra::Vector3;
 use nevstereo_io::{Mesh, PointCloud, Scene};
 use serde_json::{Value, json};
 use std::collections::HashMap;
+use std::path::Path;
 
 /// The viewer's script (embedded in every report).
 pub const VIEWER_JS: &str = include_str!("viewer.js");
@@ -120,25 +121,10 @@ fn bounds<'a>(pts: impl Iterator<Item = &'a Vector3<f32>>) -> (Vector3<f32>, Vec
     (lo, hi)
 }
 
-/// The point closest, in the least-squares sense, to every posed view's optical axis, when the axes are not
-/// nearly parallel and the point lies in front of most views.
+/// What the posed views look at: the point nearest every optical axis (`camera_path::axes_meeting_point`).
 fn look_at_point(scene: &Scene) -> Option<Vector3<f32>> {
     let poses: Vec<_> = scene.frames.iter().filter_map(|f| f.pose).collect();
-    let mut a = nalgebra::Matrix3::<f64>::zeros();
-    let mut b = Vector3::<f64>::zeros();
-    for p in &poses {
-        let d = p.forward().normalize();
-        let m = nalgebra::Matrix3::identity() - d * d.transpose();
-        a += m;
-        b += m * p.center();
-    }
-    let eig = a.symmetric_eigen();
-    if poses.len() < 2 || eig.eigenvalues.min() < 0.05 * poses.len() as f64 {
-        return None;
-    }
-    let x = a.try_inverse()? * b;
-    let in_front = poses.iter().filter(|p| (x - p.center()).dot(&p.forward()) > 0.0).count();
-    (2 * in_front > poses.len()).then(|| x.cast::<f32>())
+    crate::camera_path::axes_meeting_point(&poses).map(|x| x.cast::<f32>())
 }
 
 /// Each posed view's frustum: the camera centre and the four image corners at `depth`, 15 floats.
@@ -161,12 +147,27 @@ fn frusta(scene: &Scene, depth: f64) -> Vec<Value> {
 /// The viewer's data (JSON), or `None` when the run has nothing to show in 3D yet (no posed views).
 pub fn data(rf: &RunFolder, views: &[ViewFiles], limits: &ViewerLimits) -> Result<Option<Value>> {
     let Some(scene) = rf.scene.as_ref().filter(|s| s.has_poses()) else { return Ok(None) };
-    let mesh = match rf.product("mesh.ply", "tsdf_mesh") {
-        Some(p) => Some(nevstereo_io::ply::read_mesh(&p).with_context(|| format!("reading {}", p.display()))?),
+    let mesh = rf.product("mesh.ply", "tsdf_mesh");
+    let points = rf.product("points.ply", "tsdf_mesh");
+    scene_data(scene, rf.refined.as_ref(), mesh.as_deref(), points.as_deref(), views, limits).map(Some)
+}
+
+/// The viewer's data for the posed `scene` (its frusta as the input poses), the `refined` poses, the mesh and the
+/// points (PLY files) when given, and the views' pictures.
+pub fn scene_data(
+    scene: &Scene,
+    refined: Option<&Scene>,
+    mesh: Option<&Path>,
+    points: Option<&Path>,
+    views: &[ViewFiles],
+    limits: &ViewerLimits,
+) -> Result<Value> {
+    let mesh = match mesh {
+        Some(p) => Some(nevstereo_io::ply::read_mesh(p).with_context(|| format!("reading {}", p.display()))?),
         None => None,
     };
-    let points: Option<PointCloud> = match rf.product("points.ply", "tsdf_mesh") {
-        Some(p) => Some(nevstereo_io::ply::read_points(&p).with_context(|| format!("reading {}", p.display()))?),
+    let points: Option<PointCloud> = match points {
+        Some(p) => Some(nevstereo_io::ply::read_points(p).with_context(|| format!("reading {}", p.display()))?),
         None => None,
     };
     let centres: Vec<Vector3<f32>> = scene.frames.iter().filter_map(|f| f.pose).map(|p| p.center().cast()).collect();
@@ -194,7 +195,7 @@ pub fn data(rf: &RunFolder, views: &[ViewFiles], limits: &ViewerLimits) -> Resul
         "frusta": {"input": frusta(scene, frustum_depth)},
         "views": views,
     });
-    if let Some(r) = &rf.refined {
+    if let Some(r) = refined {
         d["frusta"]["refined"] = Value::Array(frusta(r, frustum_depth));
     }
     if let Some(m) = mesh.filter(|m| !m.faces.is_empty()) {
@@ -219,7 +220,7 @@ pub fn data(rf: &RunFolder, views: &[ViewFiles], limits: &ViewerLimits) -> Resul
             "of": p.points.len(),
         });
     }
-    Ok(Some(d))
+    Ok(d)
 }
 
 /// JSON safe inside a `<script>` element.

@@ -1,0 +1,121 @@
+//! `render --orbit 24` of a trained field (the test preset on a small synthetic tabletop): 24 frames of every
+//! kind, and median-depth maps that agree with the scene's mesh ray-cast at the path's cameras (read back from the
+//! `camera_path.json` the render wrote, nerfstudio's OpenGL axes), where the same maps against the mesh seen with
+//! the camera convention broken (the OpenGL pose taken as OpenCV) do not.
+
+use nevstereo_geom::Pose;
+use std::path::Path;
+
+mod common;
+use common::{bin, ok};
+
+/// Mean relative difference of `depth` to the mesh's depth along the optical axis at `pose`, over the pixels
+/// where both have a depth (every other pixel), and the share of such pixels.
+fn mesh_agreement(
+    bvh: &nevstereo_eval::bvh::Bvh,
+    cam: &nevstereo_geom::Pinhole,
+    pose: &Pose,
+    depth: &nevstereo_geom::DepthMap,
+) -> (f64, f64) {
+    let (mut sum, mut n, mut all) = (0.0, 0usize, 0usize);
+    let fwd = pose.forward();
+    for y in (0..cam.height).step_by(2) {
+        for x in (0..cam.width).step_by(2) {
+            all += 1;
+            let zf = depth.data[(y * cam.width + x) as usize] as f64;
+            let (o, d) = cam.ray_pixel(pose, x, y);
+            let Some(t) = bvh.raycast([o.x, o.y, o.z], [d.x, d.y, d.z], 1e-6, 1e9) else { continue };
+            let zm = t * d.dot(&fwd);
+            if zf.is_finite() && zf > 0.0 && zm > 0.0 {
+                sum += (zf - zm).abs() / zm;
+                n += 1;
+            }
+        }
+    }
+    (if n > 0 { sum / n as f64 } else { f64::INFINITY }, n as f64 / all as f64)
+}
+
+#[test]
+fn an_orbit_of_a_trained_field_writes_24_frames_whose_depth_is_the_meshs() {
+    let tmp = tempfile::tempdir().unwrap();
+    let data = tmp.path().join("data");
+    ok(bin()
+        .args(["--quiet", "synth", "--scene", "tabletop", "--views", "16", "--width", "64", "--height", "48"])
+        .args(["--seed", "5", "--supersampling", "1", "--shadow-rays", "1", "--out"])
+        .arg(&data));
+    let ckpt = tmp.path().join("field");
+    ok(bin().args(["--quiet", "train", "--preset", "test"]).arg(&data).arg("--out").arg(&ckpt));
+    let out = tmp.path().join("orbit");
+    let (stdout, stderr) = ok(bin()
+        .args(["render"])
+        .arg(&ckpt)
+        .arg("--data")
+        .arg(&data)
+        .args(["--orbit", "24", "--json", "--out"])
+        .arg(&out));
+    let summary: serde_json::Value = serde_json::from_str(stdout.lines().last().unwrap()).unwrap();
+    assert_eq!(summary["rendered"], 24, "{stdout}");
+    // no ffmpeg here: said, and no MP4; with ffmpeg: both MP4s
+    if common_ffmpeg() {
+        assert!(out.join("rgb.mp4").is_file() && out.join("depth.mp4").is_file());
+    } else {
+        assert!(stderr.contains("ffmpeg is not on the PATH"), "{stderr}");
+    }
+    for (dir, ext) in
+        [("rgb", "png"), ("depth", "png"), ("depth", "exr"), ("depth_preview", "png"), ("accumulation", "png")]
+    {
+        for i in 0..24 {
+            let p = out.join(dir).join(format!("{i:05}.{ext}"));
+            assert!(p.is_file(), "{} is missing", p.display());
+        }
+    }
+    let cams = nevstereo_pipeline::camera_path::read_nerfstudio(&out.join("camera_path.json")).unwrap();
+    assert_eq!(cams.len(), 24);
+    let scene = nevstereo_io::read_scene(&data).unwrap();
+    let mesh = nevstereo_io::ply::read_mesh(scene.gt_mesh.as_ref().unwrap()).unwrap();
+    let bvh = nevstereo_eval::bvh::Bvh::new(&mesh).unwrap();
+    let flip = nevstereo_geom::Matrix3::from_diagonal(&nevstereo_geom::Vector3::new(1.0, -1.0, -1.0));
+    let (mut good, mut broken, mut cover) = (0.0, 0.0, 1.0f64);
+    for (i, c) in cams.iter().enumerate() {
+        let depth = nevstereo_io::image_io::read_exr(&out.join("depth").join(format!("{i:05}.exr"))).unwrap();
+        assert_eq!((depth.width, depth.height), (c.camera.width, c.camera.height));
+        let (rel, share) = mesh_agreement(&bvh, &c.camera, &c.pose, &depth);
+        good += rel / 24.0;
+        cover = cover.min(share);
+        // the convention broken: nerfstudio's OpenGL camera-to-world used as an OpenCV pose
+        let wrong = Pose::new(c.pose.r * flip, c.pose.t);
+        let (rel_wrong, share_wrong) = mesh_agreement(&bvh, &c.camera, &wrong, &depth);
+        broken += if share_wrong > 0.2 { rel_wrong / 24.0 } else { f64::INFINITY };
+    }
+    eprintln!(
+        "orbit depth vs the mesh: mean relative difference {good:.4} (broken convention {broken:.4}), least coverage {cover:.2}"
+    );
+    assert!(cover > 0.8, "a frame has depth on only {cover:.2} of its pixels");
+    assert!(good < BOUND, "the orbit's depth differs from the mesh's by {good:.4} on average");
+    assert!(broken > 2.0 * BOUND, "the broken convention passes too ({broken:.4})");
+}
+
+/// The bound on the mean relative depth difference.
+const BOUND: f64 = 0.08;
+
+fn common_ffmpeg() -> bool {
+    std::env::var_os("PATH").is_some_and(|p| std::env::split_paths(&p).any(|d| d.join("ffmpeg").is_file()))
+}
+
+#[test]
+fn render_paths_refuse_bad_requests_with_a_message() {
+    let tmp = tempfile::tempdir().unwrap();
+    let bad = tmp.path().join("camera_path.json");
+    std::fs::write(
+        &bad,
+        br#"{"render_width": 8, "render_height": 6, "camera_path": [{"camera_to_world": [1], "fov": 40}]}"#,
+    )
+    .unwrap();
+    let o =
+        bin().args(["render", "nowhere", "--path"]).arg(&bad).arg("--out").arg(tmp.path().join("o")).output().unwrap();
+    assert!(!o.status.success());
+    let o = bin().args(["render", "x", "--orbit", "3", "--path", "y", "--out", "z"]).output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && err.contains("cannot be used with"), "{err}");
+    let _ = Path::new("");
+}
