@@ -4,7 +4,6 @@
 //! the camera convention broken (the OpenGL pose taken as OpenCV) do not.
 
 use nevstereo_geom::Pose;
-use std::path::Path;
 
 mod common;
 use common::{bin, ok};
@@ -115,9 +114,10 @@ fn render_paths_refuse_bad_requests_with_a_message() {
     .unwrap();
     let o =
         bin().args(["render", "nowhere", "--path"]).arg(&bad).arg("--out").arg(tmp.path().join("o")).output().unwrap();
-    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    // the path is read (and refused, naming the file and the camera) before the field is loaded
+    assert!(!o.status.success() && err.contains("camera_path.json") && err.contains("camera 0"), "{err}");
     let o = bin().args(["render", "x", "--orbit", "3", "--path", "y", "--out", "z"]).output().unwrap();
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(!o.status.success() && err.contains("cannot be used with"), "{err}");
-    let _ = Path::new("");
 }

@@ -41,7 +41,7 @@ fn post(port: u16, body: &str) -> (u16, Vec<u8>) {
 }
 
 fn camera(w: u32, h: u32, extra: &str) -> String {
-    // 3 m behind the origin on -z... the data set's first camera is used below instead where it matters
+    // a camera at the origin looking along +z (what it sees does not matter here, only the answer's size)
     format!(
         "{{\"c2w\": [1,0,0,0, 0,1,0,0, 0,0,1,0, 0,0,0,1], \"fx\": {}, \"fy\": {}, \"cx\": {}, \"cy\": {}, \"width\": {w}, \
          \"height\": {h}{extra}}}",

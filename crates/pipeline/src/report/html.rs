@@ -126,7 +126,8 @@ pub fn page(r: &Report, out: &Path, limits: &ViewerLimits) -> Result<String> {
         h.push_str(
             "<h2>The refined field from around the scene</h2><figure><img src=\"orbit.gif\" alt=\"an orbit of the \
              refined field\" style=\"width:320px;image-rendering:pixelated\"><figcaption>an orbit fitted to the \
-             cameras (<code>nevstereo render field --orbit N</code> renders more)</figcaption></figure>",
+             cameras (<code>nevstereo render field --data poses --orbit N</code> renders more; \
+             <code>nevstereo view .</code> renders it live)</figcaption></figure>",
         );
     }
     let plots = section("the depth plots", plots_section(r));
