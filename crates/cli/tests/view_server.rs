@@ -105,7 +105,7 @@ fn view_serves_the_page_and_renders_and_refuses_bad_requests_with_400() {
         (b"\x16\x03\x01\x02\x00\x01\x00\x01\xfc\x03\x03\r\n\r\n".to_vec(), 400, "not UTF-8"),
         (b"hello there\r\n\r\n".to_vec(), 400, "request line"),
         (b"\x00\x01\x02".to_vec(), 400, "ended"),
-        (format!("POST /render HTTP/1.1\r\nContent-Length: 9\r\n\r\n{{\"c2w\": [").into_bytes(), 400, "not valid JSON"),
+        (b"POST /render HTTP/1.1\r\nContent-Length: 9\r\n\r\n{\"c2w\": [".to_vec(), 400, "not valid JSON"),
         (b"POST /render HTTP/1.1\r\nContent-Length: 4\r\n\r\n\xff\xfe\x00\x01".to_vec(), 400, "not valid JSON"),
         (
             format!(
