@@ -4,6 +4,7 @@
 //! (`report`); the built-in demo is the CLI's (`nevstereo demo`, on `nevstereo_synth`).
 
 pub mod backbone;
+pub mod camera_path;
 pub mod config;
 pub mod data;
 pub mod evaluate;
