@@ -1,21 +1,41 @@
 //! Diagnostics: Mv-CG on a synthetic case with config overrides from the environment.
 //! `MVCG_CASE='{"num_views":24,...}' MVCG_CFG='{"total_steps":100}' cargo run --release -p nevstereo-bench --example mvcg_diag`
+//! (`MVCG_START_TRUE=1`: start at the true poses; `MVCG_LOG=k`: every k-th step's log line).
 use nevstereo_bench::fixtures::{SynthCaseConfig, evaluate_case, make_case};
 use nevstereo_mvcg::{MvcgConfig, run};
 
 fn main() {
+    if let Ok(m) = std::env::var("MVCG_MATRIX") {
+        // the robustness matrix (`quick` or `full`) with the MVCG_CFG overrides on the schedule divided by MVCG_DIV
+        let div = std::env::var("MVCG_DIV").ok().and_then(|s| s.parse().ok()).unwrap_or(10);
+        let cfg = config(MvcgConfig::default().scaled_schedule(div));
+        let r = nevstereo_bench::mvcg_matrix::run_matrix(m == "quick", &cfg, true).unwrap();
+        println!("{}", nevstereo_bench::mvcg_matrix::table(&r));
+        return;
+    }
+    if let Ok(v) = std::env::var("MVCG_SCALING") {
+        // `bench mvcg --scaling` (e.g. MVCG_SCALING=50,100,300 MVCG_DIV=100 MVCG_CFG='{"warmup_steps":0}')
+        let views: Vec<usize> = v.split(',').map(|x| x.trim().parse().expect("MVCG_SCALING: view counts")).collect();
+        let div = std::env::var("MVCG_DIV").ok().and_then(|s| s.parse().ok()).unwrap_or(100);
+        let cfg = config(MvcgConfig::default().scaled_schedule(div));
+        for r in nevstereo_bench::mvcg_matrix::run_scaling(&views, &cfg).unwrap() {
+            println!("{}", serde_json::to_string(&r).unwrap());
+        }
+        return;
+    }
     let case_cfg: SynthCaseConfig =
         serde_json::from_str(&std::env::var("MVCG_CASE").unwrap_or("{}".into())).expect("MVCG_CASE json");
     let t = std::time::Instant::now();
-    let case = make_case(&case_cfg);
-    eprintln!("case built in {:.2}s, pose_noise_rel {:.4}", t.elapsed().as_secs_f64(), case.pose_noise_rel);
-    let base = serde_json::to_value(MvcgConfig::default()).unwrap();
-    let over: serde_json::Value = serde_json::from_str(&std::env::var("MVCG_CFG").unwrap_or("{}".into())).unwrap();
-    let mut m = base.as_object().unwrap().clone();
-    for (k, v) in over.as_object().unwrap() {
-        m.insert(k.clone(), v.clone());
+    let mut case = make_case(&case_cfg);
+    if std::env::var("MVCG_START_TRUE").is_ok_and(|v| v == "1") {
+        // start at the true poses: the run must stay there (the objective's minimum is unbiased)
+        for (v, p) in case.views.iter_mut().zip(&case.gt_poses) {
+            v.pose = *p;
+        }
     }
-    let cfg: MvcgConfig = serde_json::from_value(serde_json::Value::Object(m)).unwrap();
+    eprintln!("case built in {:.2}s, pose_noise_rel {:.4}", t.elapsed().as_secs_f64(), case.pose_noise_rel);
+    let div = std::env::var("MVCG_DIV").ok().and_then(|s| s.parse().ok()).unwrap_or(1);
+    let cfg = config(MvcgConfig::default().scaled_schedule(div));
     let out = run(&case.views, None, None, &cfg).unwrap();
     let every = std::env::var("MVCG_LOG").ok().and_then(|s| s.parse::<usize>().ok()).unwrap_or(0);
     if every > 0 {
@@ -56,4 +76,15 @@ fn main() {
         out.seconds_per_step
     );
     println!("reverted intervals {}", out.reverted_intervals);
+}
+
+/// `base` with the MVCG_CFG overrides (a JSON object).
+fn config(base: MvcgConfig) -> MvcgConfig {
+    let base = serde_json::to_value(base).unwrap();
+    let over: serde_json::Value = serde_json::from_str(&std::env::var("MVCG_CFG").unwrap_or("{}".into())).unwrap();
+    let mut m = base.as_object().unwrap().clone();
+    for (k, v) in over.as_object().unwrap() {
+        m.insert(k.clone(), v.clone());
+    }
+    serde_json::from_value(serde_json::Value::Object(m)).unwrap()
 }

@@ -1,6 +1,7 @@
 //! Mv-CG on the project's synthetic room (exact GT, `nevstereo_synth`), small size for CI.
 
 use nevstereo_bench::fixtures::{SynthCaseConfig, evaluate_case, make_case, make_case_with_poses};
+use nevstereo_bench::mvcg_matrix::{Cell, run_cell};
 use nevstereo_geom::{DepthMap, Vector3};
 use nevstereo_mvcg::{MvcgConfig, run};
 use nevstereo_synth::{SceneKind, SynthScene, Trajectory, look_at};
@@ -264,4 +265,70 @@ fn a_renderer_that_fitted_the_input_poses_is_switched_off() {
     assert!(f1.ate_out <= 1.02 * f0.ate_out, "ATE {} (off) -> {} (on)", f0.ate_out, f1.ate_out);
     assert!(f1.rot_out_deg <= 1.02 * f0.rot_out_deg, "rotation {} (off) -> {} (on)", f0.rot_out_deg, f1.rot_out_deg);
     assert!(f2.ate_out > 2.0 * f0.ate_out, "without the test: ATE {} (off) -> {}", f0.ate_out, f2.ate_out);
+}
+
+/// A cell of the robustness matrix (`bench mvcg --matrix-quick`: room, 24 views, 96x72, seed 1, 1 degree / 1%).
+fn quick_cell(exact_depth: bool) -> Cell {
+    Cell { scene: "room", views: 24, width: 96, height: 72, seed: 1, noise_deg: 1.0, noise_extent: 0.01, exact_depth }
+}
+
+/// The issue's bounds on an exact-depth cell of the matrix with Mv-CG's defaults (correction grid on) at the
+/// matrix's schedule / 10: ATE <= 0.05x and rotation <= 0.1x of the input (measured 0.030x / 0.074x, 18 Dec).
+#[test]
+fn exact_depth_cell_meets_the_issue_bounds() {
+    let r = run_cell(&quick_cell(true), &MvcgConfig::default().scaled_schedule(10)).unwrap();
+    eprintln!("ATE {:.4}x rotation {:.4}x", r.ate_ratio, r.rot_ratio);
+    assert!(
+        r.meets_bounds(),
+        "ATE {} -> {} ({:.3}x), rotation {} -> {} ({:.3}x)",
+        r.ate_in,
+        r.ate_out,
+        r.ate_ratio,
+        r.rot_in_deg,
+        r.rot_out_deg,
+        r.rot_ratio
+    );
+}
+
+/// The stereo-like-depth cell of the same: never worse than the input, ATE <= 0.45x (measured 0.361x, rotation
+/// 0.385x, 18 Dec). A regression guard: the issue's 0.3x is not met at this size and schedule (BENCHMARKS.md).
+#[test]
+fn stereo_like_depth_cell_improves_the_poses() {
+    let r = run_cell(&quick_cell(false), &MvcgConfig::default().scaled_schedule(10)).unwrap();
+    eprintln!("ATE {:.4}x rotation {:.4}x", r.ate_ratio, r.rot_ratio);
+    assert!(
+        r.ate_ratio <= 0.45 && r.rot_ratio <= 0.6,
+        "ATE {} -> {} ({:.3}x), rotation {} -> {} ({:.3}x)",
+        r.ate_in,
+        r.ate_out,
+        r.ate_ratio,
+        r.rot_in_deg,
+        r.rot_out_deg,
+        r.rot_ratio
+    );
+}
+
+/// Exact depth started at the true poses stays near them: the drift is a small fraction of the usual input error
+/// (a regression guard: the bound is the measured drift with a margin)
+/// (the minimum is biased by correspondences the depth cannot explain; measured drift ATE 0.0030 = 0.037x of the
+/// perturbed input, rotation 0.085 deg; with the visibility test `geo_visibility_k` 3 it is 0.0004, but that test
+/// slows the convergence from perturbed poses, so it is off by default: BENCHMARKS.md).
+#[test]
+fn exact_depth_at_the_true_poses_stays_near_them() {
+    let mut case = make_case(&quick_cell(true).case_config());
+    let input: Vec<_> = case.views.iter().map(|v| v.pose).collect();
+    let ate_in = nevstereo_mvcg::metrics::pose_errors(&input, &case.gt_poses).unwrap().ate;
+    for (v, p) in case.views.iter_mut().zip(&case.gt_poses) {
+        v.pose = *p;
+    }
+    let out = run(&case.views, None, None, &MvcgConfig::default().scaled_schedule(10)).unwrap();
+    let f = evaluate_case(&case, &out).unwrap();
+    eprintln!(
+        "drift ATE {:.2e} ({:.4}x of the perturbed input {ate_in:.4}), rotation {:.4} deg",
+        f.ate_out,
+        f.ate_out / ate_in,
+        f.rot_out_deg
+    );
+    assert!(f.ate_out <= 0.06 * ate_in, "drift ATE {} vs input {ate_in}", f.ate_out);
+    assert!(f.rot_out_deg <= 0.15, "drift rotation {} deg", f.rot_out_deg);
 }

@@ -68,6 +68,29 @@ pub struct MvcgConfig {
     /// A geometric correspondence needs its target pixel to be kept by the vote too (else any valid depth,
     /// gated and robust) [defined here].
     pub geo_target_kept: bool,
+    /// The visibility test of the dense BA, per neighbouring pair [defined here]: a correspondence is used only when
+    /// its relative depth disagreement `e = (z_proj - D'_j(q)) / D'_j(q)` lies within `geo_visibility_k` robust
+    /// standard deviations (`1.4826 MAD` of the pair's `e`) of the pair's median or within a scheduled tolerance,
+    /// whichever is wider, and never beyond [`MvcgConfig::gate_factor`]'s gate; 0 disables it. The scheduled
+    /// tolerance is the gate until the poses are released, then narrows geometrically to
+    /// [`MvcgConfig::geo_visibility_floor`] at the start of the last interval (a narrow test from the start keeps the
+    /// poses where they are: the correspondences that would move them are the ones it rejects). [Default 0, off:
+    /// with 3 and the 0.2% floor, exact depth started at the true poses drifts 8x less (ATE 0.0004 instead of 0.0030
+    /// on the room, 24 views 96x72, schedule / 10), but from poses perturbed by 1 degree / 1% the same run ends at
+    /// ATE 0.31x instead of 0.030x, and on stereo-like depth at 0.54x instead of 0.36x (BENCHMARKS.md, Mv-CG).] A point occluded in the neighbour, or projected across a
+    /// depth edge, meets another surface there: with exact depth at the true poses such correspondences are the
+    /// only residuals left and they bias the minimum (the fixed gate is 15% wide). The tolerance follows the pair's
+    /// own disagreement, so it is wide while the poses are off and narrows as they converge.
+    pub geo_visibility_k: f64,
+    /// The visibility test's scheduled tolerance at the end (relative depth) [defined here: 0.002, above the f32 and
+    /// interpolation error of exact depth].
+    pub geo_visibility_floor: f64,
+    /// The neighbour's depth at a correspondence is interpolated bilinearly in inverse depth: the inverse depth of a
+    /// plane is affine in the pixel coordinates, so planes are interpolated exactly (depth itself is convex along a
+    /// slanted plane, and its bilinear interpolation lies behind the surface) [defined here: false; measured on the
+    /// room, 24 views 96x72, schedule / 10: exact depth ATE 0.041x with it, 0.030x without; stereo-like depth
+    /// 0.332x with it, 0.361x without: no clear gain at this size, BENCHMARKS.md, Mv-CG].
+    pub geo_interp_inverse: bool,
     /// Weight of a prior of the poses towards the initial poses, `pose_prior / V * sum_i (|c_i - c0_i|^2 / s^2 +
     /// |log(R_i R0_i^T)|^2)` with the camera centres c, the median depth s and rotations in radians
     /// [defined here: 0, off: it pulls towards the noisy
@@ -203,6 +226,9 @@ impl Default for MvcgConfig {
             gate_factor: 3.0,
             geo_interp_tol: 0.1,
             geo_target_kept: true,
+            geo_visibility_k: 0.0,
+            geo_visibility_floor: 0.002,
+            geo_interp_inverse: false,
             pose_prior: 0.0,
             pose_prior_centre_factor: 1.0,
             scale_gauge: 1.0,
@@ -264,6 +290,7 @@ impl MvcgConfig {
             ("huber_geo", self.huber_geo),
             ("huber_vote", self.huber_vote),
             ("gate_factor", self.gate_factor),
+            ("geo_visibility_floor", self.geo_visibility_floor),
             ("max_axis_angle_deg", self.max_axis_angle_deg),
             ("normal_min_fraction", self.normal_min_fraction),
             ("geo_interp_tol", self.geo_interp_tol),
@@ -277,6 +304,7 @@ impl MvcgConfig {
         }
         for (name, v) in [
             ("lambda_vote", self.lambda_vote),
+            ("geo_visibility_k", self.geo_visibility_k),
             ("lambda_nerf", self.lambda_nerf),
             ("grid_reg", self.grid_reg),
             ("pose_prior", self.pose_prior),

@@ -42,7 +42,8 @@ pub fn sample_depth(depth: &DepthMap, px: f64, py: f64, rel_tol: f64) -> Option<
 }
 
 /// Bilinear depth at a continuous pixel position when the four taps are valid and agree within `rel_tol`, else `None`.
-pub fn sample_depth_bilinear(depth: &DepthMap, px: f64, py: f64, rel_tol: f64) -> Option<f64> {
+/// `inverse`: interpolated in inverse depth (exact on planes, whose inverse depth is affine in the pixel coordinates).
+pub fn sample_depth_bilinear(depth: &DepthMap, px: f64, py: f64, rel_tol: f64, inverse: bool) -> Option<f64> {
     let (w, h) = (depth.width, depth.height);
     if !(px >= 0.5 && py >= 0.5 && px <= w as f64 - 0.5 && py <= h as f64 - 0.5) {
         return None;
@@ -60,9 +61,11 @@ pub fn sample_depth_bilinear(depth: &DepthMap, px: f64, py: f64, rel_tol: f64) -
         return None;
     }
     let (fx, fy) = (x - x0 as f64, y - y0 as f64);
-    let a = t[0] as f64 * (1.0 - fx) + t[1] as f64 * fx;
-    let b = t[2] as f64 * (1.0 - fx) + t[3] as f64 * fx;
-    Some(a * (1.0 - fy) + b * fy)
+    let f = |d: f32| if inverse { 1.0 / d as f64 } else { d as f64 };
+    let a = f(t[0]) * (1.0 - fx) + f(t[1]) * fx;
+    let b = f(t[2]) * (1.0 - fx) + f(t[3]) * fx;
+    let v = a * (1.0 - fy) + b * fy;
+    Some(if inverse { 1.0 / v } else { v })
 }
 
 /// Whether neighbour `j` votes for the world point `x_world` seen at pixel `p` of view `i`.
@@ -148,6 +151,27 @@ mod tests {
             assert_eq!(votes[(10 * 40 + 30) as usize] == 1, expect, "noise {noise}");
             assert_eq!(votes[(10 * 40 + 1) as usize], 0, "outside the neighbour");
         }
+    }
+
+    /// Inverse-depth interpolation is exact on a slanted plane; depth interpolation lies behind it.
+    #[test]
+    fn inverse_depth_interpolation_is_exact_on_planes() {
+        let cam = Pinhole::new(40.0, 40.0, 20.0, 15.0, 40, 30);
+        // the plane n.X = 1 with n = (0.6, 0, 0.8) / 2: depth z = 1 / (n . K^-1 p)
+        let n = Vector3::new(0.3, 0.0, 0.4);
+        let z = |px: f64, py: f64| 1.0 / n.dot(&cam.unproject(px, py, 1.0));
+        let mut d = DepthMap::filled(40, 30, 1, 1.0);
+        for y in 0..30 {
+            for x in 0..40 {
+                d.data[(y * 40 + x) as usize] = z(x as f64 + 0.5, y as f64 + 0.5) as f32;
+            }
+        }
+        let (px, py) = (10.3, 7.8);
+        let exact = z(px, py);
+        let inv = sample_depth_bilinear(&d, px, py, 0.2, true).unwrap();
+        let lin = sample_depth_bilinear(&d, px, py, 0.2, false).unwrap();
+        assert!((inv - exact).abs() < 2e-6 * exact, "inverse {inv} vs {exact}");
+        assert!(lin - exact > 10.0 * (inv - exact).abs(), "depth interpolation {lin} vs {exact}");
     }
 
     #[test]

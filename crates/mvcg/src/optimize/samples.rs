@@ -42,6 +42,8 @@ pub(super) fn build_samples(
     let (w, h) = (cam.width, cam.height);
     let mut geo = Vec::with_capacity(cfg.samples_per_view * prob.nbrs[i].len());
     let mut vsm = Vec::with_capacity(cfg.samples_per_view);
+    // the relative depth disagreement of each correspondence (for the visibility test)
+    let mut disagreement = Vec::with_capacity(geo.capacity());
     // vote term: kept pixels (annealed thresholds) and their confidence
     if !kept.is_empty() {
         for _ in 0..cfg.samples_per_view {
@@ -77,12 +79,16 @@ pub(super) fn build_samples(
             if !nc[0].is_finite() {
                 continue;
             }
-            let Some(d_j) = sample_depth_bilinear(&prob.raw[j], q.x, q.y, cfg.geo_interp_tol) else { continue };
+            let Some(d_j) = sample_depth_bilinear(&prob.raw[j], q.x, q.y, cfg.geo_interp_tol, cfg.geo_interp_inverse)
+            else {
+                continue;
+            };
             let w_j = corr[j].weights(q.x, q.y, cj.width, cj.height);
             let dj2 = corr[j].scale_at(&w_j) * d_j + corr[j].b;
             if dj2 <= 0.0 || (xj.z - dj2).abs() > gate * dj2 {
                 continue;
             }
+            disagreement.push((xj.z - dj2) / dj2);
             geo.push(GeoCorr {
                 j,
                 slot,
@@ -97,5 +103,95 @@ pub(super) fn build_samples(
             });
         }
     }
+    if cfg.geo_visibility_k > 0.0 {
+        let floor = visibility_floor(cfg, step, gate);
+        geo = visibility_test(geo, &disagreement, prob.nbrs[i].len(), cfg.geo_visibility_k, floor);
+    }
     (geo, vsm)
+}
+
+/// The visibility test's smallest tolerance at `step`: the fixed `gate` until the poses are released, then narrowing
+/// geometrically to [`crate::MvcgConfig::geo_visibility_floor`] at the start of the last interval. A narrow test from
+/// the start locks the poses where they are (the correspondences that would move them are the ones it rejects).
+fn visibility_floor(cfg: &crate::MvcgConfig, step: usize, gate: f64) -> f64 {
+    let start = cfg.warmup_steps;
+    let end = cfg.total_steps.saturating_sub(cfg.coupling_interval).max(start + 1);
+    let f = ((step.saturating_sub(start)) as f64 / (end - start) as f64).clamp(0.0, 1.0);
+    let floor = cfg.geo_visibility_floor.min(gate);
+    gate * (floor / gate).powf(f)
+}
+
+/// The visibility test per neighbouring pair ([`crate::MvcgConfig::geo_visibility_k`]): keeps a correspondence when
+/// its relative depth disagreement `e` lies within `max(floor, k 1.4826 MAD)` of the median of its pair's `e`.
+fn visibility_test(geo: Vec<GeoCorr>, e: &[f64], slots: usize, k: f64, floor: f64) -> Vec<GeoCorr> {
+    let mut per: Vec<Vec<f64>> = vec![vec![]; slots];
+    for (c, &x) in geo.iter().zip(e) {
+        per[c.slot].push(x);
+    }
+    let bounds: Vec<(f64, f64)> = per
+        .into_iter()
+        .map(|mut v| {
+            if v.is_empty() {
+                return (0.0, 0.0);
+            }
+            let med = median(&mut v);
+            let mut dev: Vec<f64> = v.iter().map(|x| (x - med).abs()).collect();
+            (med, (k * 1.4826 * median(&mut dev)).max(floor))
+        })
+        .collect();
+    geo.into_iter()
+        .zip(e)
+        .filter(|(c, x)| {
+            let (med, tol) = bounds[c.slot];
+            (**x - med).abs() <= tol
+        })
+        .map(|(c, _)| c)
+        .collect()
+}
+
+/// The median of `v` (reorders it; `v` not empty).
+fn median(v: &mut [f64]) -> f64 {
+    let m = v.len() / 2;
+    let (_, x, _) = v.select_nth_unstable_by(m, |a, b| a.total_cmp(b));
+    *x
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn corr(slot: usize) -> GeoCorr {
+        GeoCorr {
+            j: slot + 1,
+            slot,
+            p: (0.5, 0.5),
+            d_i: 1.0,
+            w_i: Default::default(),
+            q: (0.5, 0.5),
+            d_j: 1.0,
+            w_j: Default::default(),
+            n_cam: Vector3::new(0.0, 0.0, -1.0),
+            z0: 1.0,
+        }
+    }
+
+    /// Occluded points (the neighbour sees a surface 5% nearer) are rejected, the pair's own spread kept, each pair
+    /// with its own tolerance.
+    #[test]
+    fn visibility_test_rejects_occluded_points_per_pair() {
+        let mut geo = vec![];
+        let mut e = vec![];
+        for k in 0..200 {
+            // pair 0: exact depth (tiny spread) with 10% occluded points; pair 1: 1% noise, offset 0.5%
+            geo.push(corr(0));
+            e.push(if k % 10 == 0 { 0.05 } else { 1e-4 * ((k % 7) as f64 - 3.0) });
+            geo.push(corr(1));
+            e.push(0.005 + 0.01 * ((k % 9) as f64 - 4.0) / 4.0);
+        }
+        let kept = visibility_test(geo, &e, 2, 3.0, 0.002);
+        let n0 = kept.iter().filter(|c| c.slot == 0).count();
+        let n1 = kept.iter().filter(|c| c.slot == 1).count();
+        assert_eq!(n0, 180, "pair 0 keeps the visible points only");
+        assert_eq!(n1, 200, "pair 1 keeps its whole spread");
+    }
 }
