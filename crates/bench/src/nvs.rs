@@ -151,8 +151,8 @@ pub fn final_depths(s: &Scene, stereo: &[DepthMap], field: &[DepthMap], rc: &Run
     let conf = nevstereo_mvcg::confidence(&views, None, &rc.mvcg, &rc.final_confidence);
     (0..stereo.len())
         .map(|i| {
-            let mask = nevstereo_mvcg::min_votes_mask(&conf[i], &rc.mvcg, &rc.final_confidence);
-            nevstereo_pipeline::stages::final_depth(&stereo[i], &field[i], &mask, rc.final_depth.stereo_weight)
+            let (n, th) = (rc.mvcg.num_neighbors, &rc.final_confidence);
+            nevstereo_pipeline::stages::final_depth(&stereo[i], &field[i], &conf[i], n, th, &rc.final_depth)
         })
         .collect()
 }

@@ -33,7 +33,9 @@ pub fn run(a: PairsArgs) -> Result<()> {
     anyhow::ensure!(scene.has_poses(), "{}: the data set has frames without poses", a.data.display());
     let cfg: PairConfig = a.cfg.resolve(None)?.pairs;
     let mut notes = vec![];
-    nevstereo_pipeline::stages::render_pairs(&scene, &field, &cfg, None, &a.out, &mut notes)?;
+    let extra = nevstereo_pipeline::stages::extra_renderer(&field, &cfg)?;
+    let extra = extra.as_ref().map(|f| f as &dyn nevstereo_geom::ViewRenderer);
+    nevstereo_pipeline::stages::render_pairs(&scene, &field, extra, &cfg, None, &a.out, &mut notes)?;
     for n in notes {
         eprintln!("{n}");
     }

@@ -26,6 +26,9 @@ pub struct RenderArgs {
     /// Downscale cameras to at most this width.
     #[arg(long)]
     pub max_width: Option<u32>,
+    /// Render with this share of the field's samples per ray at every level (in (0, 1]; 1: as trained).
+    #[arg(long, default_value_t = 1.0)]
+    pub sample_scale: f64,
     /// Output folder.
     #[arg(long)]
     pub out: PathBuf,
@@ -37,6 +40,7 @@ pub struct RenderArgs {
 /// Runs `nevstereo render`.
 pub fn run(args: RenderArgs) -> Result<()> {
     let field = TrainedField::load(&args.ckpt).with_context(|| format!("loading {}", args.ckpt.display()))?;
+    let field = if args.sample_scale == 1.0 { field } else { field.with_sample_scale(args.sample_scale)? };
     let src = args.cameras.as_ref().unwrap_or(&args.data);
     let scene = nevstereo_io::read_scene(src).with_context(|| format!("reading {}", src.display()))?;
     if !scene.has_poses() {

@@ -27,10 +27,10 @@ fn the_reduced_fidelity_matrix_meets_its_bounds_in_every_cell() {
     }
     let w = &v["worst"];
     let g = |k: &str| w[k].as_f64().unwrap_or_else(|| panic!("worst.{k} missing: {w}"));
-    // measured on 18 Dec (K = 4 views, the confident-stereo rule): 0.533 / 1.043 / 1.00 / +2.45 dB / 0.976 / 0.436;
-    // with the paper's raw R2 stereo as the final depth final/refined was 1.945 on the room
+    // measured on 18 Dec (K = 4 views, the confident-stereo rule with its 15% agreement test): final/refined
+    // 0.989 (room; 1.043 without the agreement test, 1.945 with the paper's raw R2 stereo as the final depth)
     assert!(g("final_over_coarse") <= 0.7, "final depth AbsRel over the coarse field's: {w}");
-    assert!(g("final_over_refined") <= 1.15, "final depth AbsRel over the refined field's own: {w}");
+    assert!(g("final_over_refined") <= 1.0, "final depth AbsRel over the refined field's own: {w}");
     assert!(g("final_valid") >= 0.95, "final depth valid share: {w}");
     assert!(g("psnr_gain") >= 0.0, "refined field's held-out PSNR over the coarse field's: {w}");
     assert!(g("ate_ratio") <= 1.0, "refined poses' ATE over the input's: {w}");

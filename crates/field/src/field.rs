@@ -487,6 +487,28 @@ impl TrainedField {
         })
     }
 
+    /// The same field rendering `scale` times the samples per ray of every level (rounded, at least 2 each; the
+    /// parameters are shared in value, the sample counts are not part of them): a cheaper renderer whose
+    /// proposals resolve the ray more coarsely. `scale` must be in (0, 1].
+    pub fn with_sample_scale(&self, scale: f64) -> Result<Self, FieldError> {
+        if !(scale > 0.0 && scale <= 1.0) {
+            return Err(FieldError::Input(format!("sample scale {scale} must be in (0, 1]")));
+        }
+        let n = |k: usize| ((k as f64 * scale).round() as usize).clamp(2.min(k), k);
+        let mut config = self.config.clone();
+        config.proposal_samples = config.proposal_samples.iter().map(|&k| n(k)).collect();
+        config.nerf_samples = n(config.nerf_samples);
+        config.validate()?;
+        let model = Model::new(&config);
+        if model.n_params != self.model.n_params {
+            return Err(FieldError::Input(format!(
+                "sample scale {scale}: the network has {} parameters, the field {}",
+                model.n_params, self.model.n_params
+            )));
+        }
+        Ok(Self { config, model, params: self.params.clone(), norm: self.norm, step: self.step, adam: None })
+    }
+
     /// Depth (along the optical axis) to field-distance conversion helper: normalised distance of a
     /// world-space distance.
     pub fn to_normalized_distance(&self, world: f64) -> f64 {

@@ -141,6 +141,26 @@ fn trains_tiny_scene_pose_gradient_and_checkpoint() {
     assert!(p > 19.0, "held-out PSNR {p}");
     assert!(mean < 0.08, "depth AbsRel {mean}");
 
+    // the same field at half its samples per ray (`with_sample_scale`, the extra views of multi-baseline stereo):
+    // the same parameters, half the samples, held-out PSNR close to the full render's and far above a blank one
+    let half = field.with_sample_scale(0.5).unwrap();
+    assert_eq!(half.params, field.params);
+    assert_eq!(half.config.nerf_samples, (cfg.nerf_samples as f64 * 0.5).round() as usize);
+    assert!(half.config.proposal_samples.iter().zip(&cfg.proposal_samples).all(|(a, b)| 2 * a <= b + 1));
+    let (mut se_h, mut cnt_h) = (0.0, 0.0);
+    for (v, _) in &val_v {
+        let r = half.render_view(&v.cam, &v.pose);
+        for (a, b) in r.rgb.data.iter().zip(&v.rgb.data) {
+            se_h += ((a - b) as f64).powi(2);
+            cnt_h += 1.0;
+        }
+    }
+    let ph = psnr(se_h / cnt_h);
+    eprintln!("held-out PSNR at half the samples {ph:.2} dB");
+    assert!(ph > p - 2.0 && ph > 17.0, "half-sample PSNR {ph} vs {p}");
+    assert_eq!(field.with_sample_scale(1.0).unwrap().config, field.config);
+    assert!(field.with_sample_scale(0.0).is_err() && field.with_sample_scale(1.5).is_err());
+
     // pose gradient vs central differences (intervals frozen at the unperturbed pose)
     let (v, _) = &val_v[0];
     let pixels: Vec<[f64; 2]> = (0..64).map(|i| [3.0 + (i % 8) as f64 * 4.3, 2.0 + (i / 8) as f64 * 3.4]).collect();

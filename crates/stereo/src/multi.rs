@@ -87,6 +87,22 @@ pub fn synthesize_views(
     prior: Option<&DepthPrior>,
     cfg: &PairConfig,
 ) -> Result<Vec<StereoPair>, StereoError> {
+    synthesize_views_with(renderer, renderer, cam, pose, others, points, prior, cfg)
+}
+
+/// [`synthesize_views`] with the second images of the extra views (not the first pair) rendered by `extra`
+/// (e.g. the same field at fewer samples per ray, `PairConfig::extra_sample_scale`).
+#[allow(clippy::too_many_arguments)]
+pub fn synthesize_views_with(
+    renderer: &dyn ViewRenderer,
+    extra: &dyn ViewRenderer,
+    cam: &Pinhole,
+    pose: &Pose,
+    others: &[Pose],
+    points: Option<&[Vector3<f64>]>,
+    prior: Option<&DepthPrior>,
+    cfg: &PairConfig,
+) -> Result<Vec<StereoPair>, StereoError> {
     if cfg.views == 0 {
         return Err(StereoError::Config("pairs.views must be at least 1".into()));
     }
@@ -120,8 +136,7 @@ pub fn synthesize_views(
             let lp = DepthPrior { depth: rotation.from_view(&p.depth), sigma: rotation.from_view(&p.sigma) };
             crate::rig::warp_prior_to_right(&lp, rcam.fx, baseline)
         });
-        let right =
-            renderer.render_with_prior(&rcam, &right_pose, right_prior.as_ref()).map_err(StereoError::Render)?.rgb;
+        let right = extra.render_with_prior(&rcam, &right_pose, right_prior.as_ref()).map_err(StereoError::Render)?.rgb;
         let left = RenderedView {
             rgb: rotation.from_view(&rgb),
             depth: rotation.from_view(&depth),

@@ -40,6 +40,15 @@ pub struct PairConfig {
     pub views: usize,
     /// Baselines of the virtual views as multiples of the first pair's (`disparity_frac`); used when `views > 1`.
     pub baseline_scales: Vec<f64>,
+    /// The second images of the K - 1 extra views are rendered with this share of the field's samples per ray
+    /// (in (0, 1]; 1: as the first pair). The reference image and the first pair's second image always use all
+    /// of them. Left out of the serialised value at 1, so that the stage keys of runs from before it stay valid.
+    #[serde(skip_serializing_if = "is_one")]
+    pub extra_sample_scale: f64,
+}
+
+fn is_one(v: &f64) -> bool {
+    *v == 1.0
 }
 
 impl Default for PairConfig {
@@ -53,6 +62,7 @@ impl Default for PairConfig {
             disparity_margin: 1.25,
             views: 4,
             baseline_scales: vec![1.0, 2.0],
+            extra_sample_scale: 1.0,
         }
     }
 }

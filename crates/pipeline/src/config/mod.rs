@@ -145,15 +145,19 @@ pub type FinalConfidenceConfig = nevstereo_mvcg::VoteThresholds;
 pub enum FinalDepthRule {
     /// The R2 stereo depth as it is (the paper's final depth): a pixel without a checked match has no depth.
     Stereo,
-    /// Per pixel, where the R2 stereo depth's multi-view confidence supports it, the blend `w z_stereo + (1 - w)
-    /// z_field` (`w` = `stereo_weight`), and the refined field's own depth (its median depth, rendered without the
-    /// prior, as the refined field stage writes it) everywhere else. "Supports" is the mesh's rule: at least
-    /// `[final_confidence] min_votes` of the `[mvcg] num_neighbors` neighbouring R2 stereo depths agree within
-    /// `[final_confidence] tau_depth` (relative depth) and `tau_reproj` (pixels, forward-backward). A stereo
-    /// depth that fails those votes is unmatched or inconsistent with the other views, and the field's depth
-    /// (fitted to every view) is the estimate there; where it passes, the two are independent estimates, and
-    /// the blend's AbsRel is at most the mean of theirs on those pixels, so the final depth is never much worse
-    /// than the better input and better than both where their errors differ in sign.
+    /// Per pixel, where the R2 stereo depth's multi-view confidence supports it and it agrees with the refined
+    /// field's own depth (its median depth, rendered without the prior, as the refined field stage writes it)
+    /// within `max_rel_diff`, the blend `w z_stereo + (1 - w) z_field` (`w` = `stereo_weight`), and the field's
+    /// depth everywhere else. "Supports" is the mesh's rule: at least `[final_confidence] min_votes` of the
+    /// `[mvcg] num_neighbors` neighbouring R2 stereo depths agree within `[final_confidence] tau_depth` (relative
+    /// depth) and `tau_reproj` (pixels, forward-backward). A stereo depth that fails those votes is unmatched or
+    /// inconsistent with the other views, and the field's depth (fitted to every view) is the estimate there.
+    /// The agreement test is what keeps the final depth from being worse than the field's: on the fidelity
+    /// matrix the few confident stereo depths that differ from the field's by more than 15-20% are outliers on
+    /// some scenes (room, turntable: AbsRel 0.44-0.47 against the field's 0.13-0.18 there) and better on others
+    /// (tabletop, facade), and averaging them in made the room's final depth 4% worse than the field's; below
+    /// that the two estimates are of about the same accuracy and their mean is better than either (BENCHMARKS.md,
+    /// History, Final depth).
     ConfidentStereo,
 }
 
@@ -169,11 +173,17 @@ pub struct FinalDepthConfig {
     /// `cpu` and `test` presets the confident stereo depth and the refined field's depth are of about the same
     /// accuracy (BENCHMARKS.md, NVS stereo), and the mean of two such estimates is the safe choice.
     pub stereo_weight: f64,
+    /// `confident_stereo`: a confident stereo depth `s` enters only where it agrees with the refined field's depth
+    /// `f` within `|s - f| <= max_rel_diff f` (a large value such as 1e9: no such test, the rule before 18 Dec).
+    /// 0.15: the middle of the range 0.1-0.2 in which every cell of the reduced fidelity matrix has a final depth
+    /// better than the refined field's (worst cell 0.994x at 0.15; 1.043x without the test; BENCHMARKS.md,
+    /// History, Final depth).
+    pub max_rel_diff: Option<f64>,
 }
 
 impl Default for FinalDepthConfig {
     fn default() -> Self {
-        Self { rule: FinalDepthRule::ConfidentStereo, stereo_weight: 0.5 }
+        Self { rule: FinalDepthRule::ConfidentStereo, stereo_weight: 0.5, max_rel_diff: Some(0.15) }
     }
 }
 
@@ -234,6 +244,15 @@ impl RunConfig {
         let w = self.final_depth.stereo_weight;
         if !(0.0..=1.0).contains(&w) {
             anyhow::bail!("[final_depth]: stereo_weight {w} must be in [0, 1]");
+        }
+        if let Some(t) = self.final_depth.max_rel_diff
+            && !(t.is_finite() && t >= 0.0)
+        {
+            anyhow::bail!("[final_depth]: max_rel_diff {t} must be a finite value >= 0");
+        }
+        let e = self.pairs.extra_sample_scale;
+        if !(e > 0.0 && e <= 1.0) {
+            anyhow::bail!("[pairs]: extra_sample_scale {e} must be in (0, 1]");
         }
         if self.pairs.views == 0 {
             anyhow::bail!("[pairs]: views must be at least 1 (1 = the paper's single pair)");

@@ -8,6 +8,7 @@
 mod coarse_field;
 mod completion;
 pub(crate) mod context;
+mod final_rule;
 mod ingest;
 mod mvcg;
 mod r1_pairs;
@@ -19,9 +20,9 @@ mod sfm;
 mod tsdf_mesh;
 
 pub use context::StageCtx;
-pub use r1_pairs::{PairInfo, render_pairs};
+pub use final_rule::final_depth;
+pub use r1_pairs::{PairInfo, extra_renderer, render_pairs};
 pub use r1_stereo::matcher;
-pub use r2_stereo::final_depth;
 
 use crate::config::RunConfig;
 use crate::interrupt::RunInterrupted;

@@ -19,10 +19,24 @@ pub const STAGE: StageDef = StageDef {
     config: |c| json(&c.pairs),
     body: |cx, dir, notes| {
         let field = cx.field("coarse_field")?;
-        render_pairs(cx.scene()?, &field, &cx.cfg.pairs, None, dir, notes)?;
+        let extra = extra_renderer(&field, &cx.cfg.pairs)?;
+        render_pairs(cx.scene()?, &field, extra.as_ref().map(|f| f as _), &cx.cfg.pairs, None, dir, notes)?;
         Ok(Outcome::Done)
     },
 };
+
+/// The renderer of the extra views' second images (`[pairs] extra_sample_scale`): `field` at that share of its
+/// samples per ray; `None` (the field itself) at 1 or with one view per camera.
+pub fn extra_renderer(
+    field: &nevstereo_field::TrainedField,
+    cfg: &nevstereo_stereo::rig::PairConfig,
+) -> Result<Option<nevstereo_field::TrainedField>> {
+    if cfg.views <= 1 || cfg.extra_sample_scale == 1.0 {
+        return Ok(None);
+    }
+    let f = field.with_sample_scale(cfg.extra_sample_scale).context("[pairs] extra_sample_scale")?;
+    Ok(Some(f))
+}
 
 /// Per-view facts of a stereo pair, kept in `pairs.json`.
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -71,10 +85,11 @@ pub fn right_file(stem: &str, k: usize) -> String {
 
 /// Renders a rectified pair at every camera of `scene` into `dir` (`<stem>_left.png`, `<stem>_right.png`,
 /// `field_depth/<stem>.exr`, `pairs.json`), and the second images of the other views (`<stem>_v<k>_right.png`)
-/// when `cfg.views > 1`.
+/// when `cfg.views > 1` (by `extra` when given, else by `renderer`).
 pub fn render_pairs(
     scene: &Scene,
     renderer: &dyn ViewRenderer,
+    extra: Option<&dyn ViewRenderer>,
     cfg: &nevstereo_stereo::rig::PairConfig,
     priors: Option<&[(DepthMap, Image<f32>)]>,
     dir: &Path,
@@ -100,8 +115,9 @@ pub fn render_pairs(
             let others: Vec<Pose> = poses.iter().enumerate().filter(|(j, _)| *j != i).map(|(_, p)| *p).collect();
             let pts = (!seen[i].is_empty()).then_some(seen[i].as_slice());
             let prior = priors.map(|p| DepthPrior { depth: p[i].0.clone(), sigma: p[i].1.clone() });
-            let views = nevstereo_stereo::multi::synthesize_views(
+            let views = nevstereo_stereo::multi::synthesize_views_with(
                 renderer,
+                extra.unwrap_or(renderer),
                 &scene.pinhole(i),
                 &poses[i],
                 &others,
@@ -142,7 +158,12 @@ pub fn render_pairs(
     notes.push(format!("{} pairs ({} with a rotated shift direction)", infos.len(), rotated));
     if cfg.views > 1 {
         let n: usize = infos.iter().map(|p| p.extra.len()).sum();
-        notes.push(format!("multi-baseline: {n} more virtual views ({} per camera)", cfg.views - 1));
+        notes.push(format!(
+            "multi-baseline: {n} more virtual views ({} per camera; their second images at {} of the field's \
+             samples per ray)",
+            cfg.views - 1,
+            cfg.extra_sample_scale
+        ));
     }
     write_json(&dir.join("pairs.json"), &infos)
 }

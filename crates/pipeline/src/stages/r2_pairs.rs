@@ -1,7 +1,7 @@
 //! Stage 3b, R2 pairs: the refined field renders a pair at every refined camera, the left views sampled around
 //! their d^, the right views around d^ forward-warped from the left (`[pairs]`, docs/method.md section 9).
 
-use super::r1_pairs::render_pairs;
+use super::r1_pairs::{extra_renderer, render_pairs};
 use super::{Outcome, StageDef, json};
 
 pub const STAGE: StageDef = StageDef {
@@ -12,7 +12,9 @@ pub const STAGE: StageDef = StageDef {
         let field = cx.field("refined_field")?;
         let priors = cx.priors()?;
         notes.push("depth-guided: left views use d^, right views d^ forward-warped from the left".into());
-        render_pairs(cx.refined_scene()?, &field, &cx.cfg.pairs, Some(&priors), dir, notes)?;
+        let extra = extra_renderer(&field, &cx.cfg.pairs)?;
+        let scene = cx.refined_scene()?;
+        render_pairs(scene, &field, extra.as_ref().map(|f| f as _), &cx.cfg.pairs, Some(&priors), dir, notes)?;
         Ok(Outcome::Done)
     },
 };

@@ -3,10 +3,11 @@
 //! and the rule of `[final_depth]` the final depth from it and the refined field's own depth.
 
 use super::context::{cameras_of, poses_of, read_depths, write_depth_set};
+use super::final_rule::final_depth;
 use super::r1_stereo::match_pairs;
 use super::{Outcome, StageCtx, StageDef, json};
 use crate::config::FinalDepthRule;
-use anyhow::{Result, bail};
+use anyhow::Result;
 use nevstereo_geom::DepthMap;
 use nevstereo_io::image_io;
 use std::path::Path;
@@ -47,9 +48,12 @@ fn body(cx: &StageCtx, dir: &Path, notes: &mut Vec<String>) -> Result<Outcome> {
         let mask = nevstereo_mvcg::min_votes_mask(c, &cx.cfg.mvcg, fc);
         let fin = match &field_depth {
             None => d.clone(),
-            Some(fd) => final_depth(d, &fd[i], &mask, cx.cfg.final_depth.stereo_weight)?,
+            Some(fd) => final_depth(d, &fd[i], c, cx.cfg.mvcg.num_neighbors, fc, &cx.cfg.final_depth)?,
         };
-        from_field += fin.data.iter().zip(&mask).filter(|(z, m)| !**m && DepthMap::valid_depth(**z)).count();
+        if let Some(fd) = &field_depth {
+            from_field +=
+                fin.data.iter().zip(&fd[i].data).filter(|(z, f)| DepthMap::valid_depth(**z) && z == f).count();
+        }
         total += fin.data.len();
         write_depth_set(dir, &stem, &fin, true)?;
         image_io::write_exr(&dir.join("confidence").join(format!("{stem}.exr")), c)?;
@@ -58,12 +62,15 @@ fn body(cx: &StageCtx, dir: &Path, notes: &mut Vec<String>) -> Result<Outcome> {
         kept += d.data.iter().zip(&mask).filter(|(z, m)| DepthMap::valid_depth(**z) && **m).count();
     }
     if field_depth.is_some() {
+        let fdc = &cx.cfg.final_depth;
+        let agree = fdc.max_rel_diff.map(|t| format!(" and agrees with the field within {:.0}%", 100.0 * t));
         notes.push(format!(
-            "final depth: {} x R2 stereo + {} x refined field where the stereo has >= {} votes, the refined field's \
-             depth elsewhere ({:.1}% of pixels)",
-            cx.cfg.final_depth.stereo_weight,
-            1.0 - cx.cfg.final_depth.stereo_weight,
+            "final depth: {} x R2 stereo + {} x refined field where the stereo has >= {} votes{}, the refined \
+             field's depth elsewhere ({:.1}% of pixels)",
+            fdc.stereo_weight,
+            1.0 - fdc.stereo_weight,
             fc.min_votes,
+            agree.unwrap_or_default(),
             100.0 * from_field as f64 / total.max(1) as f64
         ));
     }
@@ -73,54 +80,4 @@ fn body(cx: &StageCtx, dir: &Path, notes: &mut Vec<String>) -> Result<Outcome> {
         fc.min_votes
     ));
     Ok(Outcome::Done)
-}
-
-/// The `confident_stereo` rule of `[final_depth]` on one view: `w stereo + (1 - w) field` where `confident` (the
-/// multi-view confidence's `min_votes` mask) and the stereo depth is valid (the stereo depth alone where the
-/// field has none), the field's depth elsewhere (0 where neither has one).
-pub fn final_depth(stereo: &DepthMap, field: &DepthMap, confident: &[bool], w: f64) -> Result<DepthMap> {
-    if !stereo.same_size(field) || confident.len() != stereo.data.len() {
-        bail!(
-            "final depth: the stereo depth is {}x{}, the field's {}x{}, the confidence mask has {} pixels",
-            stereo.width,
-            stereo.height,
-            field.width,
-            field.height,
-            confident.len()
-        );
-    }
-    let data = stereo
-        .data
-        .iter()
-        .zip(&field.data)
-        .zip(confident)
-        .map(|((&s, &f), &c)| {
-            if c && DepthMap::valid_depth(s) {
-                if DepthMap::valid_depth(f) { (w * s as f64 + (1.0 - w) * f as f64) as f32 } else { s }
-            } else if DepthMap::valid_depth(f) {
-                f
-            } else {
-                0.0
-            }
-        })
-        .collect();
-    Ok(DepthMap { data, ..stereo.clone() })
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn confident_stereo_else_field() {
-        let s = DepthMap::from_vec(4, 1, 1, vec![1.0, 2.0, 0.0, 4.0]).unwrap();
-        let f = DepthMap::from_vec(4, 1, 1, vec![1.5, 2.5, 3.5, f32::NAN]).unwrap();
-        let d = final_depth(&s, &f, &[true, false, true, false], 1.0).unwrap();
-        assert_eq!(d.data, vec![1.0, 2.5, 3.5, 0.0]);
-        // the blend where confident; stereo alone where the field has no depth
-        let d = final_depth(&s, &f, &[true, false, true, true], 0.5).unwrap();
-        assert_eq!(d.data, vec![1.25, 2.5, 3.5, 4.0]);
-        let e = final_depth(&s, &DepthMap::new(3, 1, 1), &[true; 4], 0.5).unwrap_err().to_string();
-        assert!(e.contains("4x1") && e.contains("3x1"), "{e}");
-    }
 }
