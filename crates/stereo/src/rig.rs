@@ -42,13 +42,8 @@ pub struct PairConfig {
     pub baseline_scales: Vec<f64>,
     /// The second images of the K - 1 extra views are rendered with this share of the field's samples per ray
     /// (in (0, 1]; 1: as the first pair). The reference image and the first pair's second image always use all
-    /// of them. Left out of the serialised value at 1, so that the stage keys of runs from before it stay valid.
-    #[serde(skip_serializing_if = "is_one")]
+    /// of them.
     pub extra_sample_scale: f64,
-}
-
-fn is_one(v: &f64) -> bool {
-    *v == 1.0
 }
 
 impl Default for PairConfig {
