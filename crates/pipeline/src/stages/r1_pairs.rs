@@ -19,10 +19,42 @@ pub const STAGE: StageDef = StageDef {
     config: |c| json(&c.pairs),
     body: |cx, dir, notes| {
         let field = cx.renderer("coarse_field")?;
-        render_pairs(cx.scene()?, field.as_ref(), &cx.cfg.pairs, None, dir, notes)?;
+        let extra = extra_renderer(cx, "coarse_field")?;
+        render_pairs(cx.scene()?, field.as_ref(), extra.as_deref(), &cx.cfg.pairs, None, dir, notes)?;
         Ok(Outcome::Done)
     },
 };
+
+/// The renderer of the extra views' second images (`[pairs] extra_sample_scale`): `field` at that share of its
+/// samples per ray; `None` (the field itself) at 1 or with one view per camera.
+pub fn extra_field(
+    field: &nevstereo_field::TrainedField,
+    cfg: &nevstereo_stereo::rig::PairConfig,
+) -> Result<Option<nevstereo_field::TrainedField>> {
+    if cfg.views <= 1 || cfg.extra_sample_scale == 1.0 {
+        return Ok(None);
+    }
+    let f = field.with_sample_scale(cfg.extra_sample_scale).context("[pairs] extra_sample_scale")?;
+    Ok(Some(f))
+}
+
+/// [`extra_field`] of a field stage's trained backbone; the 3dgs backbone has no samples per ray to scale, so a
+/// scale other than 1 is refused with it.
+pub(super) fn extra_renderer(cx: &super::context::StageCtx, stage: &str) -> Result<Option<Box<dyn ViewRenderer>>> {
+    let cfg = &cx.cfg.pairs;
+    if cfg.views <= 1 || cfg.extra_sample_scale == 1.0 {
+        return Ok(None);
+    }
+    if cx.cfg.backbone.kind == crate::backbone::BackboneKind::Gaussians {
+        anyhow::bail!(
+            "[pairs] extra_sample_scale = {} applies to a radiance field's samples per ray; the 3dgs backbone \
+             has none (set it to 1)",
+            cfg.extra_sample_scale
+        );
+    }
+    let extra = extra_field(&cx.field(stage)?, cfg)?;
+    Ok(extra.map(|f| Box::new(f) as Box<dyn ViewRenderer>))
+}
 
 /// Per-view facts of a stereo pair, kept in `pairs.json`.
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -71,10 +103,11 @@ pub fn right_file(stem: &str, k: usize) -> String {
 
 /// Renders a rectified pair at every camera of `scene` into `dir` (`<stem>_left.png`, `<stem>_right.png`,
 /// `field_depth/<stem>.exr`, `pairs.json`), and the second images of the other views (`<stem>_v<k>_right.png`)
-/// when `cfg.views > 1`.
+/// when `cfg.views > 1` (by `extra` when given, else by `renderer`).
 pub fn render_pairs(
     scene: &Scene,
     renderer: &dyn ViewRenderer,
+    extra: Option<&dyn ViewRenderer>,
     cfg: &nevstereo_stereo::rig::PairConfig,
     priors: Option<&[(DepthMap, Image<f32>)]>,
     dir: &Path,
@@ -100,8 +133,9 @@ pub fn render_pairs(
             let others: Vec<Pose> = poses.iter().enumerate().filter(|(j, _)| *j != i).map(|(_, p)| *p).collect();
             let pts = (!seen[i].is_empty()).then_some(seen[i].as_slice());
             let prior = priors.map(|p| DepthPrior { depth: p[i].0.clone(), sigma: p[i].1.clone() });
-            let views = nevstereo_stereo::multi::synthesize_views(
+            let views = nevstereo_stereo::multi::synthesize_views_with(
                 renderer,
+                extra.unwrap_or(renderer),
                 &scene.pinhole(i),
                 &poses[i],
                 &others,
@@ -142,7 +176,12 @@ pub fn render_pairs(
     notes.push(format!("{} pairs ({} with a rotated shift direction)", infos.len(), rotated));
     if cfg.views > 1 {
         let n: usize = infos.iter().map(|p| p.extra.len()).sum();
-        notes.push(format!("multi-baseline: {n} more virtual views ({} per camera)", cfg.views - 1));
+        notes.push(format!(
+            "multi-baseline: {n} more virtual views ({} per camera; their second images at {} of the field's \
+             samples per ray)",
+            cfg.views - 1,
+            cfg.extra_sample_scale
+        ));
     }
     write_json(&dir.join("pairs.json"), &infos)
 }
