@@ -8,9 +8,15 @@ use nevstereo_geom::ViewRenderer;
 use nevstereo_io::Scene;
 use std::path::Path;
 
-/// Renders `frames` views of `field` around the orbit of `scene`'s posed cameras at `width` pixels (the first
+/// Renders `frames` views of `renderer` (the chosen backbone) around the orbit of `scene`'s posed cameras at `width` pixels (the first
 /// camera's aspect) and writes them as a looping GIF at `path` (about 12 frames per second).
-pub fn write_orbit_gif(renderer: &dyn ViewRenderer, scene: &Scene, path: &Path, frames: usize, width: u32) -> Result<()> {
+pub fn write_orbit_gif(
+    renderer: &dyn ViewRenderer,
+    scene: &Scene,
+    path: &Path,
+    frames: usize,
+    width: u32,
+) -> Result<()> {
     let posed: Vec<usize> = (0..scene.frames.len()).filter(|&i| scene.frames[i].pose.is_some()).collect();
     let Some(&first) = posed.first() else { bail!("no posed camera to fit an orbit to") };
     if frames == 0 || width == 0 {
