@@ -1,16 +1,17 @@
-//! `nevstereo render CKPT --data DATA --out DIR`: renders a trained field at a data set's cameras (RGB PNG,
-//! depth PNG16 (mm) + PFM + preview, accumulation) and scores the renders when the images exist; with `--orbit`,
+//! `nevstereo render CKPT --data DATA --out DIR`: renders a trained field (or 3DGS Gaussians) at a data set's
+//! cameras (RGB PNG, depth PNG16 (mm) + PFM + preview, accumulation) and scores the renders when the images exist; with `--orbit`,
 //! `--interpolate` or `--path`, along a camera path instead (`render_path.rs`).
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
-use nevstereo_field::TrainedField;
+use nevstereo_pipeline::backbone::Trained;
 use std::path::PathBuf;
 
 /// Arguments of `nevstereo render`.
 #[derive(Args, Debug)]
 pub struct RenderArgs {
-    /// Checkpoint folder (or its field.json).
+    /// A field checkpoint (a folder with field.json, or the file) or 3DGS Gaussians (a .ply, or a folder with
+    /// gaussians.ply or gs-train's point_cloud.ply).
     pub ckpt: PathBuf,
     /// The data set whose cameras are rendered (with --orbit / --interpolate: the cameras the path follows).
     #[arg(long, required_unless_present = "path")]
@@ -63,17 +64,29 @@ impl RenderArgs {
 
 /// Runs `nevstereo render`.
 pub fn run(args: RenderArgs) -> Result<()> {
-    if let Some(t) = args.trajectory() {
-        let cams = crate::render_path::cameras(&t, args.data.as_deref(), args.max_width)?;
-        let field = TrainedField::load(&args.ckpt).with_context(|| format!("loading {}", args.ckpt.display()))?;
-        let summary = crate::render_path::render(&field, &cams, &args.out, args.fps)?;
+    // a camera path is read (and refused with its message) before the backbone is loaded
+    let path_cams = match args.trajectory() {
+        Some(t) => Some(crate::render_path::cameras(&t, args.data.as_deref(), args.max_width)?),
+        None => None,
+    };
+    // PLY files do not store a background: the `[backbone.gs]` one, as the pipeline renders
+    let background = args.cfg.resolve(None)?.backbone.gs.background;
+    let trained = match Trained::open(&args.ckpt, background)? {
+        Trained::Field(f) if args.sample_scale != 1.0 => Trained::Field(f.with_sample_scale(args.sample_scale)?),
+        Trained::Gaussians(_) if args.sample_scale != 1.0 => bail!(
+            "--sample-scale {}: 3DGS renders every Gaussian a pixel meets; it has no samples per ray",
+            args.sample_scale
+        ),
+        t => t,
+    };
+    let renderer = trained.renderer();
+    if let Some(cams) = path_cams {
+        let summary = crate::render_path::render(renderer, &cams, &args.out, args.fps)?;
         if args.json {
             println!("{summary}");
         }
         return Ok(());
     }
-    let field = TrainedField::load(&args.ckpt).with_context(|| format!("loading {}", args.ckpt.display()))?;
-    let field = if args.sample_scale == 1.0 { field } else { field.with_sample_scale(args.sample_scale)? };
     let data = args.data.as_ref().context("--data is needed")?;
     let src = args.cameras.as_ref().unwrap_or(data);
     let scene = nevstereo_io::read_scene(src).with_context(|| format!("reading {}", src.display()))?;
@@ -101,7 +114,7 @@ pub fn run(args: RenderArgs) -> Result<()> {
             let h = ((cam.height as f64 * mw as f64 / cam.width as f64).round() as u32).max(1);
             cam = cam.scaled(mw, h);
         }
-        let r = field.render_view(&cam, &pose);
+        let r = renderer.render(&cam, &pose).map_err(|e| anyhow::anyhow!("rendering {}: {e}", f.name))?;
         let stem = f.stem();
         nevstereo_io::image_io::write_rgb_png(&args.out.join(format!("{stem}.png")), &r.rgb)?;
         nevstereo_io::image_io::write_depth_png16(&args.out.join(format!("{stem}_depth.png")), &r.depth)?;

@@ -5,8 +5,8 @@
 //! and `rgb.mp4` / `depth.mp4` when `ffmpeg` is on the PATH (said when it is not).
 
 use anyhow::{Context, Result, bail};
-use nevstereo_field::TrainedField;
 use nevstereo_geom::Image;
+use nevstereo_geom::ViewRenderer;
 use nevstereo_io::image_io;
 use nevstereo_pipeline::camera_path::{self, Orbit, PathCamera};
 use std::path::{Path, PathBuf};
@@ -84,7 +84,7 @@ fn depth_range(d: &Image<f32>) -> Option<(f32, f32)> {
 }
 
 /// Renders `cams` into `out`; returns the summary (frames, seconds, the MP4s written).
-pub fn render(field: &TrainedField, cams: &[PathCamera], out: &Path, fps: f64) -> Result<serde_json::Value> {
+pub fn render(renderer: &dyn ViewRenderer, cams: &[PathCamera], out: &Path, fps: f64) -> Result<serde_json::Value> {
     if !(fps.is_finite() && fps > 0.0) {
         bail!("--fps {fps}: must be a positive number");
     }
@@ -95,7 +95,7 @@ pub fn render(field: &TrainedField, cams: &[PathCamera], out: &Path, fps: f64) -
     let t0 = std::time::Instant::now();
     let mut range = None;
     for (i, c) in cams.iter().enumerate() {
-        let r = field.render_view(&c.camera, &c.pose);
+        let r = renderer.render(&c.camera, &c.pose).map_err(|e| anyhow::anyhow!("rendering frame {i}: {e}"))?;
         let name = format!("{i:05}.png");
         image_io::write_rgb_png(&out.join("rgb").join(&name), &r.rgb)?;
         image_io::write_depth_exr(&out.join("depth").join(format!("{i:05}.exr")), &r.depth)?;
@@ -106,7 +106,7 @@ pub fn render(field: &TrainedField, cams: &[PathCamera], out: &Path, fps: f64) -
         }
         let (lo, hi) = range.unzip();
         image_io::write_preview(&out.join("depth_preview").join(&name), &r.depth, lo, hi)?;
-        let acc = r.accumulation.as_ref().context("the field's render has no accumulation")?;
+        let acc = r.accumulation.as_ref().context("the renderer has no accumulation")?;
         image_io::write_rgb_png(&out.join("accumulation").join(&name), acc)?;
         if (i + 1) % 10 == 0 || i + 1 == cams.len() {
             tracing::info!("rendered {} of {} frames", i + 1, cams.len());

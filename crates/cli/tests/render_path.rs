@@ -121,3 +121,59 @@ fn render_paths_refuse_bad_requests_with_a_message() {
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(!o.status.success() && err.contains("cannot be used with"), "{err}");
 }
+
+/// The same through the 3DGS backbone: `render` takes `gs-train`'s PLY (a Gaussians file, not a field
+/// checkpoint), and its orbit's median depth agrees with the mesh.
+#[test]
+fn an_orbit_of_trained_gaussians_agrees_with_the_mesh() {
+    let tmp = tempfile::tempdir().unwrap();
+    let data = tmp.path().join("data");
+    ok(bin()
+        .args(["--quiet", "synth", "--scene", "tabletop", "--views", "16", "--width", "64", "--height", "48"])
+        .args(["--seed", "5", "--supersampling", "1", "--shadow-rays", "1", "--out"])
+        .arg(&data));
+    let gs = tmp.path().join("gs");
+    ok(bin().args(["--quiet", "gs-train", "--iters", "300"]).arg(&data).arg("--out").arg(&gs));
+    let ply = gs.join("point_cloud.ply");
+    let out = tmp.path().join("orbit");
+    let (stdout, _) =
+        ok(bin().arg("render").arg(&ply).arg("--data").arg(&data).args(["--orbit", "8", "--json", "--out"]).arg(&out));
+    let summary: serde_json::Value = serde_json::from_str(stdout.lines().last().unwrap()).unwrap();
+    assert_eq!(summary["rendered"], 8, "{stdout}");
+    let cams = nevstereo_pipeline::camera_path::read_nerfstudio(&out.join("camera_path.json")).unwrap();
+    let scene = nevstereo_io::read_scene(&data).unwrap();
+    let mesh = nevstereo_io::ply::read_mesh(scene.gt_mesh.as_ref().unwrap()).unwrap();
+    let bvh = nevstereo_eval::bvh::TriangleBvh::new(&mesh).unwrap();
+    let (mut good, mut cover) = (0.0, 1.0f64);
+    for (i, c) in cams.iter().enumerate() {
+        let depth = nevstereo_io::image_io::read_exr(&out.join("depth").join(format!("{i:05}.exr"))).unwrap();
+        let (rel, share) = mesh_agreement(&bvh, &c.camera, &c.pose, &depth);
+        good += rel / cams.len() as f64;
+        cover = cover.min(share);
+    }
+    eprintln!("3dgs orbit depth vs the mesh: mean relative difference {good:.4}, least coverage {cover:.2}");
+    assert!(cover > 0.5, "a frame has depth on only {cover:.2} of its pixels");
+    assert!(good < BOUND, "the orbit's depth differs from the mesh's by {good:.4} on average");
+    // the same folder (gs-train's output) is found too; a folder with neither is refused by name
+    ok(bin()
+        .arg("render")
+        .arg(&gs)
+        .arg("--data")
+        .arg(&data)
+        .args(["--split", "val", "--out"])
+        .arg(tmp.path().join("v")));
+    let o = bin().arg("render").arg(&data).arg("--data").arg(&data).arg("--out").arg(tmp.path().join("w")).output();
+    let err = String::from_utf8_lossy(&o.unwrap().stderr).into_owned();
+    assert!(err.contains("neither a field checkpoint") && err.contains("3DGS"), "{err}");
+    // 3DGS has no samples per ray to scale
+    let o = bin()
+        .arg("render")
+        .arg(&ply)
+        .arg("--data")
+        .arg(&data)
+        .args(["--sample-scale", "0.5", "--out"])
+        .arg(tmp.path().join("s"))
+        .output()
+        .unwrap();
+    assert!(String::from_utf8_lossy(&o.stderr).contains("no samples per ray"));
+}

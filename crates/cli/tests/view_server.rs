@@ -143,3 +143,93 @@ fn view_serves_the_page_and_renders_and_refuses_bad_requests_with_400() {
     assert_eq!(status, 200);
     drop(server);
 }
+
+/// Starts `view` with `args` on an ephemeral port; the server and its port.
+fn start(args: &[&std::ffi::OsStr]) -> (Server, u16) {
+    let mut child = bin()
+        .arg("view")
+        .args(args)
+        .args(["--bind", "127.0.0.1:0"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let mut line = String::new();
+    BufReader::new(child.stdout.take().unwrap()).read_line(&mut line).unwrap();
+    let server = Server(child);
+    let port = line
+        .trim()
+        .strip_prefix("http://127.0.0.1:")
+        .and_then(|s| s.trim_end_matches('/').parse().ok())
+        .unwrap_or_else(|| panic!("no address on stdout: {line:?}"));
+    (server, port)
+}
+
+/// `view` of 3DGS Gaussians (`gs-train`'s PLY): a render at a data set's camera is the one `render` writes for it
+/// (the same renderer through the backbone seam, not the field's); a run folder with `gaussians.ply` is served as a
+/// run, one without a backbone is refused as unfinished.
+#[test]
+fn view_renders_gaussians_as_render_does() {
+    let tmp = tempfile::tempdir().unwrap();
+    let data = tmp.path().join("data");
+    ok(bin()
+        .args(["--quiet", "synth", "--scene", "tabletop", "--views", "6", "--width", "32", "--height", "24"])
+        .args(["--supersampling", "1", "--shadow-rays", "1", "--out"])
+        .arg(&data));
+    let gs = tmp.path().join("gs");
+    ok(bin().args(["--quiet", "gs-train", "--iters", "100"]).arg(&data).arg("--out").arg(&gs));
+    let ply = gs.join("point_cloud.ply");
+    let rendered = tmp.path().join("r");
+    ok(bin().arg("render").arg(&ply).arg("--data").arg(&data).arg("--out").arg(&rendered));
+
+    let scene = nevstereo_io::read_scene(&data).unwrap();
+    let (cam, pose) = (scene.pinhole(0), scene.frames[0].pose.unwrap());
+    let (r, t) = (pose.r, pose.t);
+    let c2w = format!(
+        "[{},{},{},{}, {},{},{},{}, {},{},{},{}, 0,0,0,1]",
+        r[(0, 0)],
+        r[(0, 1)],
+        r[(0, 2)],
+        t[0],
+        r[(1, 0)],
+        r[(1, 1)],
+        r[(1, 2)],
+        t[1],
+        r[(2, 0)],
+        r[(2, 1)],
+        r[(2, 2)],
+        t[2]
+    );
+    let body = format!(
+        "{{\"c2w\": {c2w}, \"fx\": {}, \"fy\": {}, \"cx\": {}, \"cy\": {}, \"width\": {}, \"height\": {}}}",
+        cam.fx, cam.fy, cam.cx, cam.cy, cam.width, cam.height
+    );
+    let (server, port) = start(&[ply.as_os_str(), "--data".as_ref(), data.as_os_str()]);
+    let (status, png) = post(port, &body);
+    assert_eq!(status, 200, "{}", String::from_utf8_lossy(&png));
+    let got = image::load_from_memory(&png).unwrap().to_rgb8();
+    let want = image::open(rendered.join(format!("{}.png", scene.frames[0].stem()))).unwrap().to_rgb8();
+    assert_eq!(got.dimensions(), want.dimensions());
+    let max = got.pixels().zip(want.pixels()).flat_map(|(a, b)| (0..3).map(move |c| a[c].abs_diff(b[c]))).max();
+    assert!(max.unwrap() <= 1, "the view's render differs from render's by {max:?} levels");
+    // not a blank image: the Gaussians are seen
+    let mean = got.pixels().map(|p| p[0] as f64 + p[1] as f64 + p[2] as f64).sum::<f64>() / got.len() as f64;
+    assert!(mean > 5.0, "the render is black (mean {mean})");
+    drop(server);
+
+    // a run folder: poses/ and gaussians.ply (no field/)
+    let run = tmp.path().join("run");
+    std::fs::create_dir_all(&run).unwrap();
+    let o = bin().arg("view").arg(&run).output().unwrap();
+    assert!(String::from_utf8_lossy(&o.stderr).contains("neither a run folder"));
+    std::fs::write(run.join("report.json"), "{}").unwrap();
+    let o = bin().arg("view").arg(&run).output().unwrap();
+    assert!(String::from_utf8_lossy(&o.stderr).contains("has not finished"));
+    std::fs::copy(&ply, run.join("gaussians.ply")).unwrap();
+    nevstereo_io::transforms::write(&scene, &run.join("poses").join("transforms.json")).unwrap();
+    let (server, port) = start(&[run.as_os_str()]);
+    let (status, png) = post(port, &body);
+    assert_eq!(status, 200, "{}", String::from_utf8_lossy(&png));
+    assert_eq!(image::load_from_memory(&png).unwrap().to_rgb8(), got);
+    drop(server);
+}

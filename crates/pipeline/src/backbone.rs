@@ -202,3 +202,88 @@ pub fn field_of(c: &crate::RunConfig) -> FieldConfig {
         _ => c.field.clone(),
     }
 }
+
+/// Where a trained backbone lies, as `render` and `view` are given it.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum Located {
+    /// A field checkpoint: the folder holding `field.json`.
+    Field(std::path::PathBuf),
+    /// 3DGS Gaussians: the PLY file.
+    Gaussians(std::path::PathBuf),
+}
+
+/// Finds the trained backbone at `path` without loading it: a field checkpoint (a folder with `field.json`,
+/// `train --out`'s folder with `checkpoint/field.json`, or the `field.json` file), or 3DGS Gaussians (a `.ply`
+/// file, or a folder with the pipeline's `gaussians.ply` or `gs-train`'s `point_cloud.ply`). `None` when it is
+/// neither.
+pub fn locate(path: &Path) -> Option<Located> {
+    if path.is_file() {
+        let ext = path.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase);
+        return match ext.as_deref() {
+            Some("ply") => Some(Located::Gaussians(path.to_path_buf())),
+            _ if path.file_name().is_some_and(|n| n == "field.json") => {
+                Some(Located::Field(path.parent().unwrap_or(Path::new(".")).to_path_buf()))
+            }
+            _ => None,
+        };
+    }
+    for dir in [path.to_path_buf(), path.join("checkpoint")] {
+        if dir.join("field.json").is_file() {
+            return Some(Located::Field(dir));
+        }
+    }
+    [GAUSSIANS_PLY, "point_cloud.ply"].iter().map(|n| path.join(n)).find(|p| p.is_file()).map(Located::Gaussians)
+}
+
+/// A trained backbone opened from a path a user names: the field or the Gaussians, each with its own renderer.
+pub enum Trained {
+    /// The ZipNeRF-style field (either field backbone).
+    Field(nevstereo_field::TrainedField),
+    /// 3DGS, rendered with `background`.
+    Gaussians(GsRenderer),
+}
+
+impl Trained {
+    /// Opens `path` (see [`locate`]); a 3DGS render's background is `background` (a run's `[backbone.gs]`
+    /// background; PLY files do not store it).
+    pub fn open(path: &Path, background: [f64; 3]) -> Result<Self> {
+        match locate(path) {
+            Some(l) => Self::load(&l, background),
+            None => anyhow::bail!(
+                "{}: neither a field checkpoint (a folder with field.json) nor 3DGS Gaussians (a .ply, or a folder \
+                 with {GAUSSIANS_PLY} or point_cloud.ply)",
+                path.display()
+            ),
+        }
+    }
+
+    /// Loads what [`locate`] found.
+    pub fn load(l: &Located, background: [f64; 3]) -> Result<Self> {
+        Ok(match l {
+            Located::Field(p) => Trained::Field(
+                nevstereo_field::TrainedField::load(p).with_context(|| format!("loading the field {}", p.display()))?,
+            ),
+            Located::Gaussians(p) => {
+                let g = nevstereo_gaussians::ply::read(p)
+                    .with_context(|| format!("loading the Gaussians {}", p.display()))?;
+                Trained::Gaussians(GsRenderer::new(g, background))
+            }
+        })
+    }
+
+    /// The renderer.
+    pub fn renderer(&self) -> &dyn ViewRenderer {
+        match self {
+            Trained::Field(f) => f,
+            Trained::Gaussians(g) => g,
+        }
+    }
+
+    /// The backbone's name for messages: `field` or `3dgs`.
+    pub fn kind(&self) -> &'static str {
+        match self {
+            Trained::Field(_) => "field",
+            Trained::Gaussians(_) => "3dgs",
+        }
+    }
+}

@@ -1,7 +1,7 @@
 //! `nevstereo view OUT` (a finished run's folder) or `nevstereo view CKPT --data DATA`: a web page served on the
 //! loopback address only, with the report's 3D view (the mesh, the points, the cameras; `viewer.js`) and a panel
-//! that renders the field at the camera the user drags, progressively: a quarter-size render while the camera
-//! moves, the full size when it stops. `POST /render` (a JSON camera, `request.rs`) answers a PNG; a malformed
+//! that renders the refined backbone (the field or the 3DGS Gaussians) at the camera the user drags,
+//! progressively: a quarter-size render while the camera moves, the full size when it stops. `POST /render` (a JSON camera, `request.rs`) answers a PNG; a malformed
 //! request gets HTTP 400 with a message (`http.rs`), and a panic while rendering a 500, never a crash.
 
 mod http;
@@ -11,7 +11,7 @@ mod request;
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use http::{Request, Response};
-use nevstereo_field::TrainedField;
+use nevstereo_pipeline::backbone::{GAUSSIANS_PLY, Located, Trained};
 use std::net::{SocketAddr, TcpListener, TcpStream};
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -21,8 +21,8 @@ use std::time::{Duration, Instant};
 /// Arguments of `nevstereo view`.
 #[derive(Args, Debug)]
 pub struct ViewArgs {
-    /// A finished run's output folder (its `field/`, `poses/`, `mesh.ply`, `points.ply`), or a field checkpoint
-    /// (a folder with field.json, or the file) with `--data`.
+    /// A finished run's output folder (its `field/` or `gaussians.ply`, `poses/`, `mesh.ply`, `points.ply`), or a
+    /// field checkpoint (a folder with field.json, or the file) or 3DGS Gaussians (a .ply) with `--data`.
     pub target: PathBuf,
     /// With a checkpoint: the data set whose cameras are shown and where the view starts.
     #[arg(long)]
@@ -37,7 +37,8 @@ pub struct ViewArgs {
 
 /// What the server holds.
 struct App {
-    field: TrainedField,
+    /// The run's refined backbone (the field or the Gaussians) or the checkpoint.
+    trained: Trained,
     page: String,
     active: AtomicUsize,
 }
@@ -45,37 +46,60 @@ struct App {
 /// Connections served at once; more get a 503.
 const MAX_ACTIVE: usize = 8;
 
-/// The field and the page of the target.
-fn open(args: &ViewArgs) -> Result<(TrainedField, String, String)> {
+/// A finished run's refined backbone: its `field/` (zipnerf, nerfacto) or its `gaussians.ply` (3dgs) beside its
+/// `poses/`.
+fn run_backbone(t: &std::path::Path) -> Option<Located> {
+    if !t.join("poses").is_dir() {
+        return None;
+    }
+    let (field, gs) = (t.join("field"), t.join(GAUSSIANS_PLY));
+    if field.join("field.json").is_file() {
+        Some(Located::Field(field))
+    } else if gs.is_file() {
+        Some(Located::Gaussians(gs))
+    } else {
+        None
+    }
+}
+
+/// The backbone and the page of the target.
+fn open(args: &ViewArgs) -> Result<(Trained, String, String)> {
     let limits = nevstereo_pipeline::report::ViewerLimits { max_faces: args.max_faces, max_points: 100_000 };
     let t = &args.target;
-    let run_field = t.join("field");
-    let (field_path, scene_path, mesh, points, label) = if run_field.join("field.json").is_file() {
+    // PLY files do not store a background: the default `[backbone.gs]` one, as the pipeline renders
+    let background = nevstereo_pipeline::backbone::BackboneConfig::default().gs.background;
+    let (located, scene_path, mesh, points, label) = if let Some(l) = run_backbone(t) {
         if args.data.is_some() {
             bail!("{} is a run folder; --data is for a checkpoint (the run's cameras are its poses/)", t.display());
         }
         let present = |n: &str| Some(t.join(n)).filter(|p| p.is_file());
-        (run_field, t.join("poses"), present("mesh.ply"), present("points.ply"), format!("run {}", t.display()))
-    } else if t.join("field.json").is_file() || t.join("checkpoint/field.json").is_file() || t.is_file() {
+        (l, t.join("poses"), present("mesh.ply"), present("points.ply"), format!("run {}", t.display()))
+    } else if t.join("report.json").is_file() {
+        bail!(
+            "{}: the run has no field/ or {GAUSSIANS_PLY} yet (it has not finished); view a checkpoint with --data",
+            t.display()
+        );
+    } else if let Some(l) = nevstereo_pipeline::backbone::locate(t) {
         let Some(d) = &args.data else {
             bail!("{}: a checkpoint needs --data DATA (the cameras to show and to start from)", t.display());
         };
-        // `train --out DIR` keeps its checkpoint in DIR/checkpoint
-        let ckpt = if t.join("field.json").is_file() || t.is_file() { t.clone() } else { t.join("checkpoint") };
-        (ckpt, d.clone(), None, None, format!("field {}", t.display()))
-    } else if t.join("report.json").is_file() {
-        bail!("{}: the run has no field/ yet (it has not finished); view a checkpoint with --data", t.display());
+        let what = if matches!(l, Located::Field(_)) { "field" } else { "3dgs" };
+        (l, d.clone(), None, None, format!("{what} {}", t.display()))
     } else {
-        bail!("{}: neither a run folder (with field/) nor a field checkpoint (field.json)", t.display());
+        bail!(
+            "{}: neither a run folder (with field/ or {GAUSSIANS_PLY}, and poses/) nor a field checkpoint (field.json) \
+             nor 3DGS Gaussians (.ply)",
+            t.display()
+        );
     };
-    let field = TrainedField::load(&field_path).with_context(|| format!("loading {}", field_path.display()))?;
+    let trained = Trained::load(&located, background)?;
     let scene = nevstereo_io::read_scene(&scene_path)
         .with_context(|| format!("reading the cameras {}", scene_path.display()))?;
     if !scene.has_poses() {
         bail!("{}: no camera poses", scene_path.display());
     }
     let data = nevstereo_pipeline::report::scene_view_data(&scene, None, mesh.as_deref(), points.as_deref(), &limits)?;
-    Ok((field, page::page(&label, &data), label))
+    Ok((trained, page::page(&label, &data), label))
 }
 
 /// Parses `--bind` and refuses an address that is not loopback.
@@ -90,13 +114,13 @@ fn loopback(bind: &str) -> Result<SocketAddr> {
 /// Runs `nevstereo view`.
 pub fn run(args: &ViewArgs) -> Result<()> {
     let addr = loopback(&args.bind)?;
-    let (field, page, label) = open(args)?;
+    let (trained, page, label) = open(args)?;
     let listener = TcpListener::bind(addr).with_context(|| format!("listening on {addr}"))?;
     let local = listener.local_addr()?;
     // the one line on stdout: what to open (tests read the port from it)
     println!("http://{local}/");
     eprintln!("view: {label} at http://{local}/ (Ctrl-C stops)");
-    let app = Arc::new(App { field, page, active: AtomicUsize::new(0) });
+    let app = Arc::new(App { trained, page, active: AtomicUsize::new(0) });
     serve(listener, app)
 }
 
@@ -164,7 +188,10 @@ fn render(app: &App, body: &[u8]) -> Response {
         Err(msg) => return Response::text(400, msg),
     };
     let t0 = Instant::now();
-    let view = app.field.render_view(&req.camera, &req.pose);
+    let view = match app.trained.renderer().render(&req.camera, &req.pose) {
+        Ok(v) => v,
+        Err(e) => return Response::text(500, format!("rendering failed: {e}")),
+    };
     let secs = t0.elapsed().as_secs_f64();
     tracing::info!("view: rendered {}x{} {:?} in {secs:.3} s", req.camera.width, req.camera.height, req.output);
     match request::encode(&view, req.output) {
