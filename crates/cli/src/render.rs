@@ -72,7 +72,9 @@ pub fn run(args: RenderArgs) -> Result<()> {
     // PLY files do not store a background: the `[backbone.gs]` one, as the pipeline renders
     let background = args.cfg.resolve(None)?.backbone.gs.background;
     let trained = match Trained::open(&args.ckpt, background)? {
-        Trained::Field(f) if args.sample_scale != 1.0 => Trained::Field(f.with_sample_scale(args.sample_scale)?),
+        Trained::Field(f) if args.sample_scale != 1.0 => {
+            Trained::Field(Box::new(f.with_sample_scale(args.sample_scale)?))
+        }
         Trained::Gaussians(_) if args.sample_scale != 1.0 => bail!(
             "--sample-scale {}: 3DGS renders every Gaussian a pixel meets; it has no samples per ray",
             args.sample_scale

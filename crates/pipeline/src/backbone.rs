@@ -238,7 +238,7 @@ pub fn locate(path: &Path) -> Option<Located> {
 /// A trained backbone opened from a path a user names: the field or the Gaussians, each with its own renderer.
 pub enum Trained {
     /// The ZipNeRF-style field (either field backbone).
-    Field(nevstereo_field::TrainedField),
+    Field(Box<nevstereo_field::TrainedField>),
     /// 3DGS, rendered with `background`.
     Gaussians(GsRenderer),
 }
@@ -260,9 +260,9 @@ impl Trained {
     /// Loads what [`locate`] found.
     pub fn load(l: &Located, background: [f64; 3]) -> Result<Self> {
         Ok(match l {
-            Located::Field(p) => Trained::Field(
+            Located::Field(p) => Trained::Field(Box::new(
                 nevstereo_field::TrainedField::load(p).with_context(|| format!("loading the field {}", p.display()))?,
-            ),
+            )),
             Located::Gaussians(p) => {
                 let g = nevstereo_gaussians::ply::read(p)
                     .with_context(|| format!("loading the Gaussians {}", p.display()))?;
@@ -274,7 +274,7 @@ impl Trained {
     /// The renderer.
     pub fn renderer(&self) -> &dyn ViewRenderer {
         match self {
-            Trained::Field(f) => f,
+            Trained::Field(f) => f.as_ref(),
             Trained::Gaussians(g) => g,
         }
     }
