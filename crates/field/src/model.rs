@@ -14,7 +14,9 @@ use crate::backend::cpu::encode::{
     encode_forward_par,
 };
 use crate::backend::cpu::losses::{charbonnier, distortion, interlevel};
-use crate::backend::cpu::mip::{HEX, contract, contract_backward, erf_weight, hex_points, hex_points_backward};
+use crate::backend::cpu::mip::{
+    HEX, contract, contract_backward, erf_weight, erf_weight_f32, hex_points, hex_points_backward,
+};
 use crate::backend::cpu::mlp::{MlpLayout, mlp_backward, mlp_forward};
 use crate::backend::cpu::resample::{RayWarp, sample_intervals, truncated_gaussian_edges};
 use crate::config::{FieldConfig, HashPrimes};
@@ -675,7 +677,7 @@ fn interval_points(
         pts[j] = [((y[0] + 2.0) / 4.0) as f32, ((y[1] + 2.0) / 4.0) as f32, ((y[2] + 2.0) / 4.0) as f32];
         let su = (0.5 * sc[j] * iso / 4.0).max(1e-12);
         for l in 0..nl {
-            aw[j * nl + l] = erf_weight(su, res[l] as f64).0 as f32;
+            aw[j * nl + l] = erf_weight_f32(su, res[l] as f64);
         }
     }
 }

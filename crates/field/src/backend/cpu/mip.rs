@@ -138,6 +138,16 @@ pub fn erf_weight<R: Real>(sigma: R, res: R) -> (R, R) {
     (w, -dwdz * z / sigma)
 }
 
+/// The value of [`erf_weight`] in f32, as the forward pass stores it, without evaluating the erf where it rounds to
+/// one: for `z >= 4`, `erfc(z) < 1.6e-8` is below half the f32 spacing under 1 (`2^-25`, about 2.98e-8), so
+/// `erf(z) as f32` is exactly `1.0` (the same bits as `erf_weight(sigma, res).0 as f32`, tested). The coarse levels
+/// of every sample are there, and the erf is a tenth of a render's time.
+#[inline]
+pub fn erf_weight_f32(sigma: f64, res: f64) -> f32 {
+    let z = 1.0 / (8f64.sqrt() * sigma * res);
+    if z >= 4.0 { 1.0 } else { Real::erf(z) as f32 }
+}
+
 /// The multisample points of one interval in world (normalised-scene) space, with their world-space
 /// Gaussian scale `r t_j / sqrt(2)`.
 #[allow(clippy::too_many_arguments)]
@@ -243,6 +253,23 @@ mod tests {
         let det = j[0][0] * (j[1][1] * j[2][2] - j[1][2] * j[2][1]) - j[0][1] * (j[1][0] * j[2][2] - j[1][2] * j[2][0])
             + j[0][2] * (j[1][0] * j[2][1] - j[1][1] * j[2][0]);
         assert!((det.cbrt() - contract(x).1).abs() < 1e-6);
+    }
+
+    #[test]
+    fn the_f32_erf_weight_has_the_bits_of_the_full_one() {
+        let mut saturated = 0;
+        for i in 0..200_000 {
+            // z from 1e-3 to about 30, densest around the cut at 4
+            let z = 1e-3 * (1.0f64 + 1e-4).powi(i * 3 / 2);
+            let (sigma, res) = (1.0 / (8f64.sqrt() * z * 64.0), 64.0);
+            let full = erf_weight(sigma, res).0 as f32;
+            let fast = erf_weight_f32(sigma, res);
+            assert_eq!(full.to_bits(), fast.to_bits(), "z {z}: {full} vs {fast}");
+            saturated += (fast == 1.0) as usize;
+        }
+        assert!(saturated > 1000, "the shortcut is never taken ({saturated})");
+        // just below the cut the erf is not yet one in f32
+        assert!(erf_weight_f32(1.0 / (8f64.sqrt() * 3.8 * 64.0), 64.0) < 1.0);
     }
 
     #[test]
