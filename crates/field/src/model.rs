@@ -23,6 +23,7 @@ use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 
 mod backward;
+pub mod step;
 
 /// Rays per work item.
 pub const RAYS_PER_CHUNK: usize = 16;
