@@ -210,10 +210,14 @@ fn check<B: Backend>(b: &B, what: &str, multisample: bool, rays: usize, tol: Tol
     let model = Model::new(&cfg);
     let p0 = init(&model, 7);
     let batches: Vec<Batch> = (0..3).map(|s| batch(rays, 100 + s)).collect();
+    let t0 = std::time::Instant::now();
     let want = reference(&model, &p0, &batches);
+    let t1 = std::time::Instant::now();
     let got = generic(b, &model, &p0, &batches).unwrap_or_else(|e| panic!("{what}: {e}"));
+    let (tr, tg) = ((t1 - t0).as_secs_f64(), t1.elapsed().as_secs_f64());
     let r = compare(&model, &p0, &got, &want, tol);
     eprintln!("{what} on {} (multisample {multisample}): {r:?}", b.name());
+    eprintln!("  3 steps of {rays} rays: cpu step {tr:.3} s, generic step {tg:.3} s (with readbacks)");
     eprintln!("  last losses {:?}\n  vs cpu step {:?}", got[2].losses, want[2].losses);
     assert!(passes(&r), "{what}: differs from the CPU step beyond {tol:?}: {r:?}");
     for (name, change) in [("distortion", 0), ("interlevel", 1)] {
