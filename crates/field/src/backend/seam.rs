@@ -13,6 +13,7 @@ use super::cpu::resample::sample_intervals;
 use super::gpu::composite::RAY_OUT;
 use super::gpu::{self, DeviceBuffer, Gpu, GpuError};
 use bytemuck::Pod;
+use rayon::prelude::*;
 
 /// Kernels over device buffers. Layouts are those of the CPU kernels (see [`super::cpu::encode`]).
 pub trait Backend {
@@ -219,7 +220,18 @@ impl Backend for Cpu {
         aw: Option<&Vec<f32>>,
         out: &mut Vec<f32>,
     ) -> Result<(), Self::Error> {
-        super::cpu::encode::encode_forward(layout, table, pts, group, aw.map(|a| a.as_slice()), out);
+        // in blocks of rows on all threads ([`super::cpu::encode::encode_forward_par`], each block level-major),
+        // then the blocks' levels side by side: the same values as one single-threaded `encode_forward`
+        let (rows, f, od) = (pts.len() / group.max(1), layout.features, layout.out_dim());
+        let cr = rows.div_ceil(4 * rayon::current_num_threads()).max(1);
+        let mut tmp = vec![0.0f32; rows * od];
+        super::cpu::encode::encode_forward_par(layout, table, pts, group, aw.map(|a| a.as_slice()), &mut tmp, cr);
+        out[..rows * od].par_chunks_mut(rows * f).enumerate().for_each(|(l, o)| {
+            for r0 in (0..rows).step_by(cr) {
+                let nc = cr.min(rows - r0);
+                o[r0 * f..(r0 + nc) * f].copy_from_slice(&tmp[r0 * od + l * nc * f..r0 * od + (l + 1) * nc * f]);
+            }
+        });
         Ok(())
     }
     fn encode_backward(
@@ -271,18 +283,14 @@ impl Backend for Cpu {
         w: &mut Vec<f32>,
         out: &mut Vec<f32>,
     ) -> Result<(), Self::Error> {
-        for r in 0..rays {
-            let c = rgb.map(|c| &c[r * n * 3..(r + 1) * n * 3]);
-            let o = composite_forward(
-                &t[r * (n + 1)..(r + 1) * (n + 1)],
-                &sigma[r * n..(r + 1) * n],
-                c,
-                bg,
-                &mut w[r * n..(r + 1) * n],
-            );
-            out[r * RAY_OUT..(r + 1) * RAY_OUT]
-                .copy_from_slice(&[o.rgb[0], o.rgb[1], o.rgb[2], o.acc, o.expected, o.median, 0.0, 0.0]);
-        }
+        // rays in parallel: each ray's loop is the kernel's, so the result does not depend on the threads
+        w[..rays * n].par_chunks_mut(n).zip(out[..rays * RAY_OUT].par_chunks_mut(RAY_OUT)).enumerate().for_each(
+            |(r, (wr, or))| {
+                let c = rgb.map(|c| &c[r * n * 3..(r + 1) * n * 3]);
+                let o = composite_forward(&t[r * (n + 1)..(r + 1) * (n + 1)], &sigma[r * n..(r + 1) * n], c, bg, wr);
+                or.copy_from_slice(&[o.rgb[0], o.rgb[1], o.rgb[2], o.acc, o.expected, o.median, 0.0, 0.0]);
+            },
+        );
         Ok(())
     }
     fn composite_backward(
@@ -297,21 +305,25 @@ impl Backend for Cpu {
         g_rgb: &Vec<f32>,
         g_w: Option<&Vec<f32>>,
         g_sigma: &mut Vec<f32>,
-        mut g_c: Option<&mut Vec<f32>>,
+        g_c: Option<&mut Vec<f32>>,
     ) -> Result<(), Self::Error> {
-        for r in 0..rays {
-            let (s3, e3) = (r * n * 3, (r + 1) * n * 3);
+        let one = |r: usize, gs: &mut [f32], gc: Option<&mut [f32]>| {
             composite_backward(
                 &t[r * (n + 1)..(r + 1) * (n + 1)],
                 &sigma[r * n..(r + 1) * n],
-                rgb.map(|c| &c[s3..e3]),
+                rgb.map(|c| &c[r * n * 3..(r + 1) * n * 3]),
                 bg,
                 &w[r * n..(r + 1) * n],
                 [g_rgb[r * 3], g_rgb[r * 3 + 1], g_rgb[r * 3 + 2]],
                 g_w.map(|g| &g[r * n..(r + 1) * n]),
-                &mut g_sigma[r * n..(r + 1) * n],
-                g_c.as_deref_mut().map(|g| &mut g[s3..e3]),
-            );
+                gs,
+                gc,
+            )
+        };
+        let gs = g_sigma[..rays * n].par_chunks_mut(n).enumerate();
+        match g_c {
+            Some(gc) => gs.zip(gc[..rays * n * 3].par_chunks_mut(n * 3)).for_each(|((r, s), c)| one(r, s, Some(c))),
+            None => gs.for_each(|(r, s)| one(r, s, None)),
         }
         Ok(())
     }
@@ -326,11 +338,13 @@ impl Backend for Cpu {
         jitter: &Vec<f32>,
         out: &mut Vec<f32>,
     ) -> Result<(), Self::Error> {
-        let mut tmp = vec![0.0f32; m + 1 + n];
-        for r in 0..rays {
-            let (sr, wr) = (&s[r * (m + 1)..(r + 1) * (m + 1)], &w[r * m..(r + 1) * m]);
-            sample_intervals(sr, wr, anneal, n, jitter[r], &mut out[r * (n + 1)..(r + 1) * (n + 1)], &mut tmp);
-        }
+        out[..rays * (n + 1)].par_chunks_mut(n + 1).enumerate().for_each_init(
+            || vec![0.0f32; 2 * (m + 1) + n],
+            |tmp, (r, o)| {
+                let (sr, wr) = (&s[r * (m + 1)..(r + 1) * (m + 1)], &w[r * m..(r + 1) * m]);
+                sample_intervals(sr, wr, anneal, n, jitter[r], o, tmp);
+            },
+        );
         Ok(())
     }
     fn rgb_losses(
@@ -363,10 +377,9 @@ impl Backend for Cpu {
         g: &mut Vec<f32>,
         loss: &mut Vec<f32>,
     ) -> Result<(), Self::Error> {
-        for r in 0..rays {
-            let (sr, wr) = (&s[r * (n + 1)..(r + 1) * (n + 1)], &w[r * n..(r + 1) * n]);
-            loss[r] = distortion(sr, wr, scale, &mut g[r * n..(r + 1) * n]);
-        }
+        g[..rays * n].par_chunks_mut(n).zip(loss[..rays].par_iter_mut()).enumerate().for_each(|(r, (gr, l))| {
+            *l = distortion(&s[r * (n + 1)..(r + 1) * (n + 1)], &w[r * n..(r + 1) * n], scale, gr);
+        });
         Ok(())
     }
     fn interlevel(
@@ -384,20 +397,22 @@ impl Backend for Cpu {
         g: &mut Vec<f32>,
         loss: &mut Vec<f32>,
     ) -> Result<(), Self::Error> {
-        let mut tmp = vec![0.0f32; 2 * (n + 1)];
-        for r in 0..rays {
-            loss[r] = interlevel(
-                &s_nerf[r * (n + 1)..(r + 1) * (n + 1)],
-                &w_nerf[r * n..(r + 1) * n],
-                &s_prop[r * (m + 1)..(r + 1) * (m + 1)],
-                &w_prop[r * m..(r + 1) * m],
-                radius,
-                eps,
-                scale,
-                &mut g[r * m..(r + 1) * m],
-                &mut tmp,
-            );
-        }
+        g[..rays * m].par_chunks_mut(m).zip(loss[..rays].par_iter_mut()).enumerate().for_each_init(
+            || vec![0.0f32; 2 * (n + 1)],
+            |tmp, (r, (gr, l))| {
+                *l = interlevel(
+                    &s_nerf[r * (n + 1)..(r + 1) * (n + 1)],
+                    &w_nerf[r * n..(r + 1) * n],
+                    &s_prop[r * (m + 1)..(r + 1) * (m + 1)],
+                    &w_prop[r * m..(r + 1) * m],
+                    radius,
+                    eps,
+                    scale,
+                    gr,
+                    tmp,
+                );
+            },
+        );
         Ok(())
     }
     fn adam_step(
