@@ -294,8 +294,12 @@ pub fn train_forward<B: Backend>(
         let res: Vec<f32> = grid.levels.iter().map(|l| l.res as f32).collect();
         let mut pts = vec![[0.0f32; 3]; rows * group];
         let mut aw = vec![0.0f32; rows * group * nl];
-        for ray in 0..nr {
-            let (se, te) = (&mut s[ray * (n + 1)..(ray + 1) * (n + 1)], &mut t[ray * (n + 1)..(ray + 1) * (n + 1)]);
+        let per_ray = s
+            .par_chunks_mut(n + 1)
+            .zip(t.par_chunks_mut(n + 1))
+            .zip(pts.par_chunks_mut(n * group))
+            .zip(aw.par_chunks_mut(n * group * nl));
+        per_ray.enumerate().for_each(|(ray, (((se, te), pr), ar))| {
             if dr.guided[ray] {
                 let prior = rays.prior[ray];
                 let mut e = vec![0.0f64; n + 1];
@@ -312,13 +316,12 @@ pub fn train_forward<B: Backend>(
             }
             let (o, d) = (rays.o[ray].map(|v| v as f64), rays.d[ray].map(|v| v as f64));
             for i in 0..n {
-                let base = (ray * n + i) * group;
                 let (rot, rev) = dr.rot[ray * n + i];
                 let (t0, t1) = (te[i] as f64, te[i + 1] as f64);
-                let (p, a) = (&mut pts[base..base + group], &mut aw[base * nl..(base + group) * nl]);
+                let (p, a) = (&mut pr[i * group..(i + 1) * group], &mut ar[i * group * nl..(i + 1) * group * nl]);
                 interval_points(o, d, rays.radius[ray] as f64, t0, t1, rot, rev, group, &res, p, a);
             }
-        }
+        });
         if dr.guided.iter().any(|g| *g) {
             b.write(&mut lb.s, &s)?;
         }
