@@ -186,7 +186,85 @@ pub trait Backend {
     ) -> Result<(), Self::Error>;
 }
 
-/// The CPU reference backend: host vectors and the kernels of [`super::cpu`].
+/// Rows per block of the [`Cpu`] backend's MLP: fixed, so that its gradient sums do not depend on the threads.
+pub const MLP_BLOCK: usize = 1024;
+
+/// [`mlp_forward`] over blocks of [`MLP_BLOCK`] rows on all threads (each row's values as one call's).
+fn mlp_forward_blocks(mlp: &MlpLayout, params: &[f32], x: &[f32], rows: usize, acts: &mut [f32]) -> usize {
+    let nl = mlp.num_layers();
+    if rows <= MLP_BLOCK {
+        return mlp_forward(mlp, params, x, rows, acts);
+    }
+    let cin = mlp.in_dim();
+    let blocks: Vec<Vec<f32>> = (0..rows.div_ceil(MLP_BLOCK))
+        .into_par_iter()
+        .map(|bi| {
+            let (r0, nb) = (bi * MLP_BLOCK, MLP_BLOCK.min(rows - bi * MLP_BLOCK));
+            let mut a = vec![0.0f32; mlp.act_len(nb)];
+            mlp_forward(mlp, params, &x[r0 * cin..(r0 + nb) * cin], nb, &mut a);
+            a
+        })
+        .collect();
+    for (bi, a) in blocks.iter().enumerate() {
+        let (r0, nb) = (bi * MLP_BLOCK, MLP_BLOCK.min(rows - bi * MLP_BLOCK));
+        for l in 0..nl {
+            let (d, src, dst) = (mlp.dims[l + 1], mlp.act_offset(nb, l), mlp.act_offset(rows, l));
+            acts[dst + r0 * d..dst + (r0 + nb) * d].copy_from_slice(&a[src..src + nb * d]);
+        }
+    }
+    mlp.act_offset(rows, nl - 1)
+}
+
+/// [`mlp_backward`] over blocks of [`MLP_BLOCK`] rows on all threads: the blocks' parameter gradients added in
+/// block order, their input gradients into their rows.
+fn mlp_backward_blocks(
+    mlp: &MlpLayout,
+    params: &[f32],
+    x: &[f32],
+    rows: usize,
+    acts: &[f32],
+    gout: &[f32],
+    grad: &mut [f32],
+    gx: Option<(&mut [f32], usize)>,
+    scratch: &mut [f32],
+) {
+    if rows <= MLP_BLOCK {
+        return mlp_backward(mlp, params, x, rows, acts, gout, grad, gx, scratch);
+    }
+    let (nl, cin, od) = (mlp.num_layers(), mlp.in_dim(), mlp.out_dim());
+    let maxw = mlp.dims.iter().copied().max().unwrap_or(1);
+    let cols = gx.as_ref().map(|g| g.1);
+    let parts: Vec<(Vec<f32>, Vec<f32>)> = (0..rows.div_ceil(MLP_BLOCK))
+        .into_par_iter()
+        .map(|bi| {
+            let (r0, nb) = (bi * MLP_BLOCK, MLP_BLOCK.min(rows - bi * MLP_BLOCK));
+            let mut a = vec![0.0f32; mlp.act_len(nb)];
+            for l in 0..nl {
+                let (d, dst, src) = (mlp.dims[l + 1], mlp.act_offset(nb, l), mlp.act_offset(rows, l));
+                a[dst..dst + nb * d].copy_from_slice(&acts[src + r0 * d..src + (r0 + nb) * d]);
+            }
+            let (mut g, mut sc) = (vec![0.0f32; mlp.params], vec![0.0f32; 2 * nb * maxw]);
+            let mut gxb = vec![0.0f32; nb * cols.unwrap_or(0)];
+            let xb = &x[r0 * cin..(r0 + nb) * cin];
+            let gb = &gout[r0 * od..(r0 + nb) * od];
+            mlp_backward(mlp, params, xb, nb, &a, gb, &mut g, cols.map(|c| (gxb.as_mut_slice(), c)), &mut sc);
+            (g, gxb)
+        })
+        .collect();
+    let mut gx = gx;
+    for (bi, (g, gxb)) in parts.iter().enumerate() {
+        for (a, v) in grad.iter_mut().zip(g) {
+            *a += *v;
+        }
+        if let Some((gxs, c)) = gx.as_mut() {
+            let r0 = bi * MLP_BLOCK;
+            gxs[r0 * *c..r0 * *c + gxb.len()].copy_from_slice(gxb);
+        }
+    }
+}
+
+/// The CPU reference backend: host vectors and the kernels of [`super::cpu`] (the MLP in blocks of
+/// [`MLP_BLOCK`] rows, the per-ray kernels rays in parallel).
 #[derive(Clone, Copy, Debug, Default)]
 pub struct Cpu;
 
@@ -255,7 +333,7 @@ impl Backend for Cpu {
         rows: usize,
         acts: &mut Vec<f32>,
     ) -> Result<usize, Self::Error> {
-        Ok(mlp_forward(mlp, params, x, rows, acts))
+        Ok(mlp_forward_blocks(mlp, params, x, rows, acts))
     }
     fn mlp_backward(
         &self,
@@ -269,7 +347,7 @@ impl Backend for Cpu {
         gx: Option<(&mut Vec<f32>, usize)>,
         scratch: &mut Vec<f32>,
     ) -> Result<(), Self::Error> {
-        mlp_backward(mlp, params, x, rows, acts, gout, grad, gx.map(|(g, c)| (g.as_mut_slice(), c)), scratch);
+        mlp_backward_blocks(mlp, params, x, rows, acts, gout, grad, gx.map(|(g, c)| (g.as_mut_slice(), c)), scratch);
         Ok(())
     }
     fn composite_forward(
