@@ -13,6 +13,7 @@ use super::cpu::resample::sample_intervals;
 use super::gpu::composite::RAY_OUT;
 use super::gpu::{self, DeviceBuffer, Gpu, GpuError};
 use bytemuck::Pod;
+use rayon::prelude::*;
 
 /// Kernels over device buffers. Layouts are those of the CPU kernels (see [`super::cpu::encode`]).
 pub trait Backend {
@@ -185,7 +186,85 @@ pub trait Backend {
     ) -> Result<(), Self::Error>;
 }
 
-/// The CPU reference backend: host vectors and the kernels of [`super::cpu`].
+/// Rows per block of the [`Cpu`] backend's MLP: fixed, so that its gradient sums do not depend on the threads.
+pub const MLP_BLOCK: usize = 1024;
+
+/// [`mlp_forward`] over blocks of [`MLP_BLOCK`] rows on all threads (each row's values as one call's).
+fn mlp_forward_blocks(mlp: &MlpLayout, params: &[f32], x: &[f32], rows: usize, acts: &mut [f32]) -> usize {
+    let nl = mlp.num_layers();
+    if rows <= MLP_BLOCK {
+        return mlp_forward(mlp, params, x, rows, acts);
+    }
+    let cin = mlp.in_dim();
+    let blocks: Vec<Vec<f32>> = (0..rows.div_ceil(MLP_BLOCK))
+        .into_par_iter()
+        .map(|bi| {
+            let (r0, nb) = (bi * MLP_BLOCK, MLP_BLOCK.min(rows - bi * MLP_BLOCK));
+            let mut a = vec![0.0f32; mlp.act_len(nb)];
+            mlp_forward(mlp, params, &x[r0 * cin..(r0 + nb) * cin], nb, &mut a);
+            a
+        })
+        .collect();
+    for (bi, a) in blocks.iter().enumerate() {
+        let (r0, nb) = (bi * MLP_BLOCK, MLP_BLOCK.min(rows - bi * MLP_BLOCK));
+        for l in 0..nl {
+            let (d, src, dst) = (mlp.dims[l + 1], mlp.act_offset(nb, l), mlp.act_offset(rows, l));
+            acts[dst + r0 * d..dst + (r0 + nb) * d].copy_from_slice(&a[src..src + nb * d]);
+        }
+    }
+    mlp.act_offset(rows, nl - 1)
+}
+
+/// [`mlp_backward`] over blocks of [`MLP_BLOCK`] rows on all threads: the blocks' parameter gradients added in
+/// block order, their input gradients into their rows.
+fn mlp_backward_blocks(
+    mlp: &MlpLayout,
+    params: &[f32],
+    x: &[f32],
+    rows: usize,
+    acts: &[f32],
+    gout: &[f32],
+    grad: &mut [f32],
+    gx: Option<(&mut [f32], usize)>,
+    scratch: &mut [f32],
+) {
+    if rows <= MLP_BLOCK {
+        return mlp_backward(mlp, params, x, rows, acts, gout, grad, gx, scratch);
+    }
+    let (nl, cin, od) = (mlp.num_layers(), mlp.in_dim(), mlp.out_dim());
+    let maxw = mlp.dims.iter().copied().max().unwrap_or(1);
+    let cols = gx.as_ref().map(|g| g.1);
+    let parts: Vec<(Vec<f32>, Vec<f32>)> = (0..rows.div_ceil(MLP_BLOCK))
+        .into_par_iter()
+        .map(|bi| {
+            let (r0, nb) = (bi * MLP_BLOCK, MLP_BLOCK.min(rows - bi * MLP_BLOCK));
+            let mut a = vec![0.0f32; mlp.act_len(nb)];
+            for l in 0..nl {
+                let (d, dst, src) = (mlp.dims[l + 1], mlp.act_offset(nb, l), mlp.act_offset(rows, l));
+                a[dst..dst + nb * d].copy_from_slice(&acts[src + r0 * d..src + (r0 + nb) * d]);
+            }
+            let (mut g, mut sc) = (vec![0.0f32; mlp.params], vec![0.0f32; 2 * nb * maxw]);
+            let mut gxb = vec![0.0f32; nb * cols.unwrap_or(0)];
+            let xb = &x[r0 * cin..(r0 + nb) * cin];
+            let gb = &gout[r0 * od..(r0 + nb) * od];
+            mlp_backward(mlp, params, xb, nb, &a, gb, &mut g, cols.map(|c| (gxb.as_mut_slice(), c)), &mut sc);
+            (g, gxb)
+        })
+        .collect();
+    let mut gx = gx;
+    for (bi, (g, gxb)) in parts.iter().enumerate() {
+        for (a, v) in grad.iter_mut().zip(g) {
+            *a += *v;
+        }
+        if let Some((gxs, c)) = gx.as_mut() {
+            let r0 = bi * MLP_BLOCK;
+            gxs[r0 * *c..r0 * *c + gxb.len()].copy_from_slice(gxb);
+        }
+    }
+}
+
+/// The CPU reference backend: host vectors and the kernels of [`super::cpu`] (the MLP in blocks of
+/// [`MLP_BLOCK`] rows, the per-ray kernels rays in parallel).
 #[derive(Clone, Copy, Debug, Default)]
 pub struct Cpu;
 
@@ -219,7 +298,18 @@ impl Backend for Cpu {
         aw: Option<&Vec<f32>>,
         out: &mut Vec<f32>,
     ) -> Result<(), Self::Error> {
-        super::cpu::encode::encode_forward(layout, table, pts, group, aw.map(|a| a.as_slice()), out);
+        // in blocks of rows on all threads ([`super::cpu::encode::encode_forward_par`], each block level-major),
+        // then the blocks' levels side by side: the same values as one single-threaded `encode_forward`
+        let (rows, f, od) = (pts.len() / group.max(1), layout.features, layout.out_dim());
+        let cr = rows.div_ceil(4 * rayon::current_num_threads()).max(1);
+        let mut tmp = vec![0.0f32; rows * od];
+        super::cpu::encode::encode_forward_par(layout, table, pts, group, aw.map(|a| a.as_slice()), &mut tmp, cr);
+        out[..rows * od].par_chunks_mut(rows * f).enumerate().for_each(|(l, o)| {
+            for r0 in (0..rows).step_by(cr) {
+                let nc = cr.min(rows - r0);
+                o[r0 * f..(r0 + nc) * f].copy_from_slice(&tmp[r0 * od + l * nc * f..r0 * od + (l + 1) * nc * f]);
+            }
+        });
         Ok(())
     }
     fn encode_backward(
@@ -243,7 +333,7 @@ impl Backend for Cpu {
         rows: usize,
         acts: &mut Vec<f32>,
     ) -> Result<usize, Self::Error> {
-        Ok(mlp_forward(mlp, params, x, rows, acts))
+        Ok(mlp_forward_blocks(mlp, params, x, rows, acts))
     }
     fn mlp_backward(
         &self,
@@ -257,7 +347,7 @@ impl Backend for Cpu {
         gx: Option<(&mut Vec<f32>, usize)>,
         scratch: &mut Vec<f32>,
     ) -> Result<(), Self::Error> {
-        mlp_backward(mlp, params, x, rows, acts, gout, grad, gx.map(|(g, c)| (g.as_mut_slice(), c)), scratch);
+        mlp_backward_blocks(mlp, params, x, rows, acts, gout, grad, gx.map(|(g, c)| (g.as_mut_slice(), c)), scratch);
         Ok(())
     }
     fn composite_forward(
@@ -271,18 +361,14 @@ impl Backend for Cpu {
         w: &mut Vec<f32>,
         out: &mut Vec<f32>,
     ) -> Result<(), Self::Error> {
-        for r in 0..rays {
-            let c = rgb.map(|c| &c[r * n * 3..(r + 1) * n * 3]);
-            let o = composite_forward(
-                &t[r * (n + 1)..(r + 1) * (n + 1)],
-                &sigma[r * n..(r + 1) * n],
-                c,
-                bg,
-                &mut w[r * n..(r + 1) * n],
-            );
-            out[r * RAY_OUT..(r + 1) * RAY_OUT]
-                .copy_from_slice(&[o.rgb[0], o.rgb[1], o.rgb[2], o.acc, o.expected, o.median, 0.0, 0.0]);
-        }
+        // rays in parallel: each ray's loop is the kernel's, so the result does not depend on the threads
+        w[..rays * n].par_chunks_mut(n).zip(out[..rays * RAY_OUT].par_chunks_mut(RAY_OUT)).enumerate().for_each(
+            |(r, (wr, or))| {
+                let c = rgb.map(|c| &c[r * n * 3..(r + 1) * n * 3]);
+                let o = composite_forward(&t[r * (n + 1)..(r + 1) * (n + 1)], &sigma[r * n..(r + 1) * n], c, bg, wr);
+                or.copy_from_slice(&[o.rgb[0], o.rgb[1], o.rgb[2], o.acc, o.expected, o.median, 0.0, 0.0]);
+            },
+        );
         Ok(())
     }
     fn composite_backward(
@@ -297,21 +383,25 @@ impl Backend for Cpu {
         g_rgb: &Vec<f32>,
         g_w: Option<&Vec<f32>>,
         g_sigma: &mut Vec<f32>,
-        mut g_c: Option<&mut Vec<f32>>,
+        g_c: Option<&mut Vec<f32>>,
     ) -> Result<(), Self::Error> {
-        for r in 0..rays {
-            let (s3, e3) = (r * n * 3, (r + 1) * n * 3);
+        let one = |r: usize, gs: &mut [f32], gc: Option<&mut [f32]>| {
             composite_backward(
                 &t[r * (n + 1)..(r + 1) * (n + 1)],
                 &sigma[r * n..(r + 1) * n],
-                rgb.map(|c| &c[s3..e3]),
+                rgb.map(|c| &c[r * n * 3..(r + 1) * n * 3]),
                 bg,
                 &w[r * n..(r + 1) * n],
                 [g_rgb[r * 3], g_rgb[r * 3 + 1], g_rgb[r * 3 + 2]],
                 g_w.map(|g| &g[r * n..(r + 1) * n]),
-                &mut g_sigma[r * n..(r + 1) * n],
-                g_c.as_deref_mut().map(|g| &mut g[s3..e3]),
-            );
+                gs,
+                gc,
+            )
+        };
+        let gs = g_sigma[..rays * n].par_chunks_mut(n).enumerate();
+        match g_c {
+            Some(gc) => gs.zip(gc[..rays * n * 3].par_chunks_mut(n * 3)).for_each(|((r, s), c)| one(r, s, Some(c))),
+            None => gs.for_each(|(r, s)| one(r, s, None)),
         }
         Ok(())
     }
@@ -326,11 +416,13 @@ impl Backend for Cpu {
         jitter: &Vec<f32>,
         out: &mut Vec<f32>,
     ) -> Result<(), Self::Error> {
-        let mut tmp = vec![0.0f32; m + 1 + n];
-        for r in 0..rays {
-            let (sr, wr) = (&s[r * (m + 1)..(r + 1) * (m + 1)], &w[r * m..(r + 1) * m]);
-            sample_intervals(sr, wr, anneal, n, jitter[r], &mut out[r * (n + 1)..(r + 1) * (n + 1)], &mut tmp);
-        }
+        out[..rays * (n + 1)].par_chunks_mut(n + 1).enumerate().for_each_init(
+            || vec![0.0f32; 2 * (m + 1) + n],
+            |tmp, (r, o)| {
+                let (sr, wr) = (&s[r * (m + 1)..(r + 1) * (m + 1)], &w[r * m..(r + 1) * m]);
+                sample_intervals(sr, wr, anneal, n, jitter[r], o, tmp);
+            },
+        );
         Ok(())
     }
     fn rgb_losses(
@@ -363,10 +455,9 @@ impl Backend for Cpu {
         g: &mut Vec<f32>,
         loss: &mut Vec<f32>,
     ) -> Result<(), Self::Error> {
-        for r in 0..rays {
-            let (sr, wr) = (&s[r * (n + 1)..(r + 1) * (n + 1)], &w[r * n..(r + 1) * n]);
-            loss[r] = distortion(sr, wr, scale, &mut g[r * n..(r + 1) * n]);
-        }
+        g[..rays * n].par_chunks_mut(n).zip(loss[..rays].par_iter_mut()).enumerate().for_each(|(r, (gr, l))| {
+            *l = distortion(&s[r * (n + 1)..(r + 1) * (n + 1)], &w[r * n..(r + 1) * n], scale, gr);
+        });
         Ok(())
     }
     fn interlevel(
@@ -384,20 +475,22 @@ impl Backend for Cpu {
         g: &mut Vec<f32>,
         loss: &mut Vec<f32>,
     ) -> Result<(), Self::Error> {
-        let mut tmp = vec![0.0f32; 2 * (n + 1)];
-        for r in 0..rays {
-            loss[r] = interlevel(
-                &s_nerf[r * (n + 1)..(r + 1) * (n + 1)],
-                &w_nerf[r * n..(r + 1) * n],
-                &s_prop[r * (m + 1)..(r + 1) * (m + 1)],
-                &w_prop[r * m..(r + 1) * m],
-                radius,
-                eps,
-                scale,
-                &mut g[r * m..(r + 1) * m],
-                &mut tmp,
-            );
-        }
+        g[..rays * m].par_chunks_mut(m).zip(loss[..rays].par_iter_mut()).enumerate().for_each_init(
+            || vec![0.0f32; 2 * (n + 1)],
+            |tmp, (r, (gr, l))| {
+                *l = interlevel(
+                    &s_nerf[r * (n + 1)..(r + 1) * (n + 1)],
+                    &w_nerf[r * n..(r + 1) * n],
+                    &s_prop[r * (m + 1)..(r + 1) * (m + 1)],
+                    &w_prop[r * m..(r + 1) * m],
+                    radius,
+                    eps,
+                    scale,
+                    gr,
+                    tmp,
+                );
+            },
+        );
         Ok(())
     }
     fn adam_step(
