@@ -20,33 +20,51 @@ fn window() -> [f64; WIN] {
     g.map(|v| v / s)
 }
 
-/// Separable Gaussian filter of a `w` x `h` plane with zero padding (symmetric, so it is its own adjoint).
+/// Separable Gaussian filter of a `w` x `h` plane with zero padding (symmetric, so it is its own adjoint). Taps
+/// outside the plane are skipped, not added as zeros; where a whole window lies inside, the loop has no bounds
+/// tests but adds the same products in the same order (the same bits).
 fn filter(x: &[f64], w: usize, h: usize, g: &[f64; WIN]) -> Vec<f64> {
-    let r = (WIN / 2) as isize;
+    let r = WIN / 2;
     let mut tmp = vec![0.0; w * h];
     for y in 0..h {
-        for xx in 0..w {
-            let mut s = 0.0;
-            for (k, gk) in g.iter().enumerate() {
-                let xi = xx as isize + k as isize - r;
-                if xi >= 0 && (xi as usize) < w {
-                    s += gk * x[y * w + xi as usize];
+        let row = &x[y * w..(y + 1) * w];
+        for (xx, t) in tmp[y * w..(y + 1) * w].iter_mut().enumerate() {
+            *t = if xx >= r && xx + r < w {
+                let win = &row[xx - r..xx + r + 1];
+                g.iter().zip(win).fold(0.0, |s, (gk, v)| s + gk * v)
+            } else {
+                let mut s = 0.0;
+                for (k, gk) in g.iter().enumerate() {
+                    let xi = xx as isize + k as isize - r as isize;
+                    if xi >= 0 && (xi as usize) < w {
+                        s += gk * row[xi as usize];
+                    }
                 }
-            }
-            tmp[y * w + xx] = s;
+                s
+            };
         }
     }
     let mut out = vec![0.0; w * h];
     for y in 0..h {
-        for xx in 0..w {
-            let mut s = 0.0;
+        let o = &mut out[y * w..(y + 1) * w];
+        if y >= r && y + r < h {
             for (k, gk) in g.iter().enumerate() {
-                let yi = y as isize + k as isize - r;
-                if yi >= 0 && (yi as usize) < h {
-                    s += gk * tmp[yi as usize * w + xx];
+                let src = &tmp[(y + k - r) * w..(y + k - r + 1) * w];
+                for (v, s) in o.iter_mut().zip(src) {
+                    *v += gk * s;
                 }
             }
-            out[y * w + xx] = s;
+        } else {
+            for (xx, v) in o.iter_mut().enumerate() {
+                let mut s = 0.0;
+                for (k, gk) in g.iter().enumerate() {
+                    let yi = y as isize + k as isize - r as isize;
+                    if yi >= 0 && (yi as usize) < h {
+                        s += gk * tmp[yi as usize * w + xx];
+                    }
+                }
+                *v = s;
+            }
         }
     }
     out
@@ -133,4 +151,53 @@ pub fn psnr(pred: &[[f64; 3]], target: &[[f64; 3]]) -> f64 {
         .sum::<f64>()
         / (3 * pred.len()) as f64;
     -10.0 * mse.max(1e-20).log10()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The filter written plainly: every tap tested against the plane's bounds.
+    fn filter_plain(x: &[f64], w: usize, h: usize, g: &[f64; WIN]) -> Vec<f64> {
+        let r = (WIN / 2) as isize;
+        let conv = |src: &[f64], along_x: bool| {
+            let mut out = vec![0.0; w * h];
+            for y in 0..h {
+                for xx in 0..w {
+                    let mut s = 0.0;
+                    for (k, gk) in g.iter().enumerate() {
+                        let (xi, yi) = if along_x {
+                            (xx as isize + k as isize - r, y as isize)
+                        } else {
+                            (xx as isize, y as isize + k as isize - r)
+                        };
+                        if xi >= 0 && (xi as usize) < w && yi >= 0 && (yi as usize) < h {
+                            s += gk * src[yi as usize * w + xi as usize];
+                        }
+                    }
+                    out[y * w + xx] = s;
+                }
+            }
+            out
+        };
+        conv(&conv(x, true), false)
+    }
+
+    #[test]
+    fn the_filter_has_the_bits_of_the_plain_one_at_every_size() {
+        let g = window();
+        let mut seed = 7u64;
+        for (w, h) in [(1, 1), (5, 3), (11, 11), (12, 30), (40, 17), (64, 48)] {
+            let x: Vec<f64> = (0..w * h)
+                .map(|_| {
+                    seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                    (seed >> 11) as f64 / (1u64 << 53) as f64 - 0.3
+                })
+                .collect();
+            let (a, b) = (filter(&x, w, h, &g), filter_plain(&x, w, h, &g));
+            for (i, (p, q)) in a.iter().zip(&b).enumerate() {
+                assert_eq!(p.to_bits(), q.to_bits(), "{w}x{h} pixel {i}: {p} vs {q}");
+            }
+        }
+    }
 }
