@@ -148,6 +148,31 @@ pub fn erf_weight_f32(sigma: f64, res: f64) -> f32 {
     if z >= 4.0 { 1.0 } else { Real::erf(z) as f32 }
 }
 
+/// The cosine and sine of the pattern's angles `±HEX_ANGLES[j] + rotation`.
+fn hex_trig_of(rotation: f64, reverse: bool) -> [(f64, f64); HEX] {
+    std::array::from_fn(|j| {
+        let th = if reverse { -HEX_ANGLES[j] } else { HEX_ANGLES[j] } + rotation;
+        (th.cos(), th.sin())
+    })
+}
+
+/// The two patterns of evaluation (`(0, forward)` and `(pi/6, reversed)`, alternating along a ray), computed once.
+static EVAL_TRIG: std::sync::LazyLock<[[(f64, f64); HEX]; 2]> =
+    std::sync::LazyLock::new(|| [hex_trig_of(0.0, false), hex_trig_of(std::f64::consts::FRAC_PI_6, true)]);
+
+/// [`hex_trig_of`], from the table for evaluation's two patterns (the same bits: the same expression, computed
+/// once; renders call it for every interval and the sines and cosines were a twentieth of their time).
+#[inline]
+fn hex_trig(rotation: f64, reverse: bool) -> [(f64, f64); HEX] {
+    if rotation == 0.0 && !reverse {
+        EVAL_TRIG[0]
+    } else if rotation == std::f64::consts::FRAC_PI_6 && reverse {
+        EVAL_TRIG[1]
+    } else {
+        hex_trig_of(rotation, reverse)
+    }
+}
+
 /// The multisample points of one interval in world (normalised-scene) space, with their world-space
 /// Gaussian scale `r t_j / sqrt(2)`.
 #[allow(clippy::too_many_arguments)]
@@ -164,10 +189,10 @@ pub fn hex_points(
 ) {
     let (u, v) = perp_basis(d);
     let tj = hex_distances(t0, t1);
+    let trig = hex_trig(rotation, reverse);
     for j in 0..HEX {
-        let th = if reverse { -HEX_ANGLES[j] } else { HEX_ANGLES[j] } + rotation;
         let s = radius * tj[j] / std::f64::consts::SQRT_2;
-        let (c, sn) = (th.cos(), th.sin());
+        let (c, sn) = trig[j];
         for a in 0..3 {
             pts[j][a] = o[a] + d[a] * tj[j] + s * (c * u[a] + sn * v[a]);
         }
@@ -253,6 +278,20 @@ mod tests {
         let det = j[0][0] * (j[1][1] * j[2][2] - j[1][2] * j[2][1]) - j[0][1] * (j[1][0] * j[2][2] - j[1][2] * j[2][0])
             + j[0][2] * (j[1][0] * j[2][1] - j[1][1] * j[2][0]);
         assert!((det.cbrt() - contract(x).1).abs() < 1e-6);
+    }
+
+    #[test]
+    fn the_eval_patterns_table_has_the_bits_of_the_computed_angles() {
+        for (rot, rev) in [(0.0, false), (std::f64::consts::FRAC_PI_6, true), (0.3, false), (0.0, true)] {
+            let (a, b) = (hex_trig(rot, rev), hex_trig_of(rot, rev));
+            for j in 0..HEX {
+                assert_eq!(
+                    (a[j].0.to_bits(), a[j].1.to_bits()),
+                    (b[j].0.to_bits(), b[j].1.to_bits()),
+                    "{rot} {rev} {j}"
+                );
+            }
+        }
     }
 
     #[test]
