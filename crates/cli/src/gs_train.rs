@@ -25,6 +25,10 @@ pub struct GsTrainArgs {
     /// Stop growing beyond this many Gaussians (0: no limit).
     #[arg(long, default_value_t = 0)]
     max_gaussians: usize,
+    /// Reset every opacity to at most 2 x the pruning threshold every N steps while densifying (0: never; default:
+    /// gsplat's 3000).
+    #[arg(long)]
+    opacity_reset_every: Option<usize>,
     /// Seed of the view order, the splits and the random initialisation.
     #[arg(long, default_value_t = 0)]
     seed: u64,
@@ -38,6 +42,9 @@ pub fn run(a: GsTrainArgs, quiet: bool) -> Result<()> {
     let ds = data::load(&a.data, a.holdout).with_context(|| format!("reading {}", a.data.display()))?;
     let mut cfg = TrainConfig::with_iters(a.iters);
     cfg.densify.max_gaussians = a.max_gaussians;
+    if let Some(n) = a.opacity_reset_every {
+        cfg.densify.reset_every = n;
+    }
     cfg.seed = a.seed;
     let every = if quiet { 0 } else { (a.iters / 20).max(1) };
     let t = train(&ds, &cfg, every, |p| {

@@ -23,6 +23,8 @@ pub struct DensifyConfig {
     pub refine_start_iter: usize,
     pub refine_stop_iter: usize,
     pub refine_every: usize,
+    /// The opacity reset's period while densifying, and the step after which too-big Gaussians are pruned (as
+    /// gsplat: only after the first reset); 0: never either.
     pub reset_every: usize,
     /// No growth beyond this many Gaussians (0: no limit); pruning still runs.
     pub max_gaussians: usize,
@@ -131,7 +133,7 @@ pub fn refine(
     }
     // prune
     for (i, k) in keep.iter_mut().enumerate() {
-        let too_big = step > cfg.reset_every && max_scale(g, i) > cfg.prune_scale3d * scene_scale;
+        let too_big = cfg.reset_every > 0 && step > cfg.reset_every && max_scale(g, i) > cfg.prune_scale3d * scene_scale;
         if *k && (g.opacity(i) < cfg.prune_opa || too_big) {
             *k = false;
             counts.pruned += 1;

@@ -221,7 +221,7 @@ pub fn train_guided(
                     g.len()
                 );
             }
-            if step > 0 && step % dc.reset_every == 0 {
+            if dc.reset_every > 0 && step > 0 && step % dc.reset_every == 0 {
                 densify::reset_opacity(&mut g, dc);
                 adam.m.opacities.iter_mut().for_each(|v| *v = 0.0);
                 adam.v.opacities.iter_mut().for_each(|v| *v = 0.0);
