@@ -243,13 +243,17 @@ fn a_renderer_that_fitted_the_input_poses_is_switched_off() {
         let t = img.pixel(q[0] as u32, q[1] as u32);
         assert!((0..3).all(|c| (pj.rgb[c] - t[c] as f64).abs() < 1e-5), "{:?} vs {t:?}", pj.rgb);
     }
-    // weight 1 and the linearisation held between couplings (the pipeline's way): without the test the term
-    // pulls the views back towards their input poses
+    // weight 1 and the linearisation held between couplings, the paper's vote start and the corrections free from
+    // the first free step (the pipeline's way, presets/*.toml): without the test the term pulls the views back
+    // towards their input poses
     let cfg = MvcgConfig {
         grid_w: 0,
         grid_h: 0,
         lambda_nerf: 1.0,
         nerf_hold_linearisation: true,
+        tau_depth_start: 0.05,
+        tau_reproj_start: 2.0,
+        pose_only_intervals: 0,
         ..MvcgConfig::default().scaled_schedule(5)
     };
     let off = run(&case.views, None, None, &cfg).unwrap();
@@ -267,17 +271,17 @@ fn a_renderer_that_fitted_the_input_poses_is_switched_off() {
     assert!(f2.ate_out > 2.0 * f0.ate_out, "without the test: ATE {} (off) -> {}", f0.ate_out, f2.ate_out);
 }
 
-/// A cell of the robustness matrix (`bench mvcg --matrix-quick`: room, 24 views, 96x72, seed 1, 1 degree / 1%).
-fn quick_cell(exact_depth: bool) -> Cell {
-    Cell { scene: "room", views: 24, width: 96, height: 72, seed: 1, noise_deg: 1.0, noise_extent: 0.01, exact_depth }
+/// A cell of the robustness matrix (`bench mvcg --matrix-quick`: 24 views, 96x72, seed 1, 1 degree / 1%).
+fn quick_cell(scene: &'static str, exact_depth: bool) -> Cell {
+    Cell { scene, views: 24, width: 96, height: 72, seed: 1, noise_deg: 1.0, noise_extent: 0.01, exact_depth }
 }
 
-/// The issue's bounds on an exact-depth cell of the matrix with Mv-CG's defaults (correction grid on) at the
-/// matrix's schedule / 10: ATE <= 0.05x and rotation <= 0.1x of the input (measured 0.030x / 0.074x, 18 Dec).
-#[test]
-fn exact_depth_cell_meets_the_issue_bounds() {
-    let r = run_cell(&quick_cell(true), &MvcgConfig::default().scaled_schedule(10)).unwrap();
-    eprintln!("ATE {:.4}x rotation {:.4}x", r.ate_ratio, r.rot_ratio);
+/// Runs a matrix cell with Mv-CG's defaults at the matrix's schedule / 10 and asserts the issue's bounds
+/// ([`nevstereo_bench::mvcg_matrix::CellResult::meets_bounds`]: exact depth ATE <= 0.05x and rotation <= 0.1x of
+/// the input; stereo-like depth ATE <= 0.3x; never worse than the input).
+fn assert_cell_meets_the_issue_bounds(cell: Cell) {
+    let r = run_cell(&cell, &MvcgConfig::default().scaled_schedule(10)).unwrap();
+    eprintln!("{} exact {}: ATE {:.4}x rotation {:.4}x", cell.scene, cell.exact_depth, r.ate_ratio, r.rot_ratio);
     assert!(
         r.meets_bounds(),
         "ATE {} -> {} ({:.3}x), rotation {} -> {} ({:.3}x)",
@@ -290,22 +294,33 @@ fn exact_depth_cell_meets_the_issue_bounds() {
     );
 }
 
-/// The stereo-like-depth cell of the same: never worse than the input, ATE <= 0.45x (measured 0.361x, rotation
-/// 0.385x, 18 Dec). A regression guard: the issue's 0.3x is not met at this size and schedule (BENCHMARKS.md).
+/// The room's exact-depth cell (measured ATE 0.038x, rotation 0.089x, 18 Dec).
 #[test]
-fn stereo_like_depth_cell_improves_the_poses() {
-    let r = run_cell(&quick_cell(false), &MvcgConfig::default().scaled_schedule(10)).unwrap();
-    eprintln!("ATE {:.4}x rotation {:.4}x", r.ate_ratio, r.rot_ratio);
-    assert!(
-        r.ate_ratio <= 0.45 && r.rot_ratio <= 0.6,
-        "ATE {} -> {} ({:.3}x), rotation {} -> {} ({:.3}x)",
-        r.ate_in,
-        r.ate_out,
-        r.ate_ratio,
-        r.rot_in_deg,
-        r.rot_out_deg,
-        r.rot_ratio
-    );
+fn exact_depth_cell_meets_the_issue_bounds() {
+    assert_cell_meets_the_issue_bounds(quick_cell("room", true));
+}
+
+/// The tabletop's exact-depth cell. With the depth corrections refined jointly with the poses from the first free
+/// step, the poses wandered along the pose / correction valley and ended worse than the input (ATE 1.91x, rotation
+/// 2.64x, the correction of one view at scale 1.31, offset -0.80 m); refined alone for the first intervals
+/// (`MvcgConfig::pose_only_intervals`) from a wider first vote (`tau_depth_start`, `tau_reproj_start`) they
+/// converge (measured ATE 0.017x, rotation 0.059x, 18 Dec).
+#[test]
+fn tabletop_exact_depth_cell_meets_the_issue_bounds() {
+    assert_cell_meets_the_issue_bounds(quick_cell("tabletop", true));
+}
+
+/// The room's stereo-like-depth cell (measured ATE 0.195x, rotation 0.358x, 18 Dec; 0.361x before the pose-only
+/// intervals and the wider start).
+#[test]
+fn stereo_like_depth_cell_meets_the_issue_bounds() {
+    assert_cell_meets_the_issue_bounds(quick_cell("room", false));
+}
+
+/// The tabletop's stereo-like-depth cell (measured ATE 0.103x, rotation 0.207x, 18 Dec; 0.967x before).
+#[test]
+fn tabletop_stereo_like_depth_cell_meets_the_issue_bounds() {
+    assert_cell_meets_the_issue_bounds(quick_cell("tabletop", false));
 }
 
 /// Exact depth started at the true poses stays near them: the drift is a small fraction of the usual input error
@@ -315,7 +330,7 @@ fn stereo_like_depth_cell_improves_the_poses() {
 /// slows the convergence from perturbed poses, so it is off by default: BENCHMARKS.md).
 #[test]
 fn exact_depth_at_the_true_poses_stays_near_them() {
-    let mut case = make_case(&quick_cell(true).case_config());
+    let mut case = make_case(&quick_cell("room", true).case_config());
     let input: Vec<_> = case.views.iter().map(|v| v.pose).collect();
     let ate_in = nevstereo_mvcg::metrics::pose_errors(&input, &case.gt_poses).unwrap().ate;
     for (v, p) in case.views.iter_mut().zip(&case.gt_poses) {

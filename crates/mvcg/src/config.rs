@@ -16,11 +16,16 @@ pub struct MvcgConfig {
     pub min_shared_points: usize,
     /// Keep a pixel with at least this many votes (paper: m_vote = 2, i.e. confidence > 0.2 at N = 10).
     pub m_vote: usize,
-    /// Depth-consistency threshold `|d_j - z| / z` at the first step (paper: 5%).
+    /// Depth-consistency threshold `|d_j - z| / z` at the first step (paper: 5%) [defined here: 0.15]: the
+    /// input poses of the robustness matrix (1 degree / 1% of the scene extent, e.g. 6 cm at 0.6 m from a
+    /// tabletop) put most pixels outside the paper's 5% / 2 px, and a BA sampled among the few that agree is held
+    /// near the input poses; the wider start with [`MvcgConfig::pose_only_intervals`] was the best of the schedules
+    /// tried on the quick matrix (BENCHMARKS.md, History, Mv-CG).
     pub tau_depth_start: f64,
     /// Depth-consistency threshold at the end (paper: 1%).
     pub tau_depth_end: f64,
-    /// Forward-backward reprojection threshold in pixels at the first step (paper: 2.0 px).
+    /// Forward-backward reprojection threshold in pixels at the first step (paper: 2.0 px) [defined here: 8, see
+    /// [`MvcgConfig::tau_depth_start`]].
     pub tau_reproj_start: f64,
     /// Forward-backward reprojection threshold at the end (paper: 1.0 px).
     pub tau_reproj_end: f64,
@@ -110,6 +115,15 @@ pub struct MvcgConfig {
     /// fitted to the unrefined poses absorb the pose errors (on depth alone a small rotation is nearly a tilt of
     /// the depth, i.e. a grid ramp) and hold the poses there [defined here: true].
     pub reset_corrections_after_warmup: bool,
+    /// The depth corrections are held (at identity after the reset of the warm-up's) for this many coupling
+    /// intervals after the warm-up, and the poses alone are refined, before they are refined jointly
+    /// [defined here: 2]. On depth alone a pose error and a per-view depth correction are nearly degenerate (a
+    /// view's affine depth and grid trade against its distance and tilt to the surfaces it sees, and the vote
+    /// term, nearly L1, holds a correction only weakly); refined jointly from the input poses the corrections
+    /// absorb part of the pose error and the poses wander along that valley: on the matrix's tabletop with exact
+    /// depth they ended at 2.6x the input's rotation error, one view's correction at scale 1.31 and offset
+    /// -0.80 m. With the poses first they converge (ATE 0.017x).
+    pub pose_only_intervals: usize,
     /// At every vote after the warm-up, the poses and corrections of the ending interval are kept only when they
     /// keep at least as many pixels (multi-view consistency at the current thresholds) as the state at the start
     /// of the interval; else the interval is reverted (logged as `interval_reverted`). Depth-only BA on poor depth
@@ -209,9 +223,9 @@ impl Default for MvcgConfig {
             max_axis_angle_deg: 60.0,
             min_shared_points: 1,
             m_vote: 2,
-            tau_depth_start: 0.05,
+            tau_depth_start: 0.15,
             tau_depth_end: 0.01,
-            tau_reproj_start: 2.0,
+            tau_reproj_start: 8.0,
             tau_reproj_end: 1.0,
             ba_tau_depth: 0.05,
             ba_tau_reproj: 2.0,
@@ -233,6 +247,7 @@ impl Default for MvcgConfig {
             pose_prior_centre_factor: 1.0,
             scale_gauge: 1.0,
             reset_corrections_after_warmup: true,
+            pose_only_intervals: 2,
             revert_inconsistent_intervals: true,
             revert_margin: 0.005,
             grid_w: 4,

@@ -25,9 +25,14 @@ pub(super) struct StepOutcome {
 }
 
 /// The parameters the step optimises (ascending): per refinable view its pose (when free and not the gauge) and the
-/// correction entries the data touch. The gauge view's pose fixes the rigid motion of its component; the scale
+/// correction entries the data touch (when `corrections_free`, see [`crate::MvcgConfig::pose_only_intervals`]). The gauge view's pose fixes the rigid motion of its component; the scale
 /// gauge the common scale.
-pub(super) fn active_parameters(prob: &Problem, h: &BlockHessian, poses_free: bool) -> Vec<usize> {
+pub(super) fn active_parameters(
+    prob: &Problem,
+    h: &BlockHessian,
+    poses_free: bool,
+    corrections_free: bool,
+) -> Vec<usize> {
     let (v, bsz) = (prob.cams.len(), prob.bsz);
     let mut active = Vec::with_capacity(v * bsz);
     for i in 0..v {
@@ -36,6 +41,9 @@ pub(super) fn active_parameters(prob: &Problem, h: &BlockHessian, poses_free: bo
         }
         if poses_free && !prob.gauge[i] {
             active.extend(i * bsz..i * bsz + 6);
+        }
+        if !corrections_free {
+            continue;
         }
         active.extend((i * bsz + 6..(i + 1) * bsz).filter(|&k| h.diag(k) > 0.0));
     }

@@ -178,7 +178,8 @@ fn run_step(inp: &Inputs, st: &mut State, step: usize) -> Result<StepLog, MvcgEr
         sys.loss += cfg.lambda_nerf * ln;
     }
     let coupled = coupled && st.nerf.on;
-    let active = lm::active_parameters(prob, &sys.h, poses_free);
+    let corrections_free = !poses_free || step >= cfg.warmup_steps + cfg.pose_only_intervals * cfg.coupling_interval;
+    let active = lm::active_parameters(prob, &sys.h, poses_free, corrections_free);
     let o = lm::damped_step(prob, st, inp.init_poses, &sys, &samples, &active, loss_nerf.is_some());
     let ms = ts.elapsed().as_secs_f64() * 1e3;
     let log = StepLog {
