@@ -36,3 +36,30 @@ pub fn abs_rel_sum(pred: &DepthMap, gt: &DepthMap, mask: Option<&[bool]>) -> (f6
     }
     (s, n)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::Vector6;
+
+    /// The metric of the true poses is zero, also when they are given in another frame and scale (a similarity
+    /// of the whole trajectory), and a one-degree turn of every camera about its centre reads one degree.
+    #[test]
+    fn pose_errors_are_zero_up_to_a_similarity() {
+        let gt: Vec<Pose> = (0..12)
+            .map(|k| {
+                let a = k as f64 * 0.5;
+                Pose::exp(&Vector6::new(a.cos(), a.sin(), 0.1 * a.sin(), 0.2 * a.cos(), 0.3, a))
+            })
+            .collect();
+        let s =
+            Sim3::new(1.7, nevstereo_geom::so3::exp(&nalgebra::Vector3::new(0.3, -0.5, 1.1)), [0.4, -2.0, 0.7].into());
+        let moved: Vec<Pose> = gt.iter().map(|p| s.transform_pose(p)).collect();
+        let e = pose_errors(&moved, &gt).unwrap();
+        assert!(e.ate < 1e-9 && e.mean_rot_deg < 1e-5, "{e:?}");
+        let turn = nevstereo_geom::so3::exp(&nalgebra::Vector3::new(0.0, 1f64.to_radians(), 0.0));
+        let turned: Vec<Pose> = gt.iter().map(|p| Pose { r: p.r * turn, t: p.t }).collect();
+        let e = pose_errors(&turned, &gt).unwrap();
+        assert!(e.ate < 1e-9 && (e.mean_rot_deg - 1.0).abs() < 1e-6, "{e:?}");
+    }
+}
