@@ -133,7 +133,8 @@ pub fn refine(
     }
     // prune
     for (i, k) in keep.iter_mut().enumerate() {
-        let too_big = cfg.reset_every > 0 && step > cfg.reset_every && max_scale(g, i) > cfg.prune_scale3d * scene_scale;
+        let too_big =
+            cfg.reset_every > 0 && step > cfg.reset_every && max_scale(g, i) > cfg.prune_scale3d * scene_scale;
         if *k && (g.opacity(i) < cfg.prune_opa || too_big) {
             *k = false;
             counts.pruned += 1;
