@@ -34,14 +34,20 @@ fn mesh_agreement(
     (if n > 0 { sum / n as f64 } else { f64::INFINITY }, n as f64 / all as f64)
 }
 
-#[test]
-fn an_orbit_of_a_trained_field_writes_24_frames_whose_depth_is_the_meshs() {
-    let tmp = tempfile::tempdir().unwrap();
-    let data = tmp.path().join("data");
+/// The 16-view 64x48 synthetic tabletop (seed 5) in `dir/data`.
+fn tabletop16(dir: &std::path::Path) -> std::path::PathBuf {
+    let data = dir.join("data");
     ok(bin()
         .args(["--quiet", "synth", "--scene", "tabletop", "--views", "16", "--width", "64", "--height", "48"])
         .args(["--seed", "5", "--supersampling", "1", "--shadow-rays", "1", "--out"])
         .arg(&data));
+    data
+}
+
+#[test]
+fn an_orbit_of_a_trained_field_writes_24_frames_whose_depth_is_the_meshs() {
+    let tmp = tempfile::tempdir().unwrap();
+    let data = tabletop16(tmp.path());
     let ckpt = tmp.path().join("field");
     ok(bin().args(["--quiet", "train", "--preset", "test"]).arg(&data).arg("--out").arg(&ckpt));
     let out = tmp.path().join("orbit");
@@ -127,11 +133,7 @@ fn render_paths_refuse_bad_requests_with_a_message() {
 #[test]
 fn an_orbit_of_trained_gaussians_agrees_with_the_mesh() {
     let tmp = tempfile::tempdir().unwrap();
-    let data = tmp.path().join("data");
-    ok(bin()
-        .args(["--quiet", "synth", "--scene", "tabletop", "--views", "16", "--width", "64", "--height", "48"])
-        .args(["--seed", "5", "--supersampling", "1", "--shadow-rays", "1", "--out"])
-        .arg(&data));
+    let data = tabletop16(tmp.path());
     let gs = tmp.path().join("gs");
     ok(bin().args(["--quiet", "gs-train", "--iters", "300"]).arg(&data).arg("--out").arg(&gs));
     let ply = gs.join("point_cloud.ply");

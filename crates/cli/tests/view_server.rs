@@ -52,14 +52,20 @@ fn camera(w: u32, h: u32, extra: &str) -> String {
     )
 }
 
-#[test]
-fn view_serves_the_page_and_renders_and_refuses_bad_requests_with_400() {
-    let tmp = tempfile::tempdir().unwrap();
-    let data = tmp.path().join("data");
+/// A 6-view 32x24 synthetic tabletop in `dir/data`.
+fn tiny_tabletop(dir: &std::path::Path) -> std::path::PathBuf {
+    let data = dir.join("data");
     ok(bin()
         .args(["--quiet", "synth", "--scene", "tabletop", "--views", "6", "--width", "32", "--height", "24"])
         .args(["--supersampling", "1", "--shadow-rays", "1", "--out"])
         .arg(&data));
+    data
+}
+
+#[test]
+fn view_serves_the_page_and_renders_and_refuses_bad_requests_with_400() {
+    let tmp = tempfile::tempdir().unwrap();
+    let data = tiny_tabletop(tmp.path());
     let ckpt = tmp.path().join("field");
     ok(bin().args(["--quiet", "train", "--preset", "test", "--iters", "20"]).arg(&data).arg("--out").arg(&ckpt));
 
@@ -68,24 +74,7 @@ fn view_serves_the_page_and_renders_and_refuses_bad_requests_with_400() {
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(!o.status.success() && err.contains("loopback"), "{err}");
 
-    let mut child = bin()
-        .arg("view")
-        .arg(&ckpt)
-        .arg("--data")
-        .arg(&data)
-        .args(["--bind", "127.0.0.1:0"])
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
-    let mut line = String::new();
-    BufReader::new(child.stdout.take().unwrap()).read_line(&mut line).unwrap();
-    let server = Server(child);
-    let port: u16 = line
-        .trim()
-        .strip_prefix("http://127.0.0.1:")
-        .and_then(|s| s.trim_end_matches('/').parse().ok())
-        .unwrap_or_else(|| panic!("no address on stdout: {line:?}"));
+    let (server, port) = start(&[ckpt.as_os_str(), "--data".as_ref(), data.as_os_str()]);
 
     let (status, page) = exchange(port, b"GET / HTTP/1.1\r\nHost: x\r\n\r\n");
     let page = String::from_utf8_lossy(&page);
@@ -171,11 +160,7 @@ fn start(args: &[&std::ffi::OsStr]) -> (Server, u16) {
 #[test]
 fn view_renders_gaussians_as_render_does() {
     let tmp = tempfile::tempdir().unwrap();
-    let data = tmp.path().join("data");
-    ok(bin()
-        .args(["--quiet", "synth", "--scene", "tabletop", "--views", "6", "--width", "32", "--height", "24"])
-        .args(["--supersampling", "1", "--shadow-rays", "1", "--out"])
-        .arg(&data));
+    let data = tiny_tabletop(tmp.path());
     let gs = tmp.path().join("gs");
     ok(bin().args(["--quiet", "gs-train", "--iters", "100"]).arg(&data).arg("--out").arg(&gs));
     let ply = gs.join("point_cloud.ply");
