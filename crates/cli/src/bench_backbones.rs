@@ -34,12 +34,10 @@ pub struct BenchBackbonesArgs {
 }
 
 fn kind(s: &str) -> Result<BackboneKind> {
-    Ok(match s.trim() {
-        "zipnerf" => BackboneKind::Zipnerf,
-        "nerfacto" => BackboneKind::Nerfacto,
-        "3dgs" => BackboneKind::Gaussians,
-        other => bail!("--backbones: '{other}' is none of zipnerf, nerfacto, 3dgs"),
-    })
+    match BackboneKind::from_name(s.trim()) {
+        Some(k) => Ok(k),
+        None => bail!("--backbones: '{}' is none of zipnerf, nerfacto, 3dgs", s.trim()),
+    }
 }
 
 /// Runs `nevstereo bench backbones`.

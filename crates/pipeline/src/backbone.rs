@@ -10,8 +10,7 @@ use nevstereo_gaussians::GsRenderer;
 use nevstereo_gaussians::depth_loss::DepthTarget;
 use nevstereo_gaussians::train::TrainConfig;
 use nevstereo_geom::{DepthMap, Image, ViewRenderer};
-use nevstereo_io::{Scene, image_io};
-use rayon::prelude::*;
+use nevstereo_io::Scene;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
@@ -40,6 +39,11 @@ impl BackboneKind {
             BackboneKind::Nerfacto => "nerfacto",
             BackboneKind::Gaussians => "3dgs",
         }
+    }
+
+    /// The kind of a configuration name ([`BackboneKind::name`]).
+    pub fn from_name(s: &str) -> Option<Self> {
+        [BackboneKind::Zipnerf, BackboneKind::Nerfacto, BackboneKind::Gaussians].into_iter().find(|k| k.name() == s)
     }
 }
 
@@ -95,20 +99,13 @@ pub fn coarse_gs(gs: &TrainConfig) -> TrainConfig {
 
 /// The trained backbone of a field stage's folder `dir`, as a renderer.
 pub fn load(kind: BackboneKind, dir: &Path, gs: &TrainConfig) -> Result<Box<dyn ViewRenderer>> {
-    Ok(match kind {
-        BackboneKind::Zipnerf | BackboneKind::Nerfacto => {
-            let p = dir.join("field");
-            Box::new(
-                nevstereo_field::TrainedField::load(&p)
-                    .with_context(|| format!("loading the field {}", p.display()))?,
-            )
-        }
-        BackboneKind::Gaussians => {
-            let p = dir.join(GAUSSIANS_PLY);
-            let g =
-                nevstereo_gaussians::ply::read(&p).with_context(|| format!("loading the Gaussians {}", p.display()))?;
-            Box::new(GsRenderer::new(g, gs.background))
-        }
+    let at = match kind {
+        BackboneKind::Zipnerf | BackboneKind::Nerfacto => Located::Field(dir.join("field")),
+        BackboneKind::Gaussians => Located::Gaussians(dir.join(GAUSSIANS_PLY)),
+    };
+    Ok(match Trained::load(&at, gs.background)? {
+        Trained::Field(f) => f,
+        Trained::Gaussians(g) => Box::new(g),
     })
 }
 
@@ -152,25 +149,7 @@ pub fn train_gaussians(
         t.seconds
     ));
     let r = GsRenderer::new(t.gaussians, cfg.background);
-    let val_idx = scene.val_indices();
-    let renders: Vec<_> = (0..scene.frames.len())
-        .into_par_iter()
-        .map(|i| -> Result<_> {
-            crate::interrupt::check()?;
-            let v = r
-                .render(&scene.pinhole(i), &scene.frames[i].pose.unwrap_or_default())
-                .map_err(|e| anyhow::anyhow!("rendering {}: {e}", scene.frames[i].name))?;
-            Ok((i, v))
-        })
-        .collect::<Result<_>>()?;
-    for (i, v) in renders {
-        let f = &scene.frames[i];
-        crate::stages::context::write_depth_set(&dir.join("depth"), &f.stem(), &v.depth, false)?;
-        if val_idx.contains(&i) {
-            image_io::write_rgb_png(&dir.join("val").join(format!("{}.png", f.stem())), &v.rgb)?;
-        }
-    }
-    Ok(())
+    crate::stages::write_view_products(scene, &r, dir)
 }
 
 /// The configuration the coarse field stage reads (its cache key): for `zipnerf` the `[field]` table without

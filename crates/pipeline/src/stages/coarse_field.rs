@@ -6,7 +6,7 @@ use super::context::write_depth_set;
 use super::{Outcome, StageDef};
 use anyhow::Result;
 use nevstereo_field::{FieldConfig, TrainOptions, TrainView, TrainedField};
-use nevstereo_geom::{DepthMap, Image};
+use nevstereo_geom::{DepthMap, Image, ViewRenderer};
 use nevstereo_io::{Scene, image_io};
 use rayon::prelude::*;
 use std::path::Path;
@@ -74,12 +74,23 @@ pub fn train_field(
     )?;
     field.save(&dir.join("field"))?;
     notes.push(format!("{} training views, {} held out, {} iterations", views.len(), val.len(), cfg.iters));
-    // held-out renders for the NVS metrics, and the field's own depth for every view
+    write_view_products(scene, &field, dir)?;
+    Ok(field)
+}
+
+/// A field stage's products of a trained backbone (the field or the Gaussians): its median depth of every view
+/// (`dir/depth`, the later stages' prior) and its renders of the held-out views (`dir/val`, the NVS metrics).
+pub fn write_view_products(scene: &Scene, renderer: &dyn ViewRenderer, dir: &Path) -> Result<()> {
+    let val_idx = scene.val_indices();
     let renders: Vec<_> = (0..scene.frames.len())
         .into_par_iter()
         .map(|i| -> Result<_> {
             crate::interrupt::check()?;
-            Ok((i, field.render_view(&scene.pinhole(i), &scene.frames[i].pose.unwrap_or_default())))
+            let f = &scene.frames[i];
+            let v = renderer
+                .render(&scene.pinhole(i), &f.pose.unwrap_or_default())
+                .map_err(|e| anyhow::anyhow!("rendering {}: {e}", f.name))?;
+            Ok((i, v))
         })
         .collect::<Result<_>>()?;
     for (i, r) in renders {
@@ -89,5 +100,5 @@ pub fn train_field(
             image_io::write_rgb_png(&dir.join("val").join(format!("{}.png", f.stem())), &r.rgb)?;
         }
     }
-    Ok(field)
+    Ok(())
 }

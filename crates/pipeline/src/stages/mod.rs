@@ -19,7 +19,7 @@ mod refined_field;
 mod sfm;
 mod tsdf_mesh;
 
-pub use coarse_field::coarse_config as coarse_field_config;
+pub use coarse_field::{coarse_config as coarse_field_config, write_view_products};
 pub use context::StageCtx;
 pub use final_rule::final_depth;
 pub use r1_pairs::{PairInfo, extra_field, render_pairs};

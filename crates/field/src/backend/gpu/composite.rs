@@ -1,7 +1,7 @@
 //! The GPU twin of [`crate::backend::cpu::composite`] over a batch of rays with the same number `n` of samples
 //! each (`composite_forward.wgsl`, `composite_backward.wgsl`): one invocation per ray running the CPU's loops.
 
-use super::{DeviceBuffer, Gpu, GpuError};
+use super::{DeviceBuffer, Gpu, GpuError, check};
 use crate::backend::cpu::composite::{Composited, MEDIAN_MIN_ACC};
 
 const FORWARD: &str = include_str!("composite_forward.wgsl");
@@ -14,13 +14,6 @@ pub const RAY_OUT: usize = 8;
 pub fn ray_output(out: &[f32], ray: usize) -> Composited<f32> {
     let o = &out[ray * RAY_OUT..ray * RAY_OUT + 6];
     Composited { rgb: [o[0], o[1], o[2]], acc: o[3], expected: o[4], median: o[5] }
-}
-
-fn check(kernel: &'static str, b: &DeviceBuffer<f32>, need: usize) -> Result<(), GpuError> {
-    if b.len < need {
-        return Err(GpuError::Args { kernel, msg: format!("`{}` holds {} values, needs {need}", b.name, b.len) });
-    }
-    Ok(())
 }
 
 fn check_rays(kernel: &'static str, rays: usize, n: usize) -> Result<(), GpuError> {

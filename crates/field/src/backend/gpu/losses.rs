@@ -1,14 +1,7 @@
 //! The GPU twins of [`crate::backend::cpu::losses`] over a batch of rays (`losses_rgb.wgsl`,
 //! `losses_distortion.wgsl`, `losses_interlevel.wgsl`): one invocation per ray running the CPU's loops.
 
-use super::{DeviceBuffer, Gpu, GpuError};
-
-fn check(kernel: &'static str, b: &DeviceBuffer<f32>, need: usize) -> Result<(), GpuError> {
-    if b.len < need {
-        return Err(GpuError::Args { kernel, msg: format!("`{}` holds {} values, needs {need}", b.name, b.len) });
-    }
-    Ok(())
-}
+use super::{DeviceBuffer, Gpu, GpuError, check};
 
 fn check_rays(kernel: &'static str, rays: usize, per_ray: usize) -> Result<(), GpuError> {
     if rays.checked_mul(per_ray + 1).is_none_or(|v| v > u32::MAX as usize) {

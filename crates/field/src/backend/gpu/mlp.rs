@@ -3,7 +3,7 @@
 //! and pass (`mlp_forward.wgsl`, `mlp_backward_params.wgsl`, `mlp_backward_input.wgsl`). Not fused across
 //! layers yet: each layer is a plain dot-product kernel, one invocation per output value.
 
-use super::{DeviceBuffer, Gpu, GpuError};
+use super::{DeviceBuffer, Gpu, GpuError, check};
 use crate::backend::cpu::mlp::MlpLayout;
 
 const FORWARD: &str = include_str!("mlp_forward.wgsl");
@@ -12,13 +12,6 @@ const BACKWARD_INPUT: &str = include_str!("mlp_backward_input.wgsl");
 
 fn u(v: usize) -> u32 {
     v as u32
-}
-
-fn check(kernel: &'static str, what: &DeviceBuffer<f32>, need: usize) -> Result<(), GpuError> {
-    if what.len < need {
-        return Err(GpuError::Args { kernel, msg: format!("`{}` holds {} values, needs {need}", what.name, what.len) });
-    }
-    Ok(())
 }
 
 fn check_common(

@@ -167,6 +167,14 @@ fn acquire() -> Result<Gpu, GpuError> {
     Ok(Gpu { device, queue, info, limits, features, pipelines: Mutex::new(HashMap::new()) })
 }
 
+/// A kernel's argument check: `b` holds at least `need` elements (else an error naming the kernel and the buffer).
+pub(crate) fn check<T>(kernel: &'static str, b: &DeviceBuffer<T>, need: usize) -> Result<(), GpuError> {
+    if b.len < need {
+        return Err(GpuError::Args { kernel, msg: format!("`{}` holds {} values, needs {need}", b.name, b.len) });
+    }
+    Ok(())
+}
+
 /// A typed storage buffer on the device: `len` elements of `T`.
 pub struct DeviceBuffer<T> {
     /// The wgpu buffer (storage, copy source and destination).

@@ -1,7 +1,7 @@
 //! The GPU twin of [`crate::backend::cpu::resample::sample_intervals`] over a batch of rays (`resample.wgsl`):
 //! one invocation per ray running the CPU's inverse-CDF loops.
 
-use super::{DeviceBuffer, Gpu, GpuError};
+use super::{DeviceBuffer, Gpu, GpuError, check};
 
 /// Proposal resampling of `rays` rays (as [`crate::backend::cpu::resample::sample_intervals`] per ray): from
 /// the step functions `s` (rays x (m + 1)) and `w` (rays x m) annealed by `anneal`, `n` intervals per ray with
@@ -26,9 +26,7 @@ pub fn sample_intervals(
         return Err(args(format!("{rays} rays of {m} + {n} intervals exceed 32-bit indices")));
     }
     for (b, need) in [(s, rays * (m + 1)), (w, rays * m), (jitter, rays), (out, rays * (n + 1))] {
-        if b.len < need {
-            return Err(args(format!("`{}` holds {} values, needs {need}", b.name, b.len)));
-        }
+        check(K, b, need)?;
     }
     let tmp = gpu.zeros::<f32>("resampling scratch (CDFs, centres)", rays * (m + 1 + n))?;
     let p: [u32; 8] = [rays as u32, m as u32, n as u32, 0, anneal.to_bits(), (1.0f32 - 1e-7).to_bits(), 0, 0];
