@@ -15,7 +15,7 @@ use crate::backend::cpu::encode::{
 };
 use crate::backend::cpu::losses::{charbonnier, distortion, interlevel};
 use crate::backend::cpu::mip::{
-    HEX, contract, contract_backward, erf_weight, erf_weight_f32, hex_points, hex_points_backward,
+    HEX, contract, contract_backward, erf_weight_f32, erf_weight_grad, hex_points, hex_points_backward,
 };
 use crate::backend::cpu::mlp::{MlpLayout, mlp_backward, mlp_forward};
 use crate::backend::cpu::resample::{RayWarp, sample_intervals, truncated_gaussian_edges};

@@ -399,7 +399,7 @@ fn interval_points_backward(
         let mut gsu = 0.0;
         if su > 1e-12 {
             for l in 0..nl {
-                gsu += gaw[j * nl + l] as f64 * erf_weight(su, res[l] as f64).1;
+                gsu += gaw[j * nl + l] as f64 * erf_weight_grad(su, res[l] as f64);
             }
         }
         let giso = gsu * 0.5 * sc[j] / 4.0;

@@ -133,9 +133,15 @@ pub fn perp_basis_backward<R: Real>(d: [R; 3], gu: [R; 3], gv: [R; 3]) -> [R; 3]
 #[inline]
 pub fn erf_weight<R: Real>(sigma: R, res: R) -> (R, R) {
     let z = R::ONE / (R::from_f64(8f64.sqrt()) * sigma * res);
-    let w = z.erf();
+    (z.erf(), erf_weight_grad(sigma, res))
+}
+
+/// The derivative of [`erf_weight`] alone (the backward needs no erf).
+#[inline]
+pub fn erf_weight_grad<R: Real>(sigma: R, res: R) -> R {
+    let z = R::ONE / (R::from_f64(8f64.sqrt()) * sigma * res);
     let dwdz = R::from_f64(2.0 / std::f64::consts::PI.sqrt()) * (-(z * z)).exp();
-    (w, -dwdz * z / sigma)
+    -dwdz * z / sigma
 }
 
 /// The value of [`erf_weight`] in f32, as the forward pass stores it, without evaluating the erf where it rounds to
