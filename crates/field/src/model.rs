@@ -15,7 +15,7 @@ use crate::backend::cpu::encode::{
 };
 use crate::backend::cpu::losses::{charbonnier, distortion, interlevel};
 use crate::backend::cpu::mip::{
-    HEX, contract, contract_backward, erf_weight_f32, erf_weight_grad, hex_points, hex_points_backward,
+    HEX, contract, contract_backward, erf_weight_grad, erf_weights_f32, hex_points, hex_points_backward,
 };
 use crate::backend::cpu::mlp::{MlpLayout, mlp_backward, mlp_forward};
 use crate::backend::cpu::resample::{RayWarp, sample_intervals, truncated_gaussian_edges};
@@ -443,6 +443,7 @@ impl Workspace {
             let grid = &model.grids[k];
             let nl = grid.num_levels();
             let res: Vec<f32> = grid.levels.iter().map(|l| l.res as f32).collect();
+            let inv_res: Vec<f64> = res.iter().map(|&r| 1.0 / r as f64).collect();
             // (1) intervals and multisample points
             {
                 let (prev, cur) = self.lv.split_at_mut(k);
@@ -539,7 +540,7 @@ impl Workspace {
                                     rot,
                                     rev,
                                     group,
-                                    &res,
+                                    (&res, &inv_res),
                                     &mut pts[base..base + group],
                                     &mut aw[base * nl..(base + group) * nl],
                                 );
@@ -657,7 +658,7 @@ fn interval_points(
     rot: f64,
     rev: bool,
     group: usize,
-    res: &[f32],
+    (res, inv_res): (&[f32], &[f64]),
     pts: &mut [[f32; 3]],
     aw: &mut [f32],
 ) {
@@ -677,8 +678,6 @@ fn interval_points(
         let (y, iso) = contract(p[j]);
         pts[j] = [((y[0] + 2.0) / 4.0) as f32, ((y[1] + 2.0) / 4.0) as f32, ((y[2] + 2.0) / 4.0) as f32];
         let su = (0.5 * sc[j] * iso / 4.0).max(1e-12);
-        for l in 0..nl {
-            aw[j * nl + l] = erf_weight_f32(su, res[l] as f64);
-        }
+        erf_weights_f32(su, res, inv_res, &mut aw[j * nl..(j + 1) * nl]);
     }
 }

@@ -292,6 +292,7 @@ pub fn train_forward<B: Backend>(
         let mut s = b.read(&lb.s)?;
         let mut t = vec![0.0f32; nr * (n + 1)];
         let res: Vec<f32> = grid.levels.iter().map(|l| l.res as f32).collect();
+        let inv_res: Vec<f64> = res.iter().map(|&r| 1.0 / r as f64).collect();
         let mut pts = vec![[0.0f32; 3]; rows * group];
         let mut aw = vec![0.0f32; rows * group * nl];
         let per_ray = s
@@ -319,7 +320,7 @@ pub fn train_forward<B: Backend>(
                 let (rot, rev) = dr.rot[ray * n + i];
                 let (t0, t1) = (te[i] as f64, te[i + 1] as f64);
                 let (p, a) = (&mut pr[i * group..(i + 1) * group], &mut ar[i * group * nl..(i + 1) * group * nl]);
-                interval_points(o, d, rays.radius[ray] as f64, t0, t1, rot, rev, group, &res, p, a);
+                interval_points(o, d, rays.radius[ray] as f64, t0, t1, rot, rev, group, (&res, &inv_res), p, a);
             }
         });
         if dr.guided.iter().any(|g| *g) {

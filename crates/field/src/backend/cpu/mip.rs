@@ -144,14 +144,96 @@ pub fn erf_weight_grad<R: Real>(sigma: R, res: R) -> R {
     -dwdz * z / sigma
 }
 
-/// The value of [`erf_weight`] in f32, as the forward pass stores it, without evaluating the erf where it rounds to
-/// one: for `z >= 4`, `erfc(z) < 1.6e-8` is below half the f32 spacing under 1 (`2^-25`, about 2.98e-8), so
-/// `erf(z) as f32` is exactly `1.0` (the same bits as `erf_weight(sigma, res).0 as f32`, tested). The coarse levels
-/// of every sample are there, and the erf is a tenth of a render's time.
+/// The value of [`erf_weight`] in f32, as the forward pass stores it, through [`erf_f32`].
 #[inline]
 pub fn erf_weight_f32(sigma: f64, res: f64) -> f32 {
-    let z = 1.0 / (8f64.sqrt() * sigma * res);
-    if z >= 4.0 { 1.0 } else { Real::erf(z) as f32 }
+    let k = 8f64.sqrt() * sigma * res;
+    erf_f32(1.0 / k, k)
+}
+
+/// [`erf_weight_f32`] of one multisample at every grid level, without a division per level: `z = 1 / (sqrt(8)
+/// sigma N)` as `(1 / (sqrt(8) sigma)) * inv_res[l]` (`inv_res` = `1 / N` per level, computed once by the caller).
+/// The product may differ from the quotient in the last bit of an f64, far below what reaches the f32 weight.
+#[inline]
+pub fn erf_weights_f32(sigma: f64, res: &[f32], inv_res: &[f64], out: &mut [f32]) {
+    let k = 8f64.sqrt() * sigma;
+    let ik = 1.0 / k;
+    for ((o, &r), &ir) in out.iter_mut().zip(res).zip(inv_res) {
+        *o = erf_f32(ik * ir, k * r as f64);
+    }
+}
+
+/// Monomial coefficients (in `x` on `[-1, 1]`) of `g(z) = ln(z e^{z^2} erfc(z))` on `[1.25, 2.25)` and
+/// `[2.25, 4)`, fitted by `scripts/fit-erf.py` (largest error in erf 1.0e-11 and 9.0e-12).
+const ERF_TAIL: [(f64, f64, &[f64]); 2] = [
+    (
+        1.25,
+        2.25,
+        &[
+            -6.95747737482571016e-01,
+            5.59088365567906379e-02,
+            -1.83013692442134668e-02,
+            5.20715856230682776e-03,
+            -1.37690175947681698e-03,
+            3.50802667290531635e-04,
+            -8.79912714497770086e-05,
+            2.17114202118940957e-05,
+            -5.44769453416169883e-06,
+            1.70590450496696612e-06,
+            -4.47910662633347986e-07,
+        ],
+    ),
+    (
+        2.25,
+        4.0,
+        &[
+            -6.18246408567508232e-01,
+            2.32404815551249914e-02,
+            -8.61435768790562093e-03,
+            2.78124503287006507e-03,
+            -8.27993914082514825e-04,
+            2.31414281307751009e-04,
+            -6.28288139928052773e-05,
+            1.97182558755325439e-05,
+            -5.22586807097241905e-06,
+        ],
+    ),
+];
+
+/// `erf(z)` rounded to f32, for `z >= 0`: what the forward pass stores as a level weight; `inv_z` is `1 / z`
+/// (callers have it without a division).
+/// - `z >= 4`: exactly `1.0` (`erfc(z) < 1.6e-8` is below half the f32 spacing under 1, `2^-25`);
+/// - `z < 1.25`: libm's erf (its branches there are rational functions, without an exponential);
+/// - in between, where libm's erfc takes two exponentials: `1 - exp(g(z) - z^2) / z` with one exponential and the
+///   fitted `g` of [`ERF_TAIL`] (by [`estrin`]).
+///
+/// In between, within 1.1e-11 of the true erf, far below the f32 spacing (6e-8 under 1), so the f32 result is
+/// libm's except where the true value lies within 1e-11 of a rounding boundary (tested: under 0.1% of a dense
+/// sweep, and then by one f32 step).
+#[inline]
+pub fn erf_f32(z: f64, inv_z: f64) -> f32 {
+    if z >= 4.0 {
+        return 1.0;
+    }
+    if z < 1.25 {
+        return libm::erf(z) as f32;
+    }
+    let (a, b, c) = if z < 2.25 { ERF_TAIL[0] } else { ERF_TAIL[1] };
+    let x = (2.0 * z - a - b) * (1.0 / (b - a));
+    (1.0 - (estrin(c, x) - z * z).exp() * inv_z) as f32
+}
+
+/// The polynomial `sum c[i] x^i` (at most 16 coefficients) by Estrin's scheme: pairs, then pairs of pairs with
+/// `x^2`, `x^4`, `x^8`, a dependency chain of four steps where Horner's rule has one per coefficient.
+#[inline(always)]
+fn estrin(c: &[f64], x: f64) -> f64 {
+    debug_assert!(c.len() <= 16);
+    let k = |i: usize| c.get(i).copied().unwrap_or(0.0);
+    let p: [f64; 8] = std::array::from_fn(|i| k(2 * i) + k(2 * i + 1) * x);
+    let x2 = x * x;
+    let q: [f64; 4] = std::array::from_fn(|i| p[2 * i] + p[2 * i + 1] * x2);
+    let x4 = x2 * x2;
+    (q[0] + q[1] * x4) + (q[2] + q[3] * x4) * (x4 * x4)
 }
 
 /// The cosine and sine of the pattern's angles `±HEX_ANGLES[j] + rotation`.
@@ -301,20 +383,60 @@ mod tests {
     }
 
     #[test]
-    fn the_f32_erf_weight_has_the_bits_of_the_full_one() {
-        let mut saturated = 0;
-        for i in 0..200_000 {
-            // z from 1e-3 to about 30, densest around the cut at 4
-            let z = 1e-3 * (1.0f64 + 1e-4).powi(i * 3 / 2);
+    fn the_f32_erf_is_libms_to_one_f32_step_and_almost_always_its_bits() {
+        let (mut saturated, mut differ, mut n) = (0, 0, 0);
+        // z from 1e-3 to 30 in even log steps, then 1M even steps over the fitted tail [1.25, 4)
+        let log = (0..400_000).map(|i| 1e-3 * (i as f64 * (3e4f64).ln() / 4e5).exp());
+        for z in log.chain((0..1_000_000).map(|i| 1.25 + 2.75 * i as f64 / 1e6)) {
             let (sigma, res) = (1.0 / (8f64.sqrt() * z * 64.0), 64.0);
             let full = erf_weight(sigma, res).0 as f32;
             let fast = erf_weight_f32(sigma, res);
-            assert_eq!(full.to_bits(), fast.to_bits(), "z {z}: {full} vs {fast}");
+            let steps = (full.to_bits() as i64 - fast.to_bits() as i64).abs();
+            assert!(steps <= 1, "z {z}: {full} vs {fast} ({steps} f32 steps)");
+            differ += (steps != 0) as usize;
             saturated += (fast == 1.0) as usize;
+            n += 1;
         }
+        assert!(differ * 1000 < n, "{differ} of {n} differ from libm's f32 bits");
         assert!(saturated > 1000, "the shortcut is never taken ({saturated})");
+        // the fitted tail against an independent erf (its series times exp(-z^2), 200 terms), at the pieces' ends
+        // and between
+        for z in [1.25f64, 1.6, 2.0, 2.2499, 2.25, 3.0, 3.5, 3.999] {
+            let series: f64 = (0..200)
+                .map(|n| {
+                    let mut t = 2.0 / std::f64::consts::PI.sqrt() * z;
+                    for k in 1..=n {
+                        t *= 2.0 * z * z / (2 * k + 1) as f64;
+                    }
+                    t
+                })
+                .sum::<f64>()
+                * (-z * z).exp();
+            let e = erf_f32(z, 1.0 / z);
+            assert!((e as f64 - series).abs() < 1.2e-7, "z {z}: {e} vs {series}");
+        }
         // just below the cut the erf is not yet one in f32
         assert!(erf_weight_f32(1.0 / (8f64.sqrt() * 3.8 * 64.0), 64.0) < 1.0);
+    }
+
+    #[test]
+    fn the_per_level_weights_are_the_single_ones() {
+        // a geometric hash grid's resolutions (16 to 2048) and footprints from fine to coarse
+        let res: Vec<f32> = (0..16).map(|l| (16.0 * 1.38f64.powi(l)).floor() as f32).collect();
+        let inv: Vec<f64> = res.iter().map(|&r| 1.0 / r as f64).collect();
+        let (mut out, mut differ, mut n) = (vec![0.0f32; res.len()], 0, 0);
+        for i in 0..20_000 {
+            let sigma = 1e-6 * (i as f64 * 1e-3).exp();
+            erf_weights_f32(sigma, &res, &inv, &mut out);
+            for (l, &w) in out.iter().enumerate() {
+                let single = erf_weight_f32(sigma, res[l] as f64);
+                let steps = (w.to_bits() as i64 - single.to_bits() as i64).abs();
+                assert!(steps <= 1, "sigma {sigma} level {l}: {w} vs {single}");
+                differ += (steps != 0) as usize;
+                n += 1;
+            }
+        }
+        assert!(differ * 1000 < n, "{differ} of {n} differ");
     }
 
     #[test]
