@@ -57,6 +57,9 @@ fn main() {
             );
         }
     }
+    if std::env::var("MVCG_PERVIEW").is_ok_and(|v| v == "1") {
+        per_view(&case, &out);
+    }
     let f = evaluate_case(&case, &out).unwrap();
     println!(
         "ate {:.4}->{:.4} ({:.3}x) rot {:.3}->{:.3} ({:.3}x) relrot {:.3}->{:.3} absrel {:.4}->{:.4} ({:.3}x) kept_good {:.3} kept_bad {:.3} {:.3}s/step",
@@ -87,4 +90,28 @@ fn config(base: MvcgConfig) -> MvcgConfig {
         m.insert(k.clone(), v.clone());
     }
     serde_json::from_value(serde_json::Value::Object(m)).unwrap()
+}
+
+/// Per view: the centre error after the Sim(3) alignment of the refined poses (and of the input), the rotation error,
+/// the kept fraction, the neighbours and the correction.
+fn per_view(case: &nevstereo_bench::fixtures::SynthCase, out: &nevstereo_mvcg::MvcgOutput) {
+    let gtc: Vec<_> = case.gt_poses.iter().map(|p| p.center()).collect();
+    let align = |poses: &[nevstereo_geom::Pose]| {
+        let c: Vec<_> = poses.iter().map(|p| p.center()).collect();
+        nevstereo_geom::umeyama(&c, &gtc, true).unwrap()
+    };
+    let input: Vec<_> = case.views.iter().map(|v| v.pose).collect();
+    let (si, so) = (align(&input), align(&out.poses));
+    eprintln!("Sim3 scale in {:.4} out {:.4}", si.s, so.s);
+    for (i, r) in out.views.iter().enumerate() {
+        let g = &case.gt_poses[i];
+        let ein = (si.transform_point(&input[i].center()) - gtc[i]).norm();
+        let eout = (so.transform_point(&out.poses[i].center()) - gtc[i]).norm();
+        let rin = g.rotation_angle_to(&si.transform_pose(&input[i])).to_degrees();
+        let rout = g.rotation_angle_to(&so.transform_pose(&out.poses[i])).to_degrees();
+        eprintln!(
+            "view {i:2} gauge {} c {ein:.4}->{eout:.4} rot {rin:.3}->{rout:.3} kept {:.3} a {:.4} b {:.4} nbrs {:?}",
+            r.gauge as u8, r.kept_fraction, r.correction.a, r.correction.b, r.neighbours
+        );
+    }
 }

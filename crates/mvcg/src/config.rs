@@ -124,12 +124,34 @@ pub struct MvcgConfig {
     /// depth they ended at 2.6x the input's rotation error, one view's correction at scale 1.31 and offset
     /// -0.80 m. With the poses first they converge (ATE 0.017x).
     pub pose_only_intervals: usize,
+    /// The thresholds are held at their start values during the warm-up and annealed over the free steps only
+    /// (from the end of the warm-up to the last interval), so that the poses are released into the wide first
+    /// vote [defined here: true]. Annealed over the whole run, the warm-up (poses fixed) narrows the vote before a
+    /// pose has moved: at the matrix's schedule / 10 the poses were released at 7.2% / 4.1 px, and with input poses
+    /// 3 degrees / 3% off the BA was sampled among the few pixels that agree by chance (room, 24 views 96x72, exact
+    /// depth: ATE 0.659x, released at the start thresholds 0.012x; BENCHMARKS.md, History, Mv-CG). The `cpu` and
+    /// `test` presets keep the old schedule (their figures were taken with it).
+    pub anneal_after_warmup: bool,
+    /// At the end of the warm-up the corrections are reset (see [`MvcgConfig::reset_corrections_after_warmup`])
+    /// before that step's vote, so that the first free interval's masks and normals are those of the depth it
+    /// optimises [defined here: true; `false`, the old order, voted with the warm-up's corrections and reset them
+    /// after, and is what the `cpu` and `test` presets keep].
+    pub revote_after_reset: bool,
     /// At every vote after the warm-up, the poses and corrections of the ending interval are kept only when they
     /// keep at least as many pixels (multi-view consistency at the current thresholds) as the state at the start
     /// of the interval; else the interval is reverted (logged as `interval_reverted`). Depth-only BA on poor depth
     /// (e.g. the coarse stereo depth of the 64x48 CI case) is nearly flat in the poses and would otherwise let them wander by
     /// degrees; the vote is the method's own, ground-truth-free measure of consistency [defined here: true].
     pub revert_inconsistent_intervals: bool,
+    /// At the end of the run the refined state is compared with the input (input poses, identity corrections) by the
+    /// same measure as the interval check, at the end thresholds: when the input keeps more than
+    /// [`MvcgConfig::revert_margin`] more of the valid pixels, the input poses are returned (logged, and
+    /// [`crate::MvcgOutput::reverted_to_input`]) [defined here: true]. The interval checks compare each interval
+    /// with its own start, so a run of intervals each within the margin could still end below the input. The
+    /// measure is the method's ground-truth-free consistency, not the pose error: a run can end more consistent
+    /// and still farther from the true poses. The `cpu` and `test` presets keep it off (their figures were taken
+    /// without it).
+    pub revert_to_input: bool,
     /// An interval is reverted only when its start state keeps more than this fraction of the valid pixels above
     /// the current state (converged poses fluctuate by a few tenths of a percent) [defined here: 0.005].
     pub revert_margin: f64,
@@ -153,6 +175,16 @@ pub struct MvcgConfig {
     /// Smallest Levenberg-Marquardt damping [defined here: 0, plain Gauss-Newton once steps are accepted; a floor
     /// such as 0.05 turns the weakly determined directions into a slow first-order descent].
     pub lm_lambda_min: f64,
+    /// The damping is reset to [`MvcgConfig::lm_lambda_init`] when the poses are released and when the corrections
+    /// are released after [`MvcgConfig::pose_only_intervals`] [defined here: false, the damping carried over].
+    pub lm_reset_at_release: bool,
+    /// A step that the trust region ([`MvcgConfig::max_step_rot_deg`], [`MvcgConfig::max_step_trans_rel`]) would
+    /// cap is re-solved with a tenfold damping (at least [`MvcgConfig::lm_lambda_init`]) up to three times before the
+    /// capped step is tried, and an accepted capped step does not lower the damping [defined here: false, the
+    /// capped Gauss-Newton step is tried and the damping lowered when it is accepted. Measured at schedule / 10 with
+    /// exact depth and 3 degrees / 3% (18 Dec, loaded): room 24 views 96x72 seed 3 ATE 0.846x -> 0.012x, but the
+    /// tabletop's seeds 1-3 0.582x / 0.572x / 0.317x -> 0.640x / 0.606x / 0.852x; not adopted].
+    pub lm_cap_raises_damping: bool,
     /// Pixels per view sampled for the photometric term [defined here].
     pub nerf_pixels_per_view: usize,
     /// Huber threshold of the photometric residual (norm of the RGB error, RGB in [0, 1]) [defined here: 0.1]:
@@ -248,8 +280,11 @@ impl Default for MvcgConfig {
             scale_gauge: 1.0,
             reset_corrections_after_warmup: true,
             pose_only_intervals: 2,
+            anneal_after_warmup: true,
+            revote_after_reset: true,
             revert_inconsistent_intervals: true,
             revert_margin: 0.005,
+            revert_to_input: true,
             grid_w: 4,
             grid_h: 3,
             grid_reg: 1e-3,
@@ -259,6 +294,8 @@ impl Default for MvcgConfig {
             max_step_trans_rel: 0.05,
             lm_lambda_init: 1e-3,
             lm_lambda_min: 0.0,
+            lm_reset_at_release: false,
+            lm_cap_raises_damping: false,
             nerf_pixels_per_view: 256,
             nerf_huber: 0.1,
             nerf_edge_quantile: 0.0,
@@ -354,10 +391,13 @@ impl MvcgConfig {
         Ok(())
     }
 
-    /// The annealed thresholds `(tau_depth, tau_reproj)` at `step` (linear from start to end over the run).
+    /// The annealed thresholds `(tau_depth, tau_reproj)` at `step`: linear from start to end over the run up to the
+    /// start of the last interval, or, with [`MvcgConfig::anneal_after_warmup`], held at the start during the
+    /// warm-up and linear from its end to the start of the last interval.
     pub fn thresholds_at(&self, step: usize) -> (f64, f64) {
         let last = self.total_steps.saturating_sub(self.coupling_interval).max(1);
-        let f = (step as f64 / last as f64).clamp(0.0, 1.0);
+        let first = if self.anneal_after_warmup { self.warmup_steps.min(last - 1) } else { 0 };
+        let f = (step.saturating_sub(first) as f64 / (last - first) as f64).clamp(0.0, 1.0);
         (
             self.tau_depth_start + (self.tau_depth_end - self.tau_depth_start) * f,
             self.tau_reproj_start + (self.tau_reproj_end - self.tau_reproj_start) * f,
@@ -390,5 +430,36 @@ impl VoteThresholds {
     /// The confidence (`votes / num_neighbors`) at and above which a pixel has at least `min_votes` votes.
     pub fn min_confidence(&self, num_neighbors: usize) -> f32 {
         self.min_votes as f32 / num_neighbors.max(1) as f32 - 1e-4
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// With `anneal_after_warmup` the thresholds stay at the start through the warm-up and reach the end at the
+    /// last interval; without it they anneal from step 0.
+    #[test]
+    fn thresholds_anneal_over_the_free_steps() {
+        let cfg = MvcgConfig::default().scaled_schedule(10); // warm-up 50, interval 10, 100 steps
+        let start = (cfg.tau_depth_start, cfg.tau_reproj_start);
+        let end = (cfg.tau_depth_end, cfg.tau_reproj_end);
+        let at = |c: &MvcgConfig, step: usize, f: f64| {
+            let (d, r) = c.thresholds_at(step);
+            let want = (start.0 + (end.0 - start.0) * f, start.1 + (end.1 - start.1) * f);
+            assert!((d - want.0).abs() < 1e-12 && (r - want.1).abs() < 1e-12, "step {step}: {:?} vs {want:?}", (d, r));
+        };
+        at(&cfg, 0, 0.0);
+        at(&cfg, 50, 0.0); // held through the warm-up
+        at(&cfg, 70, 0.5);
+        at(&cfg, 90, 1.0);
+        at(&cfg, 99, 1.0);
+        let old = MvcgConfig { anneal_after_warmup: false, ..cfg.clone() };
+        at(&old, 0, 0.0);
+        at(&old, 50, 50.0 / 90.0);
+        at(&old, 90, 1.0);
+        // a warm-up as long as the run: the end at the last interval, no division by zero
+        let long = MvcgConfig { warmup_steps: 1000, ..cfg };
+        at(&long, 99, 1.0);
     }
 }

@@ -73,12 +73,17 @@ pub(super) fn damped_step(
     };
     let lm_before = st.lm_lambda;
     if !active.is_empty() && sys.num_geo > 0 {
-        for _attempt in 0..4 {
+        for attempt in 0..4 {
             let Some(delta) = st.solver.solve_damped(&sys.h, &sys.g, active, st.lm_lambda, sys.rank1.as_ref()) else {
                 st.lm_lambda = (st.lm_lambda * 10.0).min(1e8);
                 continue;
             };
-            let (cand_poses, cand_corr) = candidate(prob, &st.poses, &st.corr, active, delta.as_slice());
+            let (cand_poses, cand_corr, capped) = candidate(prob, &st.poses, &st.corr, active, delta.as_slice());
+            if capped && cfg.lm_cap_raises_damping && attempt < 3 {
+                // a step beyond the trust region: damp it into the region rather than scale it down
+                st.lm_lambda = (st.lm_lambda * 10.0).max(cfg.lm_lambda_init).min(1e8);
+                continue;
+            }
             let depth_cand = evaluate(prob, &cand_poses, &cand_corr, samples, sys.ng, sys.nv);
             let base_cand =
                 depth_cand + pose_prior(&cand_poses, init_poses, prob.scale, cfg).0 + scale_gauge(prob, &cand_corr);
@@ -100,7 +105,9 @@ pub(super) fn damped_step(
                 (o.max_rot, o.max_tr, o.mean_rot, o.mean_tr) = update_sizes(&st.poses, &cand_poses);
                 st.poses = cand_poses;
                 st.corr = cand_corr;
-                st.lm_lambda = (st.lm_lambda / 3.0).max(cfg.lm_lambda_min);
+                if !(capped && cfg.lm_cap_raises_damping) {
+                    st.lm_lambda = (st.lm_lambda / 3.0).max(cfg.lm_lambda_min);
+                }
                 break;
             }
             st.lm_lambda = (st.lm_lambda * 4.0).min(1e8);
@@ -115,14 +122,14 @@ pub(super) fn damped_step(
 }
 
 /// The candidate state of the solution `delta` over the active indices, with every view's pose update capped by
-/// the trust region (`max_step_rot_deg`, `max_step_trans_rel` of the scene scale).
+/// the trust region (`max_step_rot_deg`, `max_step_trans_rel` of the scene scale), and whether a view was capped.
 fn candidate(
     prob: &Problem,
     poses: &[Pose],
     corr: &[DepthCorrection],
     active: &[usize],
     delta: &[f64],
-) -> (Vec<Pose>, Vec<DepthCorrection>) {
+) -> (Vec<Pose>, Vec<DepthCorrection>, bool) {
     let (cfg, v, bsz) = (prob.cfg, poses.len(), prob.bsz);
     let p = v * bsz;
     let mut full = vec![0.0; p];
@@ -131,6 +138,7 @@ fn candidate(
     }
     // trust region: cap the pose update of every view
     let (cap_rot, cap_tr) = (cfg.max_step_rot_deg.to_radians(), cfg.max_step_trans_rel * prob.scale);
+    let mut capped = false;
     for i in 0..v {
         let d = &mut full[i * bsz..i * bsz + 6];
         let rn = (d[3] * d[3] + d[4] * d[4] + d[5] * d[5]).sqrt();
@@ -138,6 +146,7 @@ fn candidate(
         let f = (if rn > cap_rot { cap_rot / rn } else { 1.0 }).min(if tn > cap_tr { cap_tr / tn } else { 1.0 });
         if f < 1.0 {
             d.iter_mut().for_each(|x| *x *= f);
+            capped = true;
         }
     }
     let mut cand_poses = poses.to_vec();
@@ -149,7 +158,7 @@ fn candidate(
         }
         cand_corr[i].add(&d[6..]);
     }
-    (cand_poses, cand_corr)
+    (cand_poses, cand_corr, capped)
 }
 
 /// `(max rotation deg, max centre shift, mean rotation deg, mean centre shift)` over the views that moved.

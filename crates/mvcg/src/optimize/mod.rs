@@ -117,7 +117,7 @@ pub fn run(
         step_time += l.ms;
         log.push(l);
     }
-    final_vote(&prob, &mut st, &mut log);
+    let reverted_to_input = final_vote(&prob, &mut st, &mut log, &init_poses);
     let (depth, confidence, reports) = outputs(&prob, &st, views, &init_poses);
     let steps = cfg.total_steps.max(1) as f64;
     Ok(MvcgOutput {
@@ -132,6 +132,7 @@ pub fn run(
         seconds: t0.elapsed().as_secs_f64(),
         seconds_per_step: step_time / steps / 1e3,
         reverted_intervals: st.reverted_intervals,
+        reverted_to_input,
     })
 }
 
@@ -142,12 +143,32 @@ fn run_step(inp: &Inputs, st: &mut State, step: usize) -> Result<StepLog, MvcgEr
     let ts = Instant::now();
     let (tau_d, tau_r) = cfg.thresholds_at(step);
     let revoted = step > 0 && step.is_multiple_of(cfg.coupling_interval);
-    let (interval_reverted, checked) = if revoted { revote_and_check(prob, st, (tau_d, tau_r)) } else { (false, None) };
+    let reset = step == cfg.warmup_steps && step > 0 && cfg.reset_corrections_after_warmup;
+    // the warm-up's corrections were fitted to the unrefined poses and absorb their errors (pose and depth
+    // correction are nearly degenerate on depth alone); they are refitted jointly with the poses
+    let reset_corrections =
+        |st: &mut State| st.corr.iter_mut().for_each(|c| *c = DepthCorrection::identity(cfg.grid_w, cfg.grid_h));
+    if reset && cfg.revote_after_reset {
+        reset_corrections(st);
+    }
+    let (mut interval_reverted, mut checked) = (false, None);
+    if revoted {
+        (interval_reverted, checked) = revote_and_check(prob, st, (tau_d, tau_r));
+    } else if reset && cfg.revote_after_reset {
+        // the release between two intervals: the votes of the reset corrections
+        st.vs = revote(prob, &st.poses, &st.corr, (tau_d, tau_r));
+    }
     let poses_free = step >= cfg.warmup_steps;
-    if step == cfg.warmup_steps && step > 0 && cfg.reset_corrections_after_warmup {
-        // the warm-up's corrections were fitted to the unrefined poses and absorb their errors (pose and depth
-        // correction are nearly degenerate on depth alone); they are refitted jointly with the poses
-        st.corr.iter_mut().for_each(|c| *c = DepthCorrection::identity(cfg.grid_w, cfg.grid_h));
+    let corrections_released = cfg.pose_only_intervals > 0
+        && step == cfg.warmup_steps + cfg.pose_only_intervals * cfg.coupling_interval
+        && step > 0;
+    if cfg.lm_reset_at_release && ((step == cfg.warmup_steps && step > 0) || corrections_released) {
+        // new parameters enter: the damping of the previous problem (often ~1e-28 after a warm-up of accepted
+        // steps) says nothing about them
+        st.lm_lambda = cfg.lm_lambda_init.max(cfg.lm_lambda_min);
+    }
+    if reset && !cfg.revote_after_reset {
+        reset_corrections(st);
     }
     if poses_free && cfg.revert_inconsistent_intervals && st.snapshot.is_none() {
         st.snapshot = Some((st.poses.clone(), st.corr.clone()));
@@ -240,8 +261,9 @@ fn revote_and_check(prob: &Problem, st: &mut State, th: (f64, f64)) -> (bool, Op
 }
 
 /// The final vote at the end thresholds (the last interval checked like the others, its outcome in the last log
-/// line).
-fn final_vote(prob: &Problem, st: &mut State, log: &mut [StepLog]) {
+/// line), then, with [`MvcgConfig::revert_to_input`], the check of the whole run against the input: returns whether
+/// the input state was restored.
+fn final_vote(prob: &Problem, st: &mut State, log: &mut [StepLog], init_poses: &[Pose]) -> bool {
     let cfg = prob.cfg;
     let end = (cfg.tau_depth_end, cfg.tau_reproj_end);
     st.vs = revote(prob, &st.poses, &st.corr, end);
@@ -265,6 +287,27 @@ fn final_vote(prob: &Problem, st: &mut State, log: &mut [StepLog]) {
             st.reverted_intervals
         );
     }
+    if !cfg.revert_to_input {
+        return false;
+    }
+    // the interval checks compare each interval with its own start (within a margin); this compares the run's
+    // result with its input, so that the output is never less consistent than the input by the method's own measure
+    let identity: Vec<DepthCorrection> =
+        (0..init_poses.len()).map(|_| DepthCorrection::identity(cfg.grid_w, cfg.grid_h)).collect();
+    let input = revote(prob, init_poses, &identity, end);
+    if input.kept_fraction <= st.vs.kept_fraction + cfg.revert_margin {
+        return false;
+    }
+    tracing::warn!(
+        "Mv-CG: the input poses keep {:.1}% of the pixels at the end thresholds, the refined ones {:.1}%: the input \
+         poses are returned",
+        100.0 * input.kept_fraction,
+        100.0 * st.vs.kept_fraction
+    );
+    st.poses = init_poses.to_vec();
+    st.corr = identity;
+    st.vs = input;
+    true
 }
 
 /// The filtered, corrected depth maps (0 where rejected), the confidence maps and the per-view reports of the

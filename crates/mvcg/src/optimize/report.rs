@@ -131,4 +131,7 @@ pub struct MvcgOutput {
     pub seconds_per_step: f64,
     /// Intervals (after the warm-up) whose pose and correction updates were reverted as less consistent.
     pub reverted_intervals: usize,
+    /// Whether the run returned the input poses (and identity corrections) because they kept more pixels at the
+    /// end thresholds than the refined state ([`crate::MvcgConfig::revert_to_input`]).
+    pub reverted_to_input: bool,
 }
