@@ -2,6 +2,7 @@
 
 use clap::{CommandFactory, FromArgMatches, Parser, Subcommand};
 
+mod backend_args;
 mod bench;
 mod bench_backbones;
 mod bench_fidelity;

@@ -21,6 +21,8 @@ pub struct PairsArgs {
     /// The configuration: `pairs` reads `[pairs]` (e.g. `--set pairs.disparity_frac=0.15`).
     #[command(flatten)]
     pub cfg: crate::config_args::ConfigArgs,
+    #[command(flatten)]
+    pub backend: crate::backend_args::BackendArgs,
     /// Print one JSON object (`{"pairs": N, "out": DIR}`) on stdout.
     #[arg(long)]
     pub json: bool,
@@ -31,7 +33,9 @@ pub fn run(a: PairsArgs) -> Result<()> {
     let field = nevstereo_field::TrainedField::load(&a.ckpt)?;
     let scene = nevstereo_io::read_scene(&a.data).with_context(|| format!("reading {}", a.data.display()))?;
     anyhow::ensure!(scene.has_poses(), "{}: the data set has frames without poses", a.data.display());
-    let cfg: PairConfig = a.cfg.resolve(None)?.pairs;
+    let run_cfg = a.cfg.resolve_with(None, &a.backend.sets())?.config;
+    crate::backend_args::cpu_only("pairs", run_cfg.field.backend);
+    let cfg: PairConfig = run_cfg.pairs;
     let mut notes = vec![];
     let extra = nevstereo_pipeline::stages::extra_field(&field, &cfg)?;
     let extra = extra.as_ref().map(|f| f as &dyn nevstereo_geom::ViewRenderer);

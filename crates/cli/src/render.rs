@@ -22,6 +22,8 @@ pub struct RenderArgs {
     /// The configuration (`render` reads `[ingest]`'s `holdout` for data sets without a split).
     #[command(flatten)]
     pub cfg: crate::config_args::ConfigArgs,
+    #[command(flatten)]
+    pub backend: crate::backend_args::BackendArgs,
     /// Render these cameras instead (another data set / camera file with poses).
     #[arg(long)]
     pub cameras: Option<PathBuf>,
@@ -70,7 +72,9 @@ pub fn run(args: RenderArgs) -> Result<()> {
         None => None,
     };
     // PLY files do not store a background: the `[backbone.gs]` one, as the pipeline renders
-    let background = args.cfg.resolve(None)?.backbone.gs.background;
+    let run_cfg = args.cfg.resolve_with(None, &args.backend.sets())?.config;
+    crate::backend_args::cpu_only("render", run_cfg.field.backend);
+    let background = run_cfg.backbone.gs.background;
     let trained = match Trained::open(&args.ckpt, background)? {
         Trained::Field(f) if args.sample_scale != 1.0 => {
             Trained::Field(Box::new(f.with_sample_scale(args.sample_scale)?))
@@ -95,7 +99,7 @@ pub fn run(args: RenderArgs) -> Result<()> {
     if !scene.has_poses() {
         bail!("{}: no camera poses to render", src.display());
     }
-    let scene = scene.with_split_or_every(args.cfg.resolve(None)?.ingest.holdout);
+    let scene = scene.with_split_or_every(run_cfg.ingest.holdout);
     let (ti, vi) = (scene.train_indices(), scene.val_indices());
     let idx: Vec<usize> = match args.split {
         crate::values::SplitArg::Val => vi,

@@ -18,6 +18,8 @@ pub struct RunArgs {
     #[command(flatten)]
     pub cfg: ConfigArgs,
     #[command(flatten)]
+    pub backend: crate::backend_args::BackendArgs,
+    #[command(flatten)]
     pub sfm: crate::sfm_args::SfmArgs,
     /// Rerun from this stage on, even if finished.
     #[arg(long, value_parser = stage_names())]
@@ -50,6 +52,8 @@ pub struct DemoArgs {
     /// The configuration (presets cpu: 11-13 minutes on 2 cores, or test: a 30-second smoke run).
     #[command(flatten)]
     pub cfg: ConfigArgs,
+    #[command(flatten)]
+    pub backend: crate::backend_args::BackendArgs,
     /// RMS rotation noise of the demo scene's input poses, degrees (default: the order of an SfM
     /// reconstruction's error, about a pixel at the demo's size).
     #[arg(long, default_value_t = crate::demo::DEMO_POSE_NOISE_DEG)]
@@ -119,6 +123,7 @@ pub enum LinkArg {
 pub fn run(a: RunArgs, quiet: bool) -> Result<()> {
     stop_on_interrupt();
     let mut extra = a.sfm.sets();
+    extra.extend(a.backend.sets());
     match a.link_images {
         Some(LinkArg::Hard) => extra.push("outputs.images=\"hardlink\"".into()),
         Some(LinkArg::Sym) => extra.push("outputs.images=\"symlink\"".into()),
@@ -154,7 +159,7 @@ pub fn demo(a: DemoArgs, quiet: bool) -> Result<()> {
     if !["cpu", "test"].contains(&preset) {
         anyhow::bail!("the demo runs with preset cpu or test, not '{preset}'");
     }
-    let cfg = a.cfg.resolve(Some("cpu"))?;
+    let cfg = a.cfg.resolve_with(Some("cpu"), &a.backend.sets())?.config;
     nevstereo_pipeline::check_out_folder(&a.out)?;
     let opts = RunOptions { progress: !quiet && !a.json, memory_gib: a.memory_gib, ..Default::default() };
     let r = demo::demo(&a.out, &cfg, &opts, (a.pose_noise_deg, a.pose_noise_rel))?;

@@ -22,6 +22,8 @@ pub struct TrainArgs {
     /// held-out split (`holdout`, used when the data set has no split of its own).
     #[command(flatten)]
     pub cfg: ConfigArgs,
+    #[command(flatten)]
+    pub backend: crate::backend_args::BackendArgs,
     /// Training iterations: a shorthand for `--set field.iters=N`.
     #[arg(long)]
     pub iters: Option<usize>,
@@ -257,7 +259,8 @@ fn mean(v: impl Iterator<Item = f64>) -> Option<f64> {
 
 /// Runs `nevstereo train`.
 pub fn run(args: TrainArgs, quiet: bool) -> Result<()> {
-    let extra: Vec<String> = args.iters.iter().map(|n| format!("field.iters={n}")).collect();
+    let mut extra: Vec<String> = args.iters.iter().map(|n| format!("field.iters={n}")).collect();
+    extra.extend(args.backend.sets());
     let run_cfg = args.cfg.resolve_with(Some("cpu"), &extra)?.config;
     let cfg = &run_cfg.field;
     let scene = nevstereo_io::read_scene(&args.data)

@@ -1,6 +1,7 @@
 //! [`FieldConfig`]: every size, weight and schedule of the field. Defaults are the paper's (Table 7) and
 //! ZipNeRF's where the paper is silent; presets (`presets/*.toml`) override them.
 
+pub use crate::backend::gpu::select::BackendChoice;
 use serde::{Deserialize, Serialize};
 
 /// One multi-resolution grid.
@@ -129,6 +130,11 @@ pub struct FieldConfig {
     /// samples around it. The default 0.25 was chosen against 1.0 and 0.5 by the refined field's held-out PSNR
     /// and median-depth AbsRel (BENCHMARKS.md, History, Pipeline).
     pub guided_share: f32,
+    /// Where training runs: `auto` (a hardware GPU adapter when there is one, else the CPU, logged), `cpu`
+    /// (the fused CPU reference step), `gpu` (any adapter, Mesa's software Vulkan device included; an error
+    /// without one). Not part of a stage's cache key: both backends train the same field (within the
+    /// tolerances of `tests/train_gpu.rs`).
+    pub backend: BackendChoice,
 }
 
 impl Default for FieldConfig {
@@ -176,6 +182,7 @@ impl Default for FieldConfig {
             checkpoint_every: 0,
             depth_guided: true,
             guided_share: 0.25,
+            backend: BackendChoice::Auto,
         }
     }
 }

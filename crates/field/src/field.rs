@@ -45,6 +45,20 @@ pub enum FieldError {
         /// What was not finite.
         what: String,
     },
+    /// The backend could not be set up (no adapter for `backend = "gpu"`, buffers beyond the adapter's limits).
+    #[error("field backend: {0}")]
+    Backend(String),
+    /// The backend failed during training (device lost, out of memory); the step was not applied.
+    #[error(
+        "field training failed on the GPU at iteration {step}: {msg} (the last periodic checkpoint, if any, is \
+         kept; resume from it, with a smaller field.batch_rays if the device ran out of memory)"
+    )]
+    Device {
+        /// The iteration (1-based).
+        step: u64,
+        /// The backend's error and the step's buffer sizes.
+        msg: String,
+    },
     /// [`crate::Callbacks::stop`] asked training to stop (an interrupt); nothing was saved.
     #[error("field training stopped at iteration {step} of {iters}: interrupted")]
     Stopped {

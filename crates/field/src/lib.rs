@@ -14,6 +14,7 @@ pub mod field;
 pub mod memory;
 pub mod model;
 pub mod real;
+pub mod stepper;
 pub mod train;
 
 pub use config::{FieldConfig, GridConfig};

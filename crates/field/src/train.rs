@@ -1,10 +1,12 @@
 //! Training: random ray batches over all pixels of the training views, proposal annealing, Adam with the
-//! paper's schedule, progress bar, periodic validation and checkpoints, resumable.
+//! paper's schedule, progress bar, periodic validation and checkpoints, resumable. The loop is written once;
+//! its step runs on the backend `[field] backend` chose ([`crate::stepper`]: the fused CPU reference step, or
+//! the seam's step on the GPU).
 
-use crate::backend::cpu::adam::{AdamHyper, adam_step};
 use crate::config::{FieldConfig, Schedule};
 use crate::field::{FieldError, Normalization, TrainedField};
-use crate::model::{Mode, Rays, StepLosses, Workspace};
+use crate::model::{Model, Rays, StepLosses};
+use crate::stepper::{StepFail, Stepper, backend_stepper};
 use nevstereo_geom::{Image, Pinhole, Pose};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -171,13 +173,30 @@ pub fn psnr(mse: f64) -> f64 {
     -10.0 * mse.max(1e-12).log10()
 }
 
-/// Trains a field on `views` (held-out `val` views, possibly empty, for periodic validation).
+/// Trains a field on `views` (held-out `val` views, possibly empty, for periodic validation), on the backend
+/// `cfg.backend` resolves to ([`backend_stepper`]).
 pub fn train(
     views: &[TrainView],
     val: &[TrainView],
     cfg: &FieldConfig,
     opts: TrainOptions,
     cb: &mut dyn Callbacks,
+) -> Result<TrainedField, FieldError> {
+    train_with(views, val, cfg, opts, cb, &mut |m, p, a| backend_stepper(cfg, m, p, a))
+}
+
+/// Builds the step of a training from the model, the initial host parameters and Adam's moments.
+pub type MakeStepper<'a> =
+    dyn FnMut(&Model, &mut [f32], Option<(Vec<f32>, Vec<f32>)>) -> Result<Box<dyn Stepper>, FieldError> + 'a;
+
+/// [`train()`] with the step that `make_stepper` builds (the loop is the same; tests inject faults here).
+pub fn train_with(
+    views: &[TrainView],
+    val: &[TrainView],
+    cfg: &FieldConfig,
+    opts: TrainOptions,
+    cb: &mut dyn Callbacks,
+    make_stepper: &mut MakeStepper<'_>,
 ) -> Result<TrainedField, FieldError> {
     cfg.validate()?;
     if views.is_empty() {
@@ -198,15 +217,8 @@ pub fn train(
         }
     };
     let model = field.model.clone();
-    let n = model.n_params;
-    let mut grad = vec![0.0f32; n];
-    let (mut m, mut v) = field.adam.take().unwrap_or_else(|| (vec![0.0; n], vec![0.0; n]));
-    // a hint (values unchanged): 2 MiB pages for the randomly accessed tables and their state
-    for buf in [&mut field.params, &mut grad, &mut m, &mut v] {
-        crate::backend::cpu::pages::advise_huge(buf);
-    }
-    let segments = model.segments();
-    let hyper = AdamHyper { beta1: cfg.beta1, beta2: cfg.beta2, eps: cfg.adam_eps };
+    let adam = field.adam.take();
+    let mut stepper = make_stepper(&model, &mut field.params, adam)?;
     let mut cum = vec![0usize];
     for v in views {
         cum.push(cum.last().unwrap_or(&0) + v.cam.width as usize * v.cam.height as usize);
@@ -215,7 +227,6 @@ pub fn train(
     for v in val {
         vcum.push(vcum.last().unwrap_or(&0) + v.cam.width as usize * v.cam.height as usize);
     }
-    let mut ws = Workspace::new(&model, cfg.batch_rays);
     let bar = if opts.progress {
         let b = indicatif::ProgressBar::new(cfg.iters as u64);
         b.set_style(
@@ -240,16 +251,16 @@ pub fn train(
         let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed ^ 0xA076_1D64_78BD_642F_u64.wrapping_mul(it as u64 + 1));
         let (rays, target, bg) = sample_batch(&field, views, &cum, cfg.batch_rays, &mut rng, cfg.random_background);
         let frac = it as f64 / cfg.iters.max(1) as f64;
-        ws.forward(&model, &field.params, &rays, Some(&bg), Mode::Train { frac, step: it as u64 });
-        let l = ws.backward(&model, &field.params, &target, &mut grad);
-        if let Some(what) = non_finite(&model, &l, &grad) {
-            if let Some(b) = &bar {
-                b.abandon();
-            }
-            return Err(FieldError::Diverged { step: it as u64 + 1, what });
-        }
         let lr = learning_rate(cfg, it);
-        adam_step(&mut field.params, &mut grad, &mut m, &mut v, it as u64 + 1, lr, &hyper, &segments);
+        let l = match stepper.step(&mut field.params, &rays, &target, &bg, frac, it as u64, lr) {
+            Ok(l) => l,
+            Err(f) => {
+                if let Some(b) = &bar {
+                    b.abandon();
+                }
+                return Err(step_error(f, it as u64 + 1));
+            }
+        };
         field.step = it as u64 + 1;
         let e = ema.get_or_insert(l);
         e.data = 0.9 * e.data + 0.1 * l.data;
@@ -270,7 +281,12 @@ pub fn train(
             }
         }
         let last = it + 1 == cfg.iters;
-        if cfg.val_every > 0 && (it + 1) % cfg.val_every == 0 && !last {
+        let val_now = cfg.val_every > 0 && (it + 1) % cfg.val_every == 0 && !last;
+        let ckpt_now = cfg.checkpoint_every > 0 && (it + 1) % cfg.checkpoint_every == 0 && !last;
+        if val_now || ckpt_now {
+            stepper.sync(&mut field.params).map_err(|f| step_error(f, field.step))?;
+        }
+        if val_now {
             let p = validate(
                 &field,
                 if val.is_empty() { views } else { val },
@@ -283,8 +299,8 @@ pub fn train(
                 b.println(format!("iter {}: validation PSNR {:.2} dB", field.step, p));
             }
         }
-        if cfg.checkpoint_every > 0 && (it + 1) % cfg.checkpoint_every == 0 && !last {
-            field.adam = Some((m.clone(), v.clone()));
+        if ckpt_now {
+            field.adam = Some(stepper.moments().map_err(|f| step_error(f, field.step))?);
             cb.on_checkpoint(&field).map_err(FieldError::Input)?;
             field.adam = None;
         }
@@ -292,21 +308,18 @@ pub fn train(
     if let Some(b) = bar {
         b.finish_and_clear();
     }
-    field.adam = Some((m, v));
+    stepper.sync(&mut field.params).map_err(|f| step_error(f, field.step))?;
+    field.adam = Some(stepper.moments().map_err(|f| step_error(f, field.step))?);
     cb.on_checkpoint(&field).map_err(FieldError::Input)?;
     Ok(field)
 }
 
-/// `None` when the step's loss terms and every gradient are finite, else what is not (the tensor named).
-fn non_finite(model: &crate::model::Model, l: &StepLosses, grad: &[f32]) -> Option<String> {
-    use rayon::prelude::*;
-    let terms = [("data", l.data), ("distortion", l.distortion), ("interlevel", l.interlevel)];
-    if let Some((name, v)) = terms.iter().find(|(_, v)| !v.is_finite()) {
-        return Some(format!("the {name} loss is {v}"));
+/// The error of a step that was not applied at 1-based iteration `step`.
+pub fn step_error(f: StepFail, step: u64) -> FieldError {
+    match f {
+        StepFail::Diverged(what) => FieldError::Diverged { step, what },
+        StepFail::Backend(msg) => FieldError::Device { step, msg },
     }
-    let i = grad.par_iter().position_first(|g| !g.is_finite())?;
-    let tensor = model.tensors().into_iter().find(|(_, a, b)| i >= *a && i < *b).map(|(n, _, _)| n.clone());
-    Some(format!("the gradient of {} (parameter {i}) is {}", tensor.unwrap_or_else(|| "?".into()), grad[i]))
 }
 
 /// PSNR on `cfg.val_rays` random pixels of `views` (seeded, so the same pixels every time).
@@ -327,6 +340,7 @@ fn validate(field: &TrainedField, views: &[TrainView], cum: &[usize], cfg: &Fiel
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::stepper::non_finite;
 
     #[test]
     fn a_non_finite_gradient_or_loss_is_named() {

@@ -152,12 +152,23 @@ pub fn train_gaussians(
     crate::stages::write_view_products(scene, &r, dir)
 }
 
+/// A field configuration as a stage's cache key: without `backend`, which says where the field trains, not
+/// what it is (both backends train the same field within tolerance), so that a run's keys are unchanged by it
+/// and a field trained on one backend is reused on the other.
+fn field_key(f: &FieldConfig) -> serde_json::Value {
+    let mut v = serde_json::json!(f);
+    if let Some(o) = v.as_object_mut() {
+        o.remove("backend");
+    }
+    v
+}
+
 /// The configuration the coarse field stage reads (its cache key): for `zipnerf` the `[field]` table without
 /// its depth guidance, as before the backbone choice existed (a run's keys are unchanged by it).
 pub fn coarse_stage_config(c: &crate::RunConfig) -> serde_json::Value {
-    use crate::stages::coarse_field_config as coarse;
+    let coarse = |f: &FieldConfig| field_key(&crate::stages::coarse_field_config(f));
     match c.backbone.kind {
-        BackboneKind::Zipnerf => serde_json::json!(coarse(&c.field)),
+        BackboneKind::Zipnerf => coarse(&c.field),
         BackboneKind::Nerfacto => {
             serde_json::json!({"backbone": "nerfacto", "field": coarse(&nerfacto_field(&c.field))})
         }
@@ -168,8 +179,10 @@ pub fn coarse_stage_config(c: &crate::RunConfig) -> serde_json::Value {
 /// The configuration the refined field stage reads (its cache key).
 pub fn refined_stage_config(c: &crate::RunConfig) -> serde_json::Value {
     match c.backbone.kind {
-        BackboneKind::Zipnerf => serde_json::json!(c.field),
-        BackboneKind::Nerfacto => serde_json::json!({"backbone": "nerfacto", "field": nerfacto_field(&c.field)}),
+        BackboneKind::Zipnerf => field_key(&c.field),
+        BackboneKind::Nerfacto => {
+            serde_json::json!({"backbone": "nerfacto", "field": field_key(&nerfacto_field(&c.field))})
+        }
         BackboneKind::Gaussians => serde_json::json!({"backbone": "3dgs", "gs": c.backbone.gs}),
     }
 }

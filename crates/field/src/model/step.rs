@@ -143,61 +143,126 @@ pub struct StepWorkspace<B: Backend> {
     bg: Vec<[f32; 3]>,
 }
 
+/// Every buffer a training step allocates (the tensors' values, gradients and Adam moments, and the batch
+/// buffers of [`StepWorkspace::new`], which allocates exactly these), as name, elements and element size.
+fn buffer_lens(model: &Model, rays: usize) -> Vec<(String, usize, usize)> {
+    let f = std::mem::size_of::<f32>();
+    let mut v = vec![];
+    for (name, s, e) in model.tensors() {
+        for suffix in ["", ".grad", ".m", ".v"] {
+            v.push((format!("{name}{suffix}"), e - s, f));
+        }
+    }
+    let g = model.group();
+    for (k, (grid, &n)) in model.grids.iter().zip(&model.samples).enumerate() {
+        let rows = rays * n;
+        let (lf, dm) = (grid.out_dim(), &model.dmlps[k]);
+        let lens = [
+            ("s", rays * (n + 1)),
+            ("t", rays * (n + 1)),
+            ("aw", rows * g * grid.num_levels()),
+            ("feat_lm", rows * lf),
+            ("feat", rows * lf),
+            ("acts", dm.act_len(rows)),
+            ("sigma", rows),
+            ("w", rows),
+            ("out", rays * RAY_OUT),
+            ("g_w", rows),
+            ("g_sigma", rows),
+            ("gout", rows * dm.out_dim()),
+            ("gfeat", rows * lf),
+            ("gfeat_lm", rows * lf),
+            ("jitter", rays),
+        ];
+        for (name, len) in lens {
+            v.push((format!("level{k}.{name}"), len, f));
+        }
+        v.push((format!("level{k}.pts"), rows * g, 3 * f));
+    }
+    let rk = rays * model.samples[model.num_levels() - 1];
+    let maxw = model.dmlps.iter().chain(std::iter::once(&model.cmlp)).flat_map(|m| m.dims.iter().copied()).max();
+    let max_rows = rays * model.samples.iter().max().copied().unwrap_or(1);
+    let lens = [
+        ("s0", rays * 2),
+        ("w0", rays),
+        ("xc", rk * model.cmlp.in_dim()),
+        ("acts_c", model.cmlp.act_len(rk)),
+        ("rgb", rk * 3),
+        ("g_c", rk * 3),
+        ("g_out_c", rk * 3),
+        ("g_xc", rk * model.cfg.bottleneck.max(1)),
+        ("pred", rays * 3),
+        ("target", rays * 3),
+        ("g_rgb", rays * 3),
+        ("no_rgb_grad", rays * 3),
+        ("rgb_loss", rays * 2),
+        ("ray_loss", rays),
+        ("mlp_scratch", 2 * max_rows * maxw.unwrap_or(1)),
+    ];
+    v.extend(lens.into_iter().map(|(n, l)| (n.to_string(), l, f)));
+    v
+}
+
+/// The bytes of every buffer of a training step of `rays` rays (see [`buffer_lens`]), for checks against a
+/// device's limits before anything is allocated.
+pub fn buffer_plan(model: &Model, rays: usize) -> Vec<(String, u64)> {
+    buffer_lens(model, rays).into_iter().map(|(n, l, e)| (n, (l.max(1) * e) as u64)).collect()
+}
+
 impl<B: Backend> StepWorkspace<B> {
-    /// Buffers for batches of `rays` rays.
+    /// Buffers for batches of `rays` rays (the batch buffers of [`buffer_plan`]).
     pub fn new(b: &B, model: &Model, rays: usize) -> Result<Self, B::Error> {
-        let g = model.group();
+        let lens: std::collections::HashMap<String, usize> =
+            buffer_lens(model, rays).into_iter().map(|(n, l, _)| (n, l)).collect();
+        let len = |name: &str| *lens.get(name).unwrap_or_else(|| panic!("buffer `{name}` is not in the plan"));
         let mut lv = vec![];
-        for (k, (grid, &n)) in model.grids.iter().zip(&model.samples).enumerate() {
-            let rows = rays * n;
-            let (lf, dm) = (grid.out_dim(), &model.dmlps[k]);
-            let z = |name: &str, len: usize| b.zeros::<f32>(&format!("level{k}.{name}"), len);
+        for (k, &n) in model.samples.iter().enumerate() {
+            let name = |s: &str| format!("level{k}.{s}");
+            let z = |s: &str| b.zeros::<f32>(&name(s), len(&name(s)));
             lv.push(Level {
                 n,
-                s: z("s", rays * (n + 1))?,
-                t: z("t", rays * (n + 1))?,
-                pts: b.zeros(&format!("level{k}.pts"), rows * g)?,
-                aw: z("aw", rows * g * grid.num_levels())?,
-                feat_lm: z("feat_lm", rows * lf)?,
-                feat: z("feat", rows * lf)?,
-                acts: z("acts", dm.act_len(rows))?,
-                sigma: z("sigma", rows)?,
-                w: z("w", rows)?,
-                out: z("out", rays * RAY_OUT)?,
-                g_w: z("g_w", rows)?,
-                g_sigma: z("g_sigma", rows)?,
-                gout: z("gout", rows * dm.out_dim())?,
-                gfeat: z("gfeat", rows * lf)?,
-                gfeat_lm: z("gfeat_lm", rows * lf)?,
-                jitter: z("jitter", rays)?,
-                h_sigma: vec![0.0; rows],
-                h_gout: vec![0.0; rows * dm.out_dim()],
+                s: z("s")?,
+                t: z("t")?,
+                pts: b.zeros(&name("pts"), len(&name("pts")))?,
+                aw: z("aw")?,
+                feat_lm: z("feat_lm")?,
+                feat: z("feat")?,
+                acts: z("acts")?,
+                sigma: z("sigma")?,
+                w: z("w")?,
+                out: z("out")?,
+                g_w: z("g_w")?,
+                g_sigma: z("g_sigma")?,
+                gout: z("gout")?,
+                gfeat: z("gfeat")?,
+                gfeat_lm: z("gfeat_lm")?,
+                jitter: z("jitter")?,
+                h_sigma: vec![0.0; len(&name("sigma"))],
+                h_gout: vec![0.0; len(&name("gout"))],
             });
         }
-        let nk = model.samples[model.num_levels() - 1];
-        let rk = rays * nk;
-        let maxw = model.dmlps.iter().chain(std::iter::once(&model.cmlp)).flat_map(|m| m.dims.iter().copied()).max();
-        let max_rows = rays * model.samples.iter().max().copied().unwrap_or(1);
+        let z = |s: &str| b.zeros::<f32>(s, len(s));
         let s0: Vec<f32> = (0..rays).flat_map(|_| [0.0f32, 1.0]).collect();
+        debug_assert_eq!(s0.len(), len("s0"));
         Ok(Self {
             rays,
             lv,
             s0: b.upload("s0", &s0)?,
-            w0: b.upload("w0", &vec![1.0f32; rays])?,
-            xc: b.zeros("xc", rk * model.cmlp.in_dim())?,
-            acts_c: b.zeros("acts_c", model.cmlp.act_len(rk))?,
-            rgb: b.zeros("rgb", rk * 3)?,
-            g_c: b.zeros("g_c", rk * 3)?,
-            g_out_c: b.zeros("g_out_c", rk * 3)?,
-            g_xc: b.zeros("g_xc", rk * model.cfg.bottleneck.max(1))?,
-            pred: b.zeros("pred", rays * 3)?,
-            target: b.zeros("target", rays * 3)?,
-            g_rgb: b.zeros("g_rgb", rays * 3)?,
-            no_rgb_grad: b.zeros("no_rgb_grad", rays * 3)?,
-            rgb_loss: b.zeros("rgb_loss", rays * 2)?,
-            ray_loss: b.zeros("ray_loss", rays)?,
-            scratch: b.zeros("mlp_scratch", 2 * max_rows * maxw.unwrap_or(1))?,
-            h_rgb: vec![0.0; rk * 3],
+            w0: b.upload("w0", &vec![1.0f32; len("w0")])?,
+            xc: z("xc")?,
+            acts_c: z("acts_c")?,
+            rgb: z("rgb")?,
+            g_c: z("g_c")?,
+            g_out_c: z("g_out_c")?,
+            g_xc: z("g_xc")?,
+            pred: z("pred")?,
+            target: z("target")?,
+            g_rgb: z("g_rgb")?,
+            no_rgb_grad: z("no_rgb_grad")?,
+            rgb_loss: z("rgb_loss")?,
+            ray_loss: z("ray_loss")?,
+            scratch: z("mlp_scratch")?,
+            h_rgb: vec![0.0; len("rgb")],
             bg: vec![[0.0; 3]; rays],
         })
     }

@@ -1,5 +1,7 @@
 //! Test support: the `[field]` table of the workspace's `test` preset (the CI-sized field).
 
+pub mod scene;
+
 use nevstereo_field::FieldConfig;
 
 /// The `test` preset's field configuration.

@@ -160,6 +160,13 @@ pub fn run_locked(input: &Path, out: &Path, cfg: &RunConfig, opts: &RunOptions, 
              FoundationStereo; `--set matcher.model=\"fs.onnx\"`), or `--set matcher.kind=sgm` for the built-in matcher"
         );
     }
+    if cfg.field.backend != nevstereo_field::config::BackendChoice::Cpu {
+        tracing::info!(
+            "[field] backend = {}: the field stages train on it (the adapter is named when training starts); \
+             rendering (pairs, held-out views, Mv-CG's photometric term) has no GPU path yet and runs on the CPU",
+            cfg.field.backend
+        );
+    }
     // the views, the cameras and the memory, before anything is written
     let budget = crate::validate::MemoryBudget::resolve(opts.memory_gib)?;
     crate::validate::validate_run(input, cfg, &budget)?;
@@ -308,6 +315,23 @@ mod tests {
                 }
             }
         }
+    }
+
+    #[test]
+    fn the_field_backend_is_not_part_of_any_key() {
+        let k0 = keys(&resolve("test", None, &[]).unwrap());
+        for b in ["cpu", "gpu"] {
+            for kind in ["zipnerf", "nerfacto"] {
+                let sets = [format!("field.backend=\"{b}\""), format!("backbone.kind=\"{kind}\"")];
+                let k1 = keys(&resolve("test", None, &sets).unwrap());
+                let k2 = keys(&resolve("test", None, &sets[1..]).unwrap());
+                assert_eq!(k1, k2, "field.backend={b} changed a key ({kind})");
+            }
+        }
+        let k3 = keys(&resolve("test", None, &["field.backend=\"cpu\"".to_string()]).unwrap());
+        assert_eq!(k0, k3);
+        let e = resolve("test", None, &["field.backend=\"cuda\"".to_string()]).unwrap_err();
+        assert!(format!("{e:#}").contains("cuda"), "{e:#}");
     }
 
     #[test]
