@@ -1,9 +1,12 @@
 //! `nevstereo bench field`: training throughput of the radiance field, with the JAX peer in the same run.
 
 use crate::field_step::{StepBench, bench_peer, bench_preset};
+use crate::peer_seam::bench_peer_seam;
 use crate::peer_step::PeerConfig;
 use crate::peers;
 use anyhow::{Context, Result};
+use nevstereo_field::backend::gpu::Gpu;
+use nevstereo_field::backend::gpu::select::{Chosen, choose, is_software};
 use std::path::PathBuf;
 
 /// Options of `bench field` (the CLI's `BenchFieldArgs` documents each).
@@ -27,6 +30,8 @@ pub struct Options {
     pub repeats: usize,
     /// Print one JSON object on the last line.
     pub json: bool,
+    /// Where the step runs (`[field] backend` of the presets; the peer workload on the seam for a GPU).
+    pub backend: nevstereo_field::config::BackendChoice,
 }
 
 impl Default for Options {
@@ -40,6 +45,7 @@ impl Default for Options {
             max_batch: 4096,
             repeats: 1,
             json: false,
+            backend: nevstereo_field::config::BackendChoice::Cpu,
         }
     }
 }
@@ -77,13 +83,35 @@ fn print_bench(b: &StepBench) {
     );
 }
 
+/// The adapter's name and type.
+fn adapter(g: &Gpu) -> String {
+    format!("{} ({:?})", g.info.name, g.info.device_type)
+}
+
 /// Runs the benchmark.
 pub fn run(args: &Options) -> Result<()> {
     let mut out = serde_json::Map::new();
     let presets: Vec<&str> =
         if args.preset == "all" { vec!["peer", "cpu", "paper"] } else { vec![args.preset.as_str()] };
     for p in presets {
-        if p == "peer" {
+        if p == "peer"
+            && let Chosen::Gpu(g) = choose(args.backend)?
+        {
+            // the canonical step on the GPU: a figure of its own, without the JAX peer (a CPU figure)
+            let load = loadavg();
+            let b = bench_peer_seam(g, &PeerConfig::default(), args.steps, adapter(g))?;
+            print_bench(&b);
+            let mut entry = serde_json::to_value(&b)?;
+            entry["backend"] = serde_json::json!(Chosen::Gpu(g).describe());
+            entry["adapter"] = serde_json::json!(g.info.name);
+            entry["software_device"] = serde_json::json!(is_software(&g.info));
+            entry["loadavg_before"] = serde_json::json!(load);
+            entry["loadavg_after"] = serde_json::json!(loadavg());
+            if is_software(&g.info) {
+                eprintln!("     {} is a software device: a correctness run, not a speed figure", g.info.name);
+            }
+            out.insert("peer".into(), entry);
+        } else if p == "peer" {
             anyhow::ensure!(args.repeats >= 1, "--repeats must be at least 1");
             let mut runs = vec![];
             let mut benches = vec![];
@@ -137,6 +165,7 @@ pub fn run(args: &Options) -> Result<()> {
                 serde_json::json!(median_of(benches.iter().map(|(b, _)| b.samples_per_s).collect()));
             entry["runs"] = serde_json::Value::Array(runs);
             entry["loadavg_after"] = serde_json::json!(loadavg());
+            entry["backend"] = serde_json::json!("cpu");
             if args.repeats > 1 {
                 eprintln!(
                     "  median of {} runs: {:.0} samples/s, ratio {:.2}x",
@@ -147,9 +176,11 @@ pub fn run(args: &Options) -> Result<()> {
             }
             out.insert("peer".into(), entry);
         } else {
-            let cfg = nevstereo_pipeline::config::resolve(p, None, &[])?.field;
+            let mut cfg = nevstereo_pipeline::config::resolve(p, None, &[])?.field;
+            cfg.backend = args.backend;
             let b = bench_preset(p, &cfg, args.steps, args.max_batch)?;
             print_bench(&b.step);
+            eprintln!("          on {}", b.backend);
             eprintln!(
                 "          render {:.0} rays/s; params+grad+Adam {:.1} MiB (fits 2 GiB: {})",
                 b.render_rays_per_s,

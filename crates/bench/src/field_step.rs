@@ -85,11 +85,14 @@ pub fn bench_peer(cfg: &PeerConfig, steps: usize) -> StepBench {
 pub struct PresetBench {
     /// Preset name.
     pub preset: String,
+    /// The backend the step ran on (the adapter's name and type for a GPU; on a software device the figures
+    /// are a correctness run, not a speed figure).
+    pub backend: String,
     /// Training-step figures (samples = rays x all levels' samples).
     pub step: StepBench,
     /// Grid-lookup points per step (samples x multisamples).
     pub points_per_step: usize,
-    /// Rendering (evaluation forward) rays per second.
+    /// Rendering (evaluation forward) rays per second, on the CPU whatever the backend.
     pub render_rays_per_s: f64,
     /// Parameters + gradients + Adam moments in bytes (f32), for the preset's full configuration.
     pub training_state_bytes: usize,
@@ -102,28 +105,34 @@ pub struct PresetBench {
 }
 
 /// Times the full training step of a preset on random rays through a unit-scale scene (`max_batch` caps the
-/// timed batch so the paper preset fits in memory; throughput is per ray and per sample).
+/// timed batch so the paper preset fits in memory; throughput is per ray and per sample), on the backend
+/// `cfg.backend` resolves to: the training loop's own step ([`nevstereo_field::stepper`]: the fused CPU step,
+/// or the seam's step on the GPU). Rendering is timed on the CPU (there is no GPU renderer yet).
 pub fn bench_preset(
     name: &str,
     cfg: &nevstereo_field::FieldConfig,
     steps: usize,
     max_batch: usize,
 ) -> Result<PresetBench, nevstereo_field::FieldError> {
-    use nevstereo_field::backend::cpu::adam::{AdamHyper, adam_step};
+    use nevstereo_field::FieldError;
+    use nevstereo_field::backend::gpu::select::choose;
     use nevstereo_field::model::{Mode, Model, Rays, Workspace};
+    use nevstereo_field::stepper::{StepFail, backend_stepper};
     use rand::Rng;
     cfg.validate()?;
     let model = Model::new(cfg);
     let batch = cfg.batch_rays.min(max_batch);
     let mut params = model.init_params(cfg.seed);
     let n = model.n_params;
-    let (mut grad, mut m, mut v) = (vec![0.0f32; n], vec![0.0f32; n], vec![0.0f32; n]);
-    for buf in [&mut params, &mut grad, &mut m, &mut v] {
-        nevstereo_field::backend::cpu::pages::advise_huge(buf);
-    }
-    let segs = model.segments();
-    let hyper = AdamHyper { beta1: cfg.beta1, beta2: cfg.beta2, eps: cfg.adam_eps };
-    let mut ws = Workspace::new(&model, batch);
+    let backend = match choose(cfg.backend) {
+        Ok(c) => c.describe(),
+        Err(e) => return Err(FieldError::Backend(e.to_string())),
+    };
+    let mut stepper = backend_stepper(cfg, &model, &mut params, None)?;
+    let fail = |f: StepFail, it: usize| match f {
+        StepFail::Diverged(what) => FieldError::Diverged { step: it as u64 + 1, what },
+        StepFail::Backend(msg) => FieldError::Device { step: it as u64 + 1, msg },
+    };
     let mut rng = ChaCha8Rng::seed_from_u64(1);
     let make = |rng: &mut ChaCha8Rng| {
         let mut r = Rays::default();
@@ -150,16 +159,17 @@ pub fn bench_preset(
     for it in 0..=steps.max(1) {
         let (r, tg, bg) = make(&mut rng);
         let t0 = Instant::now();
-        ws.forward(&model, &params, &r, Some(&bg), Mode::Train { frac: 0.5, step: it as u64 });
-        let l = ws.backward(&model, &params, &tg, &mut grad);
-        adam_step(&mut params, &mut grad, &mut m, &mut v, it as u64 + 1, 1e-3, &hyper, &segs);
+        let l = stepper.step(&mut params, &r, &tg, &bg, 0.5, it as u64, 1e-3).map_err(|f| fail(f, it))?;
         if it > 0 {
             times.push(t0.elapsed().as_secs_f64());
         }
         loss = l.data;
     }
+    stepper.sync(&mut params).map_err(|f| fail(f, steps))?;
+    drop(stepper);
     let med = median(times);
     let spr = cfg.samples_per_ray();
+    let mut ws = Workspace::new(&model, batch);
     let (r, _, _) = make(&mut rng);
     let t0 = Instant::now();
     ws.forward(&model, &params, &r, None, Mode::Eval);
@@ -167,6 +177,7 @@ pub fn bench_preset(
     let bytes = model.training_state_bytes();
     Ok(PresetBench {
         preset: name.into(),
+        backend,
         step: StepBench {
             workload: name.into(),
             rays: batch,

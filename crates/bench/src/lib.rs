@@ -29,6 +29,7 @@ pub mod gs_render;
 pub mod mvcg;
 pub mod mvcg_matrix;
 pub mod nvs;
+pub mod peer_seam;
 pub mod peer_step;
 pub mod peers;
 pub mod stereo;

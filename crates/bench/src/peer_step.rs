@@ -46,8 +46,10 @@ impl Default for PeerConfig {
 const RAYS_PER_CHUNK: usize = 32;
 /// Chunks per block of the level-by-level encoding (1024 rays, 65536 points).
 const BLOCK_CHUNKS: usize = 32;
-const GEO: usize = 15;
-const DIRENC: usize = 16;
+/// Geometry features from the density MLP to the colour MLP.
+pub const GEO: usize = 15;
+/// Width of the direction encoding.
+pub const DIRENC: usize = 16;
 
 /// A batch of rays: origins, unit directions, target colours.
 pub type RayBatch = (Vec<[f32; 3]>, Vec<[f32; 3]>, Vec<[f32; 3]>);
@@ -95,7 +97,8 @@ pub struct PeerTrainer {
     pub phase_s: [f64; 4],
 }
 
-fn dir_enc16(d: [f32; 3], out: &mut [f32]) {
+/// The peer's direction encoding (16 values).
+pub fn dir_enc16(d: [f32; 3], out: &mut [f32]) {
     for a in 0..3 {
         out[a] = d[a];
         out[3 + a] = (2.0 * d[a]).sin();
@@ -176,6 +179,16 @@ impl PeerTrainer {
     /// Number of parameters (grid and MLPs).
     pub fn num_params(&self) -> usize {
         self.params.len()
+    }
+
+    /// The parameters (grid, density MLP, colour MLP, in that order).
+    pub fn params(&self) -> &[f32] {
+        &self.params
+    }
+
+    /// The layouts of the grid, the density MLP and the colour MLP.
+    pub fn layouts(&self) -> (&GridLayout, &MlpLayout, &MlpLayout) {
+        (&self.grid, &self.dmlp, &self.cmlp)
     }
 
     /// A random batch like the peer's: origins near (0, 0, -1.5), directions around +z, random targets.

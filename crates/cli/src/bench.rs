@@ -102,6 +102,11 @@ pub struct BenchFieldArgs {
     /// Print one JSON object on the last line.
     #[arg(long)]
     pub json: bool,
+    /// Where the step runs: `cpu` (default: the fused CPU step, and the JAX peer beside it), `gpu` (any
+    /// adapter, the software Vulkan device included, named in the output; no JAX peer), `auto` (a hardware
+    /// GPU when present, else the CPU, saying so).
+    #[arg(long, default_value = "cpu", value_name = "auto|cpu|gpu")]
+    pub backend: nevstereo_field::config::BackendChoice,
 }
 
 impl From<BenchFieldArgs> for nevstereo_bench::field::Options {
@@ -115,6 +120,7 @@ impl From<BenchFieldArgs> for nevstereo_bench::field::Options {
             max_batch: a.max_batch,
             repeats: a.repeats,
             json: a.json,
+            backend: a.backend,
         }
     }
 }
