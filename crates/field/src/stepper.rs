@@ -58,7 +58,13 @@ pub fn non_finite(model: &Model, l: &StepLosses, grad: &[f32]) -> Option<String>
     if let Some((name, v)) = terms.iter().find(|(_, v)| !v.is_finite()) {
         return Some(format!("the {name} loss is {v}"));
     }
-    let i = grad.par_iter().position_first(|g| !g.is_finite())?;
+    // the exponent bits' maximum per chunk (vectorised, no branch per value): all ones only for inf / NaN; the
+    // position is searched only then (rayon's position_first costed ~20% of a cpu-preset step)
+    let bad = |c: &[f32]| c.iter().fold(0u32, |a, g| a.max(g.to_bits() & 0x7f80_0000)) == 0x7f80_0000;
+    if !grad.par_chunks(1 << 16).any(bad) {
+        return None;
+    }
+    let i = grad.iter().position(|g| !g.is_finite())?;
     let tensor = model.tensors().into_iter().find(|(_, a, b)| i >= *a && i < *b).map(|(n, _, _)| n.clone());
     Some(format!("the gradient of {} (parameter {i}) is {}", tensor.unwrap_or_else(|| "?".into()), grad[i]))
 }

@@ -354,6 +354,12 @@ mod tests {
         let msg = non_finite(&model, &ok, &grad).unwrap();
         assert!(msg.contains("nerf.grid") && msg.contains("-inf"), "{msg}");
         grad[a + 5] = 0.0;
+        assert_eq!(non_finite(&model, &ok, &grad), None);
+        let last = grad.len() - 1;
+        grad[last] = f32::NAN;
+        let msg = non_finite(&model, &ok, &grad).unwrap();
+        assert!(msg.contains(&format!("parameter {last}")) && msg.contains("NaN"), "{msg}");
+        grad[last] = 0.0;
         let bad = StepLosses { distortion: f64::NAN, ..ok };
         assert!(non_finite(&model, &bad, &grad).unwrap().contains("distortion"));
     }
