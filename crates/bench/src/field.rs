@@ -30,6 +30,8 @@ pub struct Options {
     pub repeats: usize,
     /// Print one JSON object on the last line.
     pub json: bool,
+    /// Rays per step of the peer workload (the canonical step's 4096 unless set; a multiple of 32).
+    pub peer_rays: usize,
     /// Where the step runs (`[field] backend` of the presets; the peer workload on the seam for a GPU).
     pub backend: nevstereo_field::config::BackendChoice,
 }
@@ -46,6 +48,7 @@ impl Default for Options {
             repeats: 1,
             json: false,
             backend: nevstereo_field::config::BackendChoice::Cpu,
+            peer_rays: PeerConfig::default().rays,
         }
     }
 }
@@ -94,12 +97,18 @@ pub fn run(args: &Options) -> Result<()> {
     let presets: Vec<&str> =
         if args.preset == "all" { vec!["peer", "cpu", "paper"] } else { vec![args.preset.as_str()] };
     for p in presets {
+        anyhow::ensure!(
+            args.peer_rays > 0 && args.peer_rays.is_multiple_of(32),
+            "--peer-rays must be a positive multiple of 32, got {}",
+            args.peer_rays
+        );
         if p == "peer"
             && let Chosen::Gpu(g) = choose(args.backend)?
         {
             // the canonical step on the GPU: a figure of its own, without the JAX peer (a CPU figure)
             let load = loadavg();
-            let b = bench_peer_seam(g, &PeerConfig::default(), args.steps, adapter(g))?;
+            let pc = PeerConfig { rays: args.peer_rays, ..Default::default() };
+            let b = bench_peer_seam(g, &pc, args.steps, adapter(g))?;
             print_bench(&b);
             let mut entry = serde_json::to_value(&b)?;
             entry["backend"] = serde_json::json!(Chosen::Gpu(g).describe());
@@ -118,7 +127,7 @@ pub fn run(args: &Options) -> Result<()> {
             let mut jax_error = None;
             for _ in 0..args.repeats {
                 let load = loadavg();
-                let b = bench_peer(&PeerConfig::default(), args.steps);
+                let b = bench_peer(&PeerConfig { rays: args.peer_rays, ..Default::default() }, args.steps);
                 print_bench(&b);
                 let jax = match run_jax_peer(args, args.steps.max(3))? {
                     Ok(j) => j,

@@ -107,6 +107,11 @@ pub struct BenchFieldArgs {
     /// GPU when present, else the CPU, saying so).
     #[arg(long, default_value = "cpu", value_name = "auto|cpu|gpu")]
     pub backend: nevstereo_field::config::BackendChoice,
+    /// Rays per step of the `peer` workload (default: the canonical step's 4096; a multiple of 32). Smaller
+    /// batches fit a software device's 128 MiB binding limit; figures at another size are not the canonical
+    /// step's.
+    #[arg(long, default_value_t = 4096)]
+    pub peer_rays: usize,
 }
 
 impl From<BenchFieldArgs> for nevstereo_bench::field::Options {
@@ -121,6 +126,7 @@ impl From<BenchFieldArgs> for nevstereo_bench::field::Options {
             repeats: a.repeats,
             json: a.json,
             backend: a.backend,
+            peer_rays: a.peer_rays,
         }
     }
 }
