@@ -128,7 +128,9 @@ pub fn bench_preset(
         Ok(c) => c.describe(),
         Err(e) => return Err(FieldError::Backend(e.to_string())),
     };
-    let mut stepper = backend_stepper(cfg, &model, &mut params, None)?;
+    // the step's buffers for the timed batch (the preset's may be capped by `max_batch`)
+    let timed = nevstereo_field::FieldConfig { batch_rays: batch, ..cfg.clone() };
+    let mut stepper = backend_stepper(&timed, &model, &mut params, None)?;
     let fail = |f: StepFail, it: usize| match f {
         StepFail::Diverged(what) => FieldError::Diverged { step: it as u64 + 1, what },
         StepFail::Backend(msg) => FieldError::Device { step: it as u64 + 1, msg },
