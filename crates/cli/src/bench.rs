@@ -102,6 +102,16 @@ pub struct BenchFieldArgs {
     /// Print one JSON object on the last line.
     #[arg(long)]
     pub json: bool,
+    /// Where the step runs: `cpu` (default: the fused CPU step, and the JAX peer beside it), `gpu` (any
+    /// adapter, the software Vulkan device included, named in the output; no JAX peer), `auto` (a hardware
+    /// GPU when present, else the CPU, saying so).
+    #[arg(long, default_value = "cpu", value_name = "auto|cpu|gpu")]
+    pub backend: nevstereo_field::config::BackendChoice,
+    /// Rays per step of the `peer` workload (default: the canonical step's 4096; a multiple of 32). Smaller
+    /// batches fit a software device's 128 MiB binding limit; figures at another size are not the canonical
+    /// step's.
+    #[arg(long, default_value_t = 4096)]
+    pub peer_rays: usize,
 }
 
 impl From<BenchFieldArgs> for nevstereo_bench::field::Options {
@@ -115,6 +125,8 @@ impl From<BenchFieldArgs> for nevstereo_bench::field::Options {
             max_batch: a.max_batch,
             repeats: a.repeats,
             json: a.json,
+            backend: a.backend,
+            peer_rays: a.peer_rays,
         }
     }
 }
