@@ -1,5 +1,5 @@
-//! Choosing the backend (for a `[field] backend` key and `--backend auto|cpu|gpu`, not wired to training or the
-//! CLI yet: the training loop does not run over the seam): `auto` takes a hardware GPU when the
+//! Choosing the backend (for the `[field] backend` key and `--backend auto|cpu|gpu`, used by the training loop's
+//! step, `crate::stepper`): `auto` takes a hardware GPU when the
 //! process's device ([`super::gpu`]) is one and falls back to the CPU backend, saying why, when there is no
 //! adapter or only a software one (lavapipe, `DeviceType::Cpu`); `gpu` takes whatever adapter there is, the
 //! software device included (tests, CI), and fails with the reason when there is none; `cpu` is the CPU.
