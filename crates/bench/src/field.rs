@@ -5,8 +5,8 @@ use crate::peer_seam::bench_peer_seam;
 use crate::peer_step::PeerConfig;
 use crate::peers;
 use anyhow::{Context, Result};
-use nevstereo_field::backend::gpu::Gpu;
 use nevstereo_field::backend::gpu::select::{Chosen, choose, is_software};
+use nevstereo_field::backend::gpu::{Gpu, GpuError};
 use std::path::PathBuf;
 
 /// Options of `bench field` (the CLI's `BenchFieldArgs` documents each).
@@ -107,10 +107,22 @@ pub fn run(args: &Options) -> Result<()> {
         {
             // the canonical step on the GPU: a figure of its own, without the JAX peer (a CPU figure)
             let load = loadavg();
-            let pc = PeerConfig { rays: args.peer_rays, ..Default::default() };
-            let b = bench_peer_seam(g, &pc, args.steps, adapter(g))?;
+            // a batch whose buffers exceed the adapter's limits is refused before allocating: halve it (said, and
+            // recorded) so that the bench runs on any adapter, a software one's 128 MiB bindings included
+            let mut rays = args.peer_rays;
+            let b = loop {
+                let pc = PeerConfig { rays, ..Default::default() };
+                match bench_peer_seam(g, &pc, args.steps, adapter(g)) {
+                    Err(e @ GpuError::TooLarge { .. }) if rays >= 64 && rays % 64 == 0 => {
+                        eprintln!("     {e}: the peer batch halved from {rays} to {} rays", rays / 2);
+                        rays /= 2;
+                    }
+                    r => break r?,
+                }
+            };
             print_bench(&b);
             let mut entry = serde_json::to_value(&b)?;
+            entry["rays_asked"] = serde_json::json!(args.peer_rays);
             entry["backend"] = serde_json::json!(Chosen::Gpu(g).describe());
             entry["adapter"] = serde_json::json!(g.info.name);
             entry["software_device"] = serde_json::json!(is_software(&g.info));

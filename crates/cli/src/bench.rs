@@ -107,9 +107,9 @@ pub struct BenchFieldArgs {
     /// GPU when present, else the CPU, saying so).
     #[arg(long, default_value = "cpu", value_name = "auto|cpu|gpu")]
     pub backend: nevstereo_field::config::BackendChoice,
-    /// Rays per step of the `peer` workload (default: the canonical step's 4096; a multiple of 32). Smaller
-    /// batches fit a software device's 128 MiB binding limit; figures at another size are not the canonical
-    /// step's.
+    /// Rays per step of the `peer` workload (default: the canonical step's 4096; a multiple of 32). On a GPU a
+    /// batch beyond the adapter's limits (a software device's 128 MiB bindings) is halved until it fits, said and
+    /// recorded (`rays`, `rays_asked`); figures at another size are not the canonical step's.
     #[arg(long, default_value_t = 4096)]
     pub peer_rays: usize,
 }
