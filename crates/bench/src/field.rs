@@ -113,7 +113,7 @@ pub fn run(args: &Options) -> Result<()> {
             let b = loop {
                 let pc = PeerConfig { rays, ..Default::default() };
                 match bench_peer_seam(g, &pc, args.steps, adapter(g)) {
-                    Err(e @ GpuError::TooLarge { .. }) if rays >= 64 && rays % 64 == 0 => {
+                    Err(e @ GpuError::TooLarge { .. }) if rays >= 64 && rays.is_multiple_of(64) => {
                         eprintln!("     {e}: the peer batch halved from {rays} to {} rays", rays / 2);
                         rays /= 2;
                     }
