@@ -59,24 +59,36 @@ pub fn bench_peer(cfg: &PeerConfig, steps: usize) -> StepBench {
             p.push(v);
         }
     }
-    let med = median(times);
+    let mut b = peer_step_bench("peer".into(), cfg, steps, median(times), loss, t.num_params());
+    b.phase_s = phases.into_iter().map(median).collect();
+    b.phase_names =
+        ["rays_fwd_bwd", "mlp_grad_reduce", "grid_backward", "adam"].iter().map(|s| s.to_string()).collect();
+    b
+}
+
+/// The figures of the canonical step (`cfg`) timed over `steps` steps at `med` seconds per step, without phases.
+pub fn peer_step_bench(
+    workload: String,
+    cfg: &PeerConfig,
+    steps: usize,
+    med: f64,
+    final_loss: f64,
+    params: usize,
+) -> StepBench {
     let samples = cfg.rays * cfg.samples;
     StepBench {
-        workload: "peer".into(),
+        workload,
         rays: cfg.rays,
         samples_per_step: samples,
         steps: steps.max(1),
         median_step_s: med,
         rays_per_s: cfg.rays as f64 / med,
         samples_per_s: samples as f64 / med,
-        final_loss: loss,
-        params: t.num_params(),
+        final_loss,
+        params,
         threads: rayon::current_num_threads(),
-        phase_s: phases.into_iter().map(median).collect(),
-        phase_names: ["rays_fwd_bwd", "mlp_grad_reduce", "grid_backward", "adam"]
-            .iter()
-            .map(|s| s.to_string())
-            .collect(),
+        phase_s: vec![],
+        phase_names: vec![],
     }
 }
 

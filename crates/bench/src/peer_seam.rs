@@ -274,21 +274,7 @@ pub fn bench_peer_seam<B: Backend>(
     }
     times.sort_by(|a, b| a.total_cmp(b));
     let med = times[times.len() / 2];
-    let samples = cfg.rays * cfg.samples;
-    Ok(crate::field_step::StepBench {
-        workload: format!("peer on {backend}"),
-        rays: cfg.rays,
-        samples_per_step: samples,
-        steps: steps.max(1),
-        median_step_s: med,
-        rays_per_s: cfg.rays as f64 / med,
-        samples_per_s: samples as f64 / med,
-        final_loss: loss,
-        params: t.num_params(),
-        threads: rayon::current_num_threads(),
-        phase_s: vec![],
-        phase_names: vec![],
-    })
+    Ok(crate::field_step::peer_step_bench(format!("peer on {backend}"), cfg, steps, med, loss, t.num_params()))
 }
 
 #[cfg(test)]
@@ -300,15 +286,7 @@ mod tests {
 
     #[test]
     fn the_seam_step_on_the_cpu_backend_matches_the_canonical_step() {
-        let cfg = PeerConfig {
-            rays: 64,
-            samples: 16,
-            levels: 4,
-            features: 2,
-            log2_table: 12,
-            nmax: 128.0,
-            ..Default::default()
-        };
+        let cfg = PeerConfig::tiny();
         let mut host = PeerTrainer::new(cfg.clone(), 0);
         let mut seam = PeerSeam::new(&Cpu, cfg, 0).unwrap();
         assert_eq!(seam.num_params(), host.num_params());

@@ -43,6 +43,13 @@ impl Default for PeerConfig {
     }
 }
 
+impl PeerConfig {
+    /// A tiny canonical step for tests (64 rays, 16 samples, 4 levels of 2 features, 2^12 entries).
+    pub fn tiny() -> Self {
+        Self { rays: 64, samples: 16, levels: 4, features: 2, log2_table: 12, nmax: 128.0, ..Default::default() }
+    }
+}
+
 const RAYS_PER_CHUNK: usize = 32;
 /// Chunks per block of the level-by-level encoding (1024 rays, 65536 points).
 const BLOCK_CHUNKS: usize = 32;
@@ -441,15 +448,7 @@ mod tests {
 
     #[test]
     fn canonical_step_learns_a_fixed_batch() {
-        let cfg = PeerConfig {
-            rays: 64,
-            samples: 16,
-            levels: 4,
-            features: 2,
-            log2_table: 12,
-            nmax: 128.0,
-            ..Default::default()
-        };
+        let cfg = PeerConfig::tiny();
         let mut t = PeerTrainer::new(cfg, 0);
         let mut rng = ChaCha8Rng::seed_from_u64(1);
         let (o, d, tg) = t.random_batch(&mut rng);
