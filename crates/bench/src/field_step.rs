@@ -129,7 +129,7 @@ pub fn bench_preset(
     use nevstereo_field::FieldError;
     use nevstereo_field::backend::gpu::select::choose;
     use nevstereo_field::model::{Mode, Model, Rays, Workspace};
-    use nevstereo_field::stepper::{StepFail, backend_stepper};
+    use nevstereo_field::stepper::{StepBatch, StepFail, backend_stepper};
     use rand::Rng;
     cfg.validate()?;
     let model = Model::new(cfg);
@@ -173,7 +173,9 @@ pub fn bench_preset(
     for it in 0..=steps.max(1) {
         let (r, tg, bg) = make(&mut rng);
         let t0 = Instant::now();
-        let l = stepper.step(&mut params, &r, &tg, &bg, 0.5, it as u64, 1e-3).map_err(|f| fail(f, it))?;
+        let l = stepper
+            .step(&mut params, &StepBatch { rays: &r, target: &tg, bg: &bg, frac: 0.5, it: it as u64, lr: 1e-3 })
+            .map_err(|f| fail(f, it))?;
         if it > 0 {
             times.push(t0.elapsed().as_secs_f64());
         }

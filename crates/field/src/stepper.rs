@@ -29,22 +29,30 @@ pub enum StepFail {
     Backend(String),
 }
 
+/// What one step trains on: the rays with their target colours and backgrounds, the schedule's fraction done,
+/// the 0-based iteration and the learning rate.
+pub struct StepBatch<'a> {
+    /// The batch's rays.
+    pub rays: &'a Rays,
+    /// Target colour per ray.
+    pub target: &'a [[f32; 3]],
+    /// Background colour per ray.
+    pub bg: &'a [[f32; 3]],
+    /// Fraction of the schedule done (the proposal anneal).
+    pub frac: f64,
+    /// 0-based iteration.
+    pub it: u64,
+    /// Learning rate.
+    pub lr: f64,
+}
+
 /// One training step on some backend, with the training state it keeps.
 pub trait Stepper {
     /// The backend, for logs (the adapter's name for a GPU).
     fn describe(&self) -> String;
     /// Forward, backward, the divergence check, then Adam at 1-based iteration `it + 1` with `lr`. `params` is
     /// the host copy (trained in place by the CPU step; left stale by a device step until [`Stepper::sync`]).
-    fn step(
-        &mut self,
-        params: &mut [f32],
-        rays: &Rays,
-        target: &[[f32; 3]],
-        bg: &[[f32; 3]],
-        frac: f64,
-        it: u64,
-        lr: f64,
-    ) -> Result<StepLosses, StepFail>;
+    fn step(&mut self, params: &mut [f32], batch: &StepBatch) -> Result<StepLosses, StepFail>;
     /// Brings `params` up to date with the trained state.
     fn sync(&mut self, params: &mut [f32]) -> Result<(), StepFail>;
     /// Adam's first and second moments (host copies).
@@ -107,17 +115,8 @@ impl Stepper for CpuStepper {
     fn describe(&self) -> String {
         "cpu (the fused reference step)".into()
     }
-    fn step(
-        &mut self,
-        params: &mut [f32],
-        rays: &Rays,
-        target: &[[f32; 3]],
-        bg: &[[f32; 3]],
-        frac: f64,
-        it: u64,
-        lr: f64,
-    ) -> Result<StepLosses, StepFail> {
-        let model = &self.model;
+    fn step(&mut self, params: &mut [f32], batch: &StepBatch) -> Result<StepLosses, StepFail> {
+        let (model, &StepBatch { rays, target, bg, frac, it, lr }) = (&self.model, batch);
         self.ws.forward(model, params, rays, Some(bg), Mode::Train { frac, step: it });
         let l = self.ws.backward(model, params, target, &mut self.grad);
         if let Some(what) = non_finite(model, &l, &self.grad) {
@@ -184,17 +183,8 @@ impl<B: Backend> Stepper for DeviceStepper<'_, B> {
     fn describe(&self) -> String {
         self.b.name()
     }
-    fn step(
-        &mut self,
-        _params: &mut [f32],
-        rays: &Rays,
-        target: &[[f32; 3]],
-        bg: &[[f32; 3]],
-        frac: f64,
-        it: u64,
-        lr: f64,
-    ) -> Result<StepLosses, StepFail> {
-        let (b, model) = (self.b, &self.model);
+    fn step(&mut self, _params: &mut [f32], batch: &StepBatch) -> Result<StepLosses, StepFail> {
+        let (b, model, &StepBatch { rays, target, bg, frac, it, lr }) = (self.b, &self.model, batch);
         train_forward(b, model, &self.st, &mut self.ws, rays, bg, frac, it).map_err(|e| self.fail(e))?;
         let l = train_backward(b, model, &mut self.st, &mut self.ws, target).map_err(|e| self.fail(e))?;
         let grad = self.st.grad(b, model).map_err(|e| self.fail(e))?;

@@ -6,7 +6,7 @@
 use crate::config::{FieldConfig, Schedule};
 use crate::field::{FieldError, Normalization, TrainedField};
 use crate::model::{Model, Rays, StepLosses};
-use crate::stepper::{StepFail, Stepper, backend_stepper};
+use crate::stepper::{StepBatch, StepFail, Stepper, backend_stepper};
 use nevstereo_geom::{Image, Pinhole, Pose};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -252,7 +252,9 @@ pub fn train_with(
         let (rays, target, bg) = sample_batch(&field, views, &cum, cfg.batch_rays, &mut rng, cfg.random_background);
         let frac = it as f64 / cfg.iters.max(1) as f64;
         let lr = learning_rate(cfg, it);
-        let l = match stepper.step(&mut field.params, &rays, &target, &bg, frac, it as u64, lr) {
+        let l = match stepper
+            .step(&mut field.params, &StepBatch { rays: &rays, target: &target, bg: &bg, frac, it: it as u64, lr })
+        {
             Ok(l) => l,
             Err(f) => {
                 if let Some(b) = &bar {

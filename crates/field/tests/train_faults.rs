@@ -9,8 +9,8 @@ use common::scene::make_view;
 use nevstereo_field::backend::gpu;
 use nevstereo_field::config::BackendChoice;
 use nevstereo_field::model::step::buffer_plan;
-use nevstereo_field::model::{Model, Rays, StepLosses};
-use nevstereo_field::stepper::{CpuStepper, StepFail, Stepper, check_plan, plan_summary};
+use nevstereo_field::model::{Model, StepLosses};
+use nevstereo_field::stepper::{CpuStepper, StepBatch, StepFail, Stepper, check_plan, plan_summary};
 use nevstereo_field::train::train_with;
 use nevstereo_field::{Callbacks, FieldConfig, FieldError, TrainOptions, TrainView, TrainedField, train};
 use std::path::PathBuf;
@@ -26,23 +26,14 @@ impl Stepper for Failing {
     fn describe(&self) -> String {
         "failing".into()
     }
-    fn step(
-        &mut self,
-        params: &mut [f32],
-        rays: &Rays,
-        target: &[[f32; 3]],
-        bg: &[[f32; 3]],
-        frac: f64,
-        it: u64,
-        lr: f64,
-    ) -> Result<StepLosses, StepFail> {
-        if it + 1 >= self.fail_at {
+    fn step(&mut self, params: &mut [f32], batch: &StepBatch) -> Result<StepLosses, StepFail> {
+        if batch.it + 1 >= self.fail_at {
             return Err(StepFail::Backend(format!(
                 "GPU dispatching encode_backward: Device lost (the step's buffers: {})",
                 self.sizes
             )));
         }
-        self.inner.step(params, rays, target, bg, frac, it, lr)
+        self.inner.step(params, batch)
     }
     fn sync(&mut self, p: &mut [f32]) -> Result<(), StepFail> {
         self.inner.sync(p)
