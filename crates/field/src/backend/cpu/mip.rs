@@ -144,16 +144,10 @@ pub fn erf_weight_grad<R: Real>(sigma: R, res: R) -> R {
     -dwdz * z / sigma
 }
 
-/// The value of [`erf_weight`] in f32, as the forward pass stores it, through [`erf_f32`].
-#[inline]
-pub fn erf_weight_f32(sigma: f64, res: f64) -> f32 {
-    let k = 8f64.sqrt() * sigma * res;
-    erf_f32(1.0 / k, k)
-}
-
-/// [`erf_weight_f32`] of one multisample at every grid level, without a division per level: `z = 1 / (sqrt(8)
-/// sigma N)` as `(1 / (sqrt(8) sigma)) * inv_res[l]` (`inv_res` = `1 / N` per level, computed once by the caller).
-/// The product may differ from the quotient in the last bit of an f64, far below what reaches the f32 weight.
+/// The f32 erf level weight ([`erf_weight`]'s value through [`erf_f32`]) of one multisample at every grid level,
+/// as the forward pass stores it, without a division per level: `z = 1 / (sqrt(8) sigma N)` as
+/// `(1 / (sqrt(8) sigma)) * inv_res[l]` (`inv_res` = `1 / N` per level, computed once by the caller). The product
+/// may differ from the quotient in the last bit of an f64, far below what reaches the f32 weight.
 #[inline]
 pub fn erf_weights_f32(sigma: f64, res: &[f32], inv_res: &[f64], out: &mut [f32]) {
     let k = 8f64.sqrt() * sigma;
@@ -380,6 +374,12 @@ mod tests {
                 );
             }
         }
+    }
+
+    /// One level's weight with the quotient `1 / (sqrt(8) sigma N)` (the reference for [`erf_weights_f32`]).
+    fn erf_weight_f32(sigma: f64, res: f64) -> f32 {
+        let k = 8f64.sqrt() * sigma * res;
+        erf_f32(1.0 / k, k)
     }
 
     #[test]
