@@ -196,12 +196,18 @@ fn fwd_level<R: Real, const F: usize>(
     }
     #[cfg(target_arch = "x86_64")]
     if let (Some(tab), Some(pts), Some(out)) = (same_type(tab), same_type(pts), same_type_mut(out))
-        && simd512_allowed()
+        && let Some(simd) = simd_build()
     {
         let lc = LevelConsts::<f32>::new(lvl, primes);
-        // SAFETY: AVX-512F was detected; tab is the level's entries * F values, out holds rows * F and aw
-        // pts.len() * nl (asserted above).
-        return unsafe { simd512::fwd::<F>(&lc, li, nl, tab, pts, group, aw.and_then(same_type), out) };
+        let aw = aw.and_then(same_type);
+        // SAFETY: the build's instruction set was detected; tab is the level's entries * F values, out holds
+        // rows * F and aw pts.len() * nl (asserted above).
+        return unsafe {
+            match simd {
+                vector::Simd::Avx512 => simd512::fwd::<F>(&lc, li, nl, tab, pts, group, aw, out),
+                vector::Simd::Avx2 => simd256::fwd::<F>(&lc, li, nl, tab, pts, group, aw, out),
+            }
+        };
     }
     let npts = rows * group;
     // Software pipeline: the cell of point pi + AHEAD is computed (and its corners prefetched) while point pi
@@ -248,15 +254,22 @@ thread_local! {
     static FORCE_GENERIC: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
 }
 
-/// Whether the AVX-512 f32 level loops may run (AVX-512F detected and not disabled).
+/// The vector build the f32 level loops take: AVX-512 where detected, else AVX2 (`None` with neither, or
+/// when disabled by `NEVSTEREO_NO_AVX512` / `NEVSTEREO_NO_SIMD`).
 #[cfg(target_arch = "x86_64")]
 #[inline(always)]
-fn simd512_allowed() -> bool {
+fn simd_build() -> Option<vector::Simd> {
     #[cfg(test)]
     if FORCE_GENERIC.with(|c| c.get()) {
-        return false;
+        return None;
     }
-    crate::backend::cpu::sgemm::has_avx512()
+    if crate::backend::cpu::sgemm::has_avx512() {
+        Some(vector::Simd::Avx512)
+    } else if crate::backend::cpu::sgemm::has_avx2_fma() {
+        Some(vector::Simd::Avx2)
+    } else {
+        None
+    }
 }
 
 /// `s` reinterpreted as `&[U]` when `T` and `U` are the same type (the f32 fast paths of generic code).
@@ -438,14 +451,20 @@ fn bwd_level<R: Real, const F: usize>(
     assert!(grad.len() >= lvl.entries * F);
     #[cfg(target_arch = "x86_64")]
     if let Some(g32) = same_type_mut(grad)
-        && simd512_allowed()
+        && let Some(simd) = simd_build()
     {
         let lc = LevelConsts::<f32>::new(lvl, primes);
         for part in parts {
             let (Some(pts), Some(gout)) = (same_type(part.pts), same_type(part.gout)) else { unreachable!("R is f32") };
             let p32 = EncodeBatch { pts, group: part.group, aw: part.aw.and_then(same_type), gout };
-            // SAFETY: AVX-512F was detected; g32 holds the level's entries * F values (asserted above).
-            unsafe { simd512::bwd::<F>(&lc, li, nl, &p32, g32, lvl) };
+            // SAFETY: the build's instruction set was detected; g32 holds the level's entries * F values
+            // (asserted above).
+            unsafe {
+                match simd {
+                    vector::Simd::Avx512 => simd512::bwd::<F>(&lc, li, nl, &p32, g32, lvl),
+                    vector::Simd::Avx2 => simd256::bwd::<F>(&lc, li, nl, &p32, g32, lvl),
+                }
+            }
         }
         return;
     }
@@ -685,10 +704,14 @@ mod tests {
         assert!(!layout.levels[1].hashed && layout.levels[2].hashed);
         let mut rng = ChaCha8Rng::seed_from_u64(6);
         let table: Vec<f32> = (0..layout.params).map(|_| rng.random_range(-1.0..1.0)).collect();
-        let pts: Vec<[f32; 3]> = (0..601).map(|_| [rng.random(), rng.random(), rng.random()]).collect();
+        let mut pts: Vec<[f32; 3]> = (0..601).map(|_| [rng.random(), rng.random(), rng.random()]).collect();
+        // the edges of the clamp: on the far face (the last cell, weight 1), outside the cube and NaN
+        pts[3] = [1.0, 0.0, 1.0];
+        pts[10] = [f32::NAN, -0.5, 1.5];
+        pts[17] = [0.999_999_9, 1.0, 0.5];
         let aw: Vec<f32> = (0..601 * 4).map(|_| rng.random_range(0.2..1.0)).collect();
         let gout: Vec<f32> = (0..601 * 8).map(|v| if v % 7 == 0 { 0.0 } else { rng.random_range(-1.0..1.0) }).collect();
-        let simd512 = crate::backend::cpu::sgemm::has_avx512();
+        let simd = simd_build().expect("AVX2 was detected above");
         for (group, np) in [(1usize, 601usize), (6, 600)] {
             let (pts, aw) = (&pts[..np], &aw[..np * 4]);
             let rows = np / group;
@@ -714,9 +737,7 @@ mod tests {
                     (fwd, ga)
                 };
                 let generic = run(true);
-                if simd512 {
-                    assert!(run(false) == generic, "AVX-512 loops, level {li}, group {group}");
-                }
+                assert!(run(false) == generic, "{simd:?} loops, level {li}, group {group}");
             }
         }
     }
@@ -803,8 +824,11 @@ mod tests {
     }
 }
 
-/// AVX-512 versions of the f32 level loops: the cells (corner indexes and trilinear weights) of 16 points at a
-/// time in 16-lane vectors, then the same scalar gather / scatter as the generic loops. Every float operation
-/// is the generic one in the same order (no FMA contraction), so the results are the same bit for bit.
+/// The vector builds of the f32 level loops (cells of 16 points at a time in vectors, then the generic loops'
+/// gather / scatter; the same results bit for bit): AVX-512 and AVX2.
+#[cfg(target_arch = "x86_64")]
+mod simd256;
 #[cfg(target_arch = "x86_64")]
 mod simd512;
+#[cfg(target_arch = "x86_64")]
+mod vector;

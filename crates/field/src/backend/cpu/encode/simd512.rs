@@ -1,17 +1,8 @@
-use super::{AHEAD, EncodeBatch, GridLevel, LevelConsts};
+//! AVX-512 cells of the f32 level loops: 16 points at a time in 16-lane vectors.
+
+use super::LevelConsts;
+use super::vector::{CellKernel, Cells, lanes, level_loops};
 use std::arch::x86_64::*;
-
-const L: usize = 16;
-const _: () = assert!(AHEAD == L, "the vector pipeline looks one batch of 16 points ahead");
-
-/// Corner indexes `[corner][lane]` and weights `[corner][lane]` of up to 16 points.
-#[derive(Clone, Copy)]
-struct Cells {
-    idx: [[u32; L]; 8],
-    w: [[f32; L]; 8],
-}
-
-const EMPTY: Cells = Cells { idx: [[0; L]; 8], w: [[0.0; L]; 8] };
 
 /// The cells of `pts` (1..=16 points; missing lanes repeat the last point and are never used), as
 /// `cell_c` and `corner_weights` compute them.
@@ -19,15 +10,8 @@ const EMPTY: Cells = Cells { idx: [[0; L]; 8], w: [[0.0; L]; 8] };
 /// # Safety
 /// AVX-512F must be available.
 #[target_feature(enable = "avx512f")]
-unsafe fn cells(lc: &LevelConsts<f32>, pts: &[[f32; 3]], out: &mut Cells) {
-    let n = pts.len();
-    let mut xs = [[0f32; L]; 3];
-    for q in 0..L {
-        let p = pts[q.min(n - 1)];
-        for a in 0..3 {
-            xs[a][q] = p[a];
-        }
-    }
+unsafe fn cells512(lc: &LevelConsts<f32>, pts: &[[f32; 3]], out: &mut Cells) {
+    let xs = lanes(pts);
     let zero = _mm512_setzero_ps();
     let one = _mm512_set1_ps(1.0);
     let resf = _mm512_set1_ps(lc.resf);
@@ -84,144 +68,15 @@ unsafe fn cells(lc: &LevelConsts<f32>, pts: &[[f32; 3]], out: &mut Cells) {
     }
 }
 
-/// Prefetches the corner entries of `n` lanes (the x-neighbour skipped when it shares the even corner's line).
-#[inline(always)]
-fn prefetch(base: *const f32, c: &Cells, n: usize, f: usize) {
-    for q in 0..n {
-        for k in 0..8 {
-            let i = c.idx[k][q] as usize * f;
-            if k & 1 == 1 && (i * 4) >> 6 == (c.idx[k - 1][q] as usize * f * 4) >> 6 {
-                continue;
-            }
-            // SAFETY: a prefetch is only a hint; it cannot fault, whatever the address (here inside the
-            // table, as every index is < entries).
-            unsafe { _mm_prefetch::<{ _MM_HINT_T0 }>(base.wrapping_add(i) as *const i8) };
-        }
+/// The AVX-512 cell kernel.
+pub(super) struct Avx512;
+
+impl CellKernel for Avx512 {
+    #[inline]
+    unsafe fn cells(lc: &LevelConsts<f32>, pts: &[[f32; 3]], out: &mut Cells) {
+        // SAFETY: the trait's contract (AVX-512F available).
+        unsafe { cells512(lc, pts, out) }
     }
 }
 
-/// The forward loop of `fwd_level` for f32.
-///
-/// # Safety
-/// AVX-512F must be available; `tab` must be the level's table (`entries * F` values), `out` at least
-/// `rows * F` long and `aw` (when given) at least `pts.len() * nl`.
-#[target_feature(enable = "avx512f")]
-#[allow(clippy::too_many_arguments)]
-pub(super) unsafe fn fwd<const F: usize>(
-    lc: &LevelConsts<f32>,
-    li: usize,
-    nl: usize,
-    tab: &[f32],
-    pts: &[[f32; 3]],
-    group: usize,
-    aw: Option<&[f32]>,
-    out: &mut [f32],
-) {
-    let npts = pts.len();
-    let inv_g = 1.0 / group as f32;
-    let nb = npts.div_ceil(L);
-    let mut cur = EMPTY;
-    let mut next = EMPTY;
-    if nb > 0 {
-        // SAFETY: AVX-512F (the caller).
-        unsafe { cells(lc, &pts[..npts.min(L)], &mut cur) };
-        prefetch(tab.as_ptr(), &cur, npts.min(L), F);
-    }
-    let mut acc = [0.0f32; F];
-    for b in 0..nb {
-        let q0 = b * L;
-        let n = (npts - q0).min(L);
-        if b + 1 < nb {
-            let q1 = q0 + L;
-            let n1 = (npts - q1).min(L);
-            // SAFETY: as above.
-            unsafe { cells(lc, &pts[q1..q1 + n1], &mut next) };
-            prefetch(tab.as_ptr(), &next, n1, F);
-        }
-        for q in 0..n {
-            let pi = q0 + q;
-            let mut f = [0.0f32; F];
-            for k in 0..8 {
-                let base = cur.idx[k][q] as usize * F;
-                let w = cur.w[k][q];
-                for j in 0..F {
-                    // SAFETY: idx < entries (as `cell_c`) and tab.len() == entries * F.
-                    f[j] += w * unsafe { *tab.get_unchecked(base + j) };
-                }
-            }
-            let s = match aw {
-                Some(a) => a[pi * nl + li] * inv_g,
-                None => inv_g,
-            };
-            for j in 0..F {
-                acc[j] += s * f[j];
-            }
-            if (pi + 1).is_multiple_of(group) {
-                let r = pi / group;
-                out[r * F..r * F + F].copy_from_slice(&acc);
-                acc = [0.0; F];
-            }
-        }
-        std::mem::swap(&mut cur, &mut next);
-    }
-}
-
-/// The backward loop of `bwd_level` for f32, one part.
-///
-/// # Safety
-/// AVX-512F must be available; `grad` must hold the level's `entries * F` values.
-#[target_feature(enable = "avx512f")]
-pub(super) unsafe fn bwd<const F: usize>(
-    lc: &LevelConsts<f32>,
-    li: usize,
-    nl: usize,
-    part: &EncodeBatch<'_, f32>,
-    grad: &mut [f32],
-    lvl: &GridLevel,
-) {
-    assert!(grad.len() >= lvl.entries * F);
-    let inv_g = 1.0 / part.group as f32;
-    let rows = part.pts.len() / part.group;
-    let npts = part.pts.len();
-    let gl = &part.gout[li * rows * F..(li + 1) * rows * F];
-    let nb = npts.div_ceil(L);
-    let mut cur = EMPTY;
-    let mut next = EMPTY;
-    if nb > 0 {
-        // SAFETY: AVX-512F (the caller).
-        unsafe { cells(lc, &part.pts[..npts.min(L)], &mut cur) };
-        prefetch(grad.as_ptr(), &cur, npts.min(L), F);
-    }
-    for b in 0..nb {
-        let q0 = b * L;
-        let n = (npts - q0).min(L);
-        if b + 1 < nb {
-            let q1 = q0 + L;
-            let n1 = (npts - q1).min(L);
-            // SAFETY: as above.
-            unsafe { cells(lc, &part.pts[q1..q1 + n1], &mut next) };
-            prefetch(grad.as_ptr(), &next, n1, F);
-        }
-        for q in 0..n {
-            let pi = q0 + q;
-            let r = pi / part.group;
-            let go = &gl[r * F..r * F + F];
-            if go.iter().all(|v| *v == 0.0) {
-                continue;
-            }
-            let s = match part.aw {
-                Some(a) => a[pi * nl + li] * inv_g,
-                None => inv_g,
-            };
-            for k in 0..8 {
-                let wk = cur.w[k][q] * s;
-                let base = cur.idx[k][q] as usize * F;
-                for j in 0..F {
-                    // SAFETY: idx < entries (as `cell_c`) and grad.len() >= entries * F (asserted above).
-                    unsafe { *grad.get_unchecked_mut(base + j) += wk * go[j] };
-                }
-            }
-        }
-        std::mem::swap(&mut cur, &mut next);
-    }
-}
+level_loops!(Avx512, "avx512f");
