@@ -2,15 +2,17 @@
 # The GPU backend's check on a machine with a GPU (issue 17), one JSON summary at the end:
 #   1. the GPU tests, with a missing adapter a failure (NEVSTEREO_REQUIRE_GPU=1): every kernel against its CPU
 #      twin (gpu_kernels, gpu_losses), the backend choice (gpu_select), a training step against the CPU step
-#      (train_step), the limits check (train_faults), the test preset trained on both backends (train_gpu);
+#      (train_step), the limits check (train_faults), whole views rendered against the CPU renderer (render_gpu),
+#      the test preset trained on both backends (train_gpu);
 #   2. `bench field` for the peer, cpu and paper presets on both backends (the adapter named in its JSON);
-#   3. the cpu demo with `--backend gpu` (the field stages train on the GPU; rendering stays on the CPU).
+#   3. the cpu demo with `--backend gpu` (the field stages train and render on the GPU; stereo, Mv-CG (its
+#      photometric Jacobians included) and fusion stay on the CPU).
 # Sized to finish in under 8 minutes on a real GPU (short step counts: 5 timed steps per workload, the demo's
 # own schedule). `--quick` shrinks everything (1 timed step, batches of 256 rays, 512 peer rays, the
 # test-preset demo at 20 iterations of 256 rays, without train_gpu, which takes about 95 s there) to check
 # the script end to end on a software device (lavapipe), where the figures are a correctness run, not speed
-# figures. Not yet run on a real GPU: the 8 minutes are a design target (the demo's rendering, stereo and
-# Mv-CG stay on the CPU cores).
+# figures. Not yet run on a real GPU: the 8 minutes are a design target (the demo's stereo and Mv-CG stay on
+# the CPU cores).
 #
 # usage: scripts/gpu-check.sh [--quick] [--out DIR] [--no-build]
 #   --out DIR    where the logs, the demo and summary.json go (default: gpu-check-out)
@@ -39,10 +41,11 @@ export NEVSTEREO_REQUIRE_GPU=1
 if [ "$quick" = 1 ]; then
   steps=1; max_batch=256; peer_rays=512; demo_preset=test
   demo_sets=(--set field.iters=20 --set field.batch_rays=256)
-  tests=(--test gpu_kernels --test gpu_losses --test gpu_select --test train_step --test train_faults)
+  tests=(--test gpu_kernels --test gpu_losses --test gpu_select --test train_step --test train_faults --test render_gpu)
 else
   steps=5; max_batch=4096; peer_rays=4096; demo_preset=cpu; demo_sets=()
-  tests=(--test gpu_kernels --test gpu_losses --test gpu_select --test train_step --test train_faults --test train_gpu)
+  tests=(--test gpu_kernels --test gpu_losses --test gpu_select --test train_step --test train_faults --test render_gpu
+    --test train_gpu)
 fi
 results="$out/results.tsv"
 : > "$results"

@@ -1,17 +1,20 @@
-//! `--backend auto|cpu|gpu`: where the radiance field trains, a shorthand for `--set field.backend=...` (so it
-//! goes through the one resolver, and `config show` names its source). Only the field's training has a GPU
-//! path so far; the commands whose work is rendering say so in the log when a GPU was asked for.
+//! `--backend auto|cpu|gpu`: where the radiance field trains and renders, a shorthand for
+//! `--set field.backend=...` (so it goes through the one resolver, and `config show` names its source). The 3DGS
+//! rasteriser and Mv-CG's photometric Jacobians have no GPU path yet; the commands say so in the log when a GPU
+//! was asked for.
 
+use anyhow::{Context, Result};
 use clap::Args;
 use nevstereo_field::config::BackendChoice;
+use nevstereo_pipeline::backbone::Trained;
 
 /// `--backend`.
 #[derive(Args, Debug, Clone, Default)]
 pub struct BackendArgs {
-    /// Where the field trains: `auto` (a hardware GPU adapter when there is one, named in the log; else the
-    /// CPU, saying why), `cpu`, or `gpu` (any adapter, Mesa's software Vulkan device included; an error
-    /// without one). A shorthand for `--set field.backend=...`. Rendering (pairs, held-out views, renders,
-    /// Mv-CG's photometric term) runs on the CPU whatever the backend.
+    /// Where the field trains and renders: `auto` (a hardware GPU adapter when there is one, named in the log;
+    /// else the CPU, saying why), `cpu`, or `gpu` (any adapter, Mesa's software Vulkan device included; an
+    /// error without one). A shorthand for `--set field.backend=...`. The 3DGS rasteriser and Mv-CG's
+    /// photometric Jacobians run on the CPU whatever the backend.
     #[arg(long, value_name = "auto|cpu|gpu")]
     pub backend: Option<BackendChoice>,
 }
@@ -23,13 +26,19 @@ impl BackendArgs {
     }
 }
 
-/// The log line of a command whose work has no GPU path yet (`what`: e.g. "render"), when the resolved
-/// `[field] backend` is not `cpu`: it runs on the CPU, and says so.
-pub fn cpu_only(what: &str, choice: BackendChoice) {
-    if choice != BackendChoice::Cpu {
-        tracing::warn!(
-            "{what}: backend {choice}: rendering has no GPU path yet; {what} renders on the CPU (the GPU backend \
-             covers field training only)"
-        );
+/// Makes a loaded backbone render on `choice` (`what`: the command, for the log): a field through
+/// [`nevstereo_field::TrainedField::use_backend`] (where it renders is logged); the 3DGS rasteriser stays on the
+/// CPU, said when a GPU was asked for.
+pub fn render_on(what: &str, trained: &mut Trained, choice: BackendChoice) -> Result<()> {
+    match trained {
+        Trained::Field(f) => {
+            let on = f.use_backend(choice).with_context(|| format!("{what}: choosing where the field renders"))?;
+            tracing::info!("{what}: the field renders on {on}");
+        }
+        Trained::Gaussians(_) if choice != BackendChoice::Cpu => {
+            tracing::warn!("{what}: backend {choice}: the 3DGS rasteriser has no GPU path yet; it renders on the CPU")
+        }
+        Trained::Gaussians(_) => {}
     }
+    Ok(())
 }

@@ -30,11 +30,12 @@ pub struct PairsArgs {
 
 /// Runs `nevstereo pairs`.
 pub fn run(a: PairsArgs) -> Result<()> {
-    let field = nevstereo_field::TrainedField::load(&a.ckpt)?;
+    let mut field = nevstereo_field::TrainedField::load(&a.ckpt)?;
     let scene = nevstereo_io::read_scene(&a.data).with_context(|| format!("reading {}", a.data.display()))?;
     anyhow::ensure!(scene.has_poses(), "{}: the data set has frames without poses", a.data.display());
     let run_cfg = a.cfg.resolve_with(None, &a.backend.sets())?.config;
-    crate::backend_args::cpu_only("pairs", run_cfg.field.backend);
+    let on = field.use_backend(run_cfg.field.backend).context("pairs: choosing where the field renders")?;
+    tracing::info!("pairs: the field renders on {on}");
     let cfg: PairConfig = run_cfg.pairs;
     let mut notes = vec![];
     let extra = nevstereo_pipeline::stages::extra_field(&field, &cfg)?;

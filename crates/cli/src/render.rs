@@ -73,9 +73,8 @@ pub fn run(args: RenderArgs) -> Result<()> {
     };
     // PLY files do not store a background: the `[backbone.gs]` one, as the pipeline renders
     let run_cfg = args.cfg.resolve_with(None, &args.backend.sets())?.config;
-    crate::backend_args::cpu_only("render", run_cfg.field.backend);
     let background = run_cfg.backbone.gs.background;
-    let trained = match Trained::open(&args.ckpt, background)? {
+    let mut trained = match Trained::open(&args.ckpt, background)? {
         Trained::Field(f) if args.sample_scale != 1.0 => {
             Trained::Field(Box::new(f.with_sample_scale(args.sample_scale)?))
         }
@@ -85,6 +84,7 @@ pub fn run(args: RenderArgs) -> Result<()> {
         ),
         t => t,
     };
+    crate::backend_args::render_on("render", &mut trained, run_cfg.field.backend)?;
     let renderer = trained.renderer();
     if let Some(cams) = path_cams {
         let summary = crate::render_path::render(renderer, &cams, &args.out, args.fps)?;

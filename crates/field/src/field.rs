@@ -152,6 +152,9 @@ pub struct TrainedField {
     pub step: u64,
     /// Adam moments (for resuming), when kept.
     pub adam: Option<(Vec<f32>, Vec<f32>)>,
+    /// The GPU renderer chosen by [`TrainedField::use_backend`] (a copy of `params` on the device), or `None`:
+    /// the CPU renders.
+    pub(crate) device: Option<std::sync::Arc<crate::device_render::DeviceRenderer>>,
 }
 
 #[derive(Serialize, Deserialize)]
@@ -186,7 +189,7 @@ impl TrainedField {
         config.validate()?;
         let model = Model::new(config);
         let params = model.init_params(config.seed);
-        Ok(Self { config: config.clone(), model, params, norm, step: 0, adam: None })
+        Ok(Self { config: config.clone(), model, params, norm, step: 0, adam: None, device: None })
     }
 
     /// World rays of pixels (continuous positions) -> normalised rays.
@@ -208,6 +211,13 @@ impl TrainedField {
 
     /// Renders normalised rays in batches (evaluation mode).
     pub fn render_rays(&self, rays: &Rays) -> RayRender {
+        if let Some(d) = &self.device
+            && let Some(mut out) = d.render_rays_or_log(rays)
+        {
+            let inv = 1.0 / self.norm.scale as f32;
+            out.median.iter_mut().chain(out.expected.iter_mut()).for_each(|v| *v *= inv);
+            return out;
+        }
         let mut ws = Workspace::new(&self.model, RENDER_BATCH.min(rays.len().max(1)));
         let mut out = RayRender::default();
         let inv = 1.0 / self.norm.scale as f32;
@@ -498,6 +508,7 @@ impl TrainedField {
             norm: meta.normalization,
             step: meta.step,
             adam: if has_adam { Some((m, v)) } else { None },
+            device: None,
         })
     }
 
@@ -520,7 +531,34 @@ impl TrainedField {
                 model.n_params, self.model.n_params
             )));
         }
-        Ok(Self { config, model, params: self.params.clone(), norm: self.norm, step: self.step, adam: None })
+        let mut f = Self {
+            config,
+            model,
+            params: self.params.clone(),
+            norm: self.norm,
+            step: self.step,
+            adam: None,
+            device: None,
+        };
+        if let Some(d) = &self.device {
+            // the device's parameters are the same; only the batch's buffers depend on the sample counts
+            f.device = Some(std::sync::Arc::new(d.with_model(&f.model, &f.params)?));
+        }
+        Ok(f)
+    }
+
+    /// Renders on the backend of `choice` from now on (`auto`: a hardware GPU when there is one, else the CPU;
+    /// `gpu`: any adapter, the software one included; `cpu`), with the parameters as they are now (a later
+    /// change to `params` needs another call). Returns what was chosen, for logs and reports.
+    pub fn use_backend(&mut self, choice: crate::config::BackendChoice) -> Result<String, FieldError> {
+        let (device, what) = crate::device_render::device_renderer(choice, &self.model, &self.params)?;
+        self.device = device.map(std::sync::Arc::new);
+        Ok(what)
+    }
+
+    /// Whether renders run on a GPU ([`TrainedField::use_backend`]).
+    pub fn renders_on_gpu(&self) -> bool {
+        self.device.is_some()
     }
 
     /// Depth (along the optical axis) to field-distance conversion helper: normalised distance of a

@@ -10,6 +10,7 @@
 
 pub mod backend;
 pub mod config;
+pub mod device_render;
 pub mod field;
 pub mod memory;
 pub mod model;

@@ -97,16 +97,33 @@ pub fn coarse_gs(gs: &TrainConfig) -> TrainConfig {
     TrainConfig { depth_weight: 0.0, ..gs.clone() }
 }
 
-/// The trained backbone of a field stage's folder `dir`, as a renderer.
-pub fn load(kind: BackboneKind, dir: &Path, gs: &TrainConfig) -> Result<Box<dyn ViewRenderer>> {
+/// The trained backbone of a field stage's folder `dir`, as a renderer; a field renders on `backend`
+/// ([`on_backend`]).
+pub fn load(
+    kind: BackboneKind,
+    dir: &Path,
+    gs: &TrainConfig,
+    backend: nevstereo_field::config::BackendChoice,
+) -> Result<Box<dyn ViewRenderer>> {
     let at = match kind {
         BackboneKind::Zipnerf | BackboneKind::Nerfacto => Located::Field(dir.join("field")),
         BackboneKind::Gaussians => Located::Gaussians(dir.join(GAUSSIANS_PLY)),
     };
     Ok(match Trained::load(&at, gs.background)? {
-        Trained::Field(f) => f,
+        Trained::Field(f) => Box::new(on_backend(*f, backend)?),
         Trained::Gaussians(g) => Box::new(g),
     })
+}
+
+/// `field` rendering on `backend` (`[field] backend`: `auto` takes a hardware GPU when there is one); where it
+/// renders goes to the log.
+pub fn on_backend(
+    mut field: nevstereo_field::TrainedField,
+    backend: nevstereo_field::config::BackendChoice,
+) -> Result<nevstereo_field::TrainedField> {
+    let what = field.use_backend(backend).context("choosing where the field renders")?;
+    tracing::debug!("field renders on {what}");
+    Ok(field)
 }
 
 /// Trains 3DGS on the scene's training views (with the supervisory depth `priors` of every frame when

@@ -33,6 +33,8 @@ pub struct ViewArgs {
     /// Most triangles of the mesh in the page.
     #[arg(long, default_value_t = 200_000)]
     pub max_faces: usize,
+    #[command(flatten)]
+    pub backend: crate::backend_args::BackendArgs,
 }
 
 /// What the server holds.
@@ -92,7 +94,8 @@ fn open(args: &ViewArgs) -> Result<(Trained, String, String)> {
             t.display()
         );
     };
-    let trained = Trained::load(&located, background)?;
+    let mut trained = Trained::load(&located, background)?;
+    crate::backend_args::render_on("view", &mut trained, args.backend.backend.unwrap_or_default())?;
     let scene = nevstereo_io::read_scene(&scene_path)
         .with_context(|| format!("reading the cameras {}", scene_path.display()))?;
     if !scene.has_poses() {

@@ -280,20 +280,29 @@ struct Draws {
     rot: Vec<(f64, bool)>,
 }
 
-fn draws(model: &Model, rays: &Rays, k: usize, step: u64) -> Draws {
+fn draws(model: &Model, rays: &Rays, k: usize, pass: Pass) -> Draws {
     let cfg = &model.cfg;
     let (n, nr, kn) = (model.samples[k], rays.len(), model.num_levels() - 1);
+    let has_prior = |ray: usize| {
+        let prior = rays.prior.get(ray).copied().unwrap_or([f32::NAN; 2]);
+        k == kn && cfg.depth_guided && prior[0].is_finite() && prior[1] > 0.0
+    };
+    let Pass::Train { step, .. } = pass else {
+        // evaluation, as `Workspace::forward` in `Mode::Eval`: the middle of each stratum, every ray with a prior
+        // guided, and the two hexagonal patterns alternating along the ray
+        let pattern = |i: usize| if i % 2 == 1 { (std::f64::consts::FRAC_PI_6, true) } else { (0.0, false) };
+        return Draws {
+            jitter: vec![0.5; nr],
+            guided: (0..nr).map(has_prior).collect(),
+            rot: (0..nr).flat_map(|_| (0..n).map(pattern)).collect(),
+        };
+    };
     let mut d = Draws { jitter: vec![0.0; nr], guided: vec![false; nr], rot: Vec::with_capacity(nr * n) };
     for ci in 0..nr.div_ceil(RAYS_PER_CHUNK) {
         let mut rng = ChaCha8Rng::seed_from_u64(chunk_seed(cfg.seed, step, k, ci));
         for ray in ci * RAYS_PER_CHUNK..((ci + 1) * RAYS_PER_CHUNK).min(nr) {
             d.jitter[ray] = rng.random_range(0.0f32..1.0);
-            let prior = rays.prior.get(ray).copied().unwrap_or([f32::NAN; 2]);
-            d.guided[ray] = k == kn
-                && cfg.depth_guided
-                && prior[0].is_finite()
-                && prior[1] > 0.0
-                && (cfg.guided_share >= 1.0 || rng.random::<f32>() < cfg.guided_share);
+            d.guided[ray] = has_prior(ray) && (cfg.guided_share >= 1.0 || rng.random::<f32>() < cfg.guided_share);
             for _ in 0..n {
                 d.rot.push((rng.random_range(0.0..std::f64::consts::TAU), rng.random_bool(0.5)));
             }
@@ -321,8 +330,18 @@ fn transpose(src: &[f32], rows: usize, nl: usize, nf: usize, back: bool) -> Vec<
     dst
 }
 
+/// What a forward pass over the seam is for (as [`Mode`] for [`Workspace::forward`]).
+#[derive(Clone, Copy, Debug)]
+pub enum Pass {
+    /// Training at fraction `frac` of the schedule and iteration `step` (random jitter and patterns).
+    Train { frac: f64, step: u64 },
+    /// Rendering (no randomness; the proposals' weights unannealed).
+    Eval,
+}
+
 /// Training forward pass over `rays` at fraction `frac` of the schedule and iteration `step` (as
 /// [`Workspace::forward`] in [`Mode::Train`]), backgrounds `bg` per ray.
+#[allow(clippy::too_many_arguments)]
 pub fn train_forward<B: Backend>(
     b: &B,
     model: &Model,
@@ -333,19 +352,38 @@ pub fn train_forward<B: Backend>(
     frac: f64,
     step: u64,
 ) -> Result<(), B::Error> {
+    forward(b, model, st, ws, rays, bg, Pass::Train { frac, step })
+}
+
+/// The forward pass over `rays` (exactly the workspace's batch) for `pass`, backgrounds `bg` per ray; the last
+/// level's per-ray outputs are left on the backend ([`StepWorkspace::composited`] reads them).
+pub fn forward<B: Backend>(
+    b: &B,
+    model: &Model,
+    st: &DeviceState<B>,
+    ws: &mut StepWorkspace<B>,
+    rays: &Rays,
+    bg: &[[f32; 3]],
+    pass: Pass,
+) -> Result<(), B::Error> {
     let nr = rays.len();
     assert!(nr == ws.rays && bg.len() == nr, "a batch of {nr} rays for a workspace of {}", ws.rays);
     ws.bg.copy_from_slice(bg);
     let cfg = &model.cfg;
     let warp = RayWarp::new(cfg.near, cfg.far, cfg.ladder_lambda, cfg.ladder_premult);
     let (group, kn) = (model.group(), model.num_levels() - 1);
-    let x = frac.clamp(0.0, 1.0);
-    let anneal = (10.0 * x / (9.0 * x + 1.0)) as f32;
+    let anneal = match pass {
+        Pass::Train { frac, .. } => {
+            let x = frac.clamp(0.0, 1.0);
+            (10.0 * x / (9.0 * x + 1.0)) as f32
+        }
+        Pass::Eval => 1.0,
+    };
     for k in 0..=kn {
         let grid = &model.grids[k];
         let (n, nl, nf) = (model.samples[k], grid.num_levels(), grid.features);
         let rows = nr * n;
-        let dr = draws(model, rays, k, step);
+        let dr = draws(model, rays, k, pass);
         let (prev, cur) = ws.lv.split_at_mut(k);
         let lb = &mut cur[0];
         // (1) intervals on the backend; edges to distances, depth-guided rays, multisample points on the host
@@ -633,6 +671,25 @@ pub fn grid_grad_magnitude<B: Backend>(b: &B, model: &Model, ws: &StepWorkspace<
 }
 
 impl<B: Backend> StepWorkspace<B> {
+    /// The last level's result per ray after [`forward`], as [`Workspace::forward`] leaves it: the colour over
+    /// the batch's backgrounds, and the median distance `NaN` where it lies in the last interval and that ends
+    /// at `far` (see [`surface_median`]).
+    pub fn composited(&self, b: &B, model: &Model) -> Result<Vec<Composited<f32>>, B::Error> {
+        let l = self.lv.last().expect("levels");
+        let (out, t, n) = (b.read(&l.out)?, b.read(&l.t)?, l.n);
+        let far = model.cfg.far as f32;
+        Ok((0..self.rays)
+            .map(|ray| {
+                let mut o = crate::backend::gpu::composite::ray_output(&out, ray);
+                for c in 0..3 {
+                    o.rgb[c] += (1.0 - o.acc) * self.bg[ray][c];
+                }
+                o.median = surface_median(o.median, &t[ray * (n + 1)..(ray + 1) * (n + 1)], far);
+                o
+            })
+            .collect())
+    }
+
     /// Host copies of the named intermediate buffers of the last step, in pipeline order (for tests that
     /// compare two backends stage by stage).
     pub fn stages(&self, b: &B) -> Result<Vec<(String, Vec<f32>)>, B::Error> {

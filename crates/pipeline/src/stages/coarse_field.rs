@@ -4,7 +4,7 @@
 
 use super::context::write_depth_set;
 use super::{Outcome, StageDef};
-use anyhow::Result;
+use anyhow::{Context, Result};
 use nevstereo_field::{FieldConfig, TrainOptions, TrainView, TrainedField};
 use nevstereo_geom::{DepthMap, Image, ViewRenderer};
 use nevstereo_io::{Scene, image_io};
@@ -65,7 +65,7 @@ pub fn train_field(
     let val_idx = scene.val_indices();
     let views = train_views(scene, &train_idx, priors)?;
     let val = train_views(scene, &val_idx, None)?;
-    let field = nevstereo_field::train(
+    let mut field = nevstereo_field::train(
         &views,
         &val,
         cfg,
@@ -74,6 +74,8 @@ pub fn train_field(
     )?;
     field.save(&dir.join("field"))?;
     notes.push(format!("{} training views, {} held out, {} iterations", views.len(), val.len(), cfg.iters));
+    let on = field.use_backend(cfg.backend).context("choosing where the field renders")?;
+    notes.push(format!("renders on {on}"));
     write_view_products(scene, &field, dir)?;
     Ok(field)
 }

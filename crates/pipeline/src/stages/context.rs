@@ -94,13 +94,14 @@ impl<'a> StageCtx<'a> {
     /// The trained backbone of a field stage (`[backbone] kind`) as a renderer.
     pub fn renderer(&self, stage: &str) -> Result<Box<dyn nevstereo_geom::ViewRenderer>> {
         let b = &self.cfg.backbone;
-        crate::backbone::load(b.kind, self.dir(stage)?, &b.gs)
+        crate::backbone::load(b.kind, self.dir(stage)?, &b.gs, self.cfg.field.backend)
     }
 
-    /// The trained field of a field stage.
+    /// The trained field of a field stage, rendering on `[field] backend`.
     pub fn field(&self, stage: &str) -> Result<TrainedField> {
         let p = self.dir(stage)?.join("field");
-        TrainedField::load(&p).with_context(|| format!("loading the field {}", p.display()))
+        let f = TrainedField::load(&p).with_context(|| format!("loading the field {}", p.display()))?;
+        crate::backbone::on_backend(f, self.cfg.field.backend)
     }
 }
 

@@ -163,7 +163,8 @@ pub fn run_locked(input: &Path, out: &Path, cfg: &RunConfig, opts: &RunOptions, 
     if cfg.field.backend != nevstereo_field::config::BackendChoice::Cpu {
         tracing::info!(
             "[field] backend = {}: the field stages train on it (the adapter is named when training starts); \
-             rendering (pairs, held-out views, Mv-CG's photometric term) has no GPU path yet and runs on the CPU",
+             the field renders there too (pairs, depth, held-out views); Mv-CG's photometric Jacobians and the \
+             3DGS rasteriser run on the CPU",
             cfg.field.backend
         );
     }
