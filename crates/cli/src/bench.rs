@@ -78,7 +78,7 @@ pub struct BenchFieldArgs {
     /// Workload: `peer` (the canonical step of PEERS.md, with the JAX peer), a preset of the run configuration
     /// (`cpu`, `paper`, `nerfacto`, `test`: its `[field]` table, as `nevstereo run --preset` resolves it), or `all`
     /// (peer + cpu + paper).
-    #[arg(long, default_value = "peer", value_parser = ["peer", "cpu", "paper", "nerfacto", "test", "all"])]
+    #[arg(long, default_value = "peer", value_parser = ["peer", "cpu", "paper", "nerfacto", "test", "gpu", "all"])]
     pub preset: String,
     /// Timed steps per workload.
     #[arg(long, default_value_t = 5)]

@@ -11,8 +11,9 @@ use std::path::PathBuf;
 #[derive(Args, Debug, Clone, Default)]
 pub struct ConfigArgs {
     /// Preset the configuration starts from: cpu (2 cores, images up to 320 px), test (tiny, for CI), paper (the
-    /// paper's sizes and its learned matcher; needs a GPU to be practical), nerfacto. Default: cpu for run, demo
-    /// and train; none (the stages' defaults, the paper's values) for the single-stage commands.
+    /// paper's sizes and its learned matcher; needs a GPU to be practical), nerfacto, gpu (the paper's field on
+    /// a GPU adapter in 4096-ray batches, the built-in matcher). Default: cpu for run, demo and train; none (the
+    /// stages' defaults, the paper's values) for the single-stage commands.
     #[arg(long, value_parser = PRESETS)]
     pub preset: Option<String>,
     /// A TOML file with one table per stage (`[field]`, `[mvcg]`, `[matcher]`, ...) over the preset

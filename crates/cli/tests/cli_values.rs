@@ -28,10 +28,10 @@ fn help_lists_the_values_of_every_named_option() {
         (&["render", "--help"], &["all", "train", "val"]),
         (&["eval", "depth", "--help"], &["all", "train", "val"]),
         (&["eval", "nvs", "--help"], &["all", "train", "val"]),
-        (&["run", "--help"], &["[possible values: cpu, test, paper, nerfacto]", "tsdf_mesh", "hard", "sym"]),
+        (&["run", "--help"], &["[possible values: cpu, test, paper, nerfacto, gpu]", "tsdf_mesh", "hard", "sym"]),
         (&["export", "--help"], &["nerfstudio", "colmap", "open3d", "ply", "hardlink", "symlink"]),
         (&["fuse", "--help"], &["0.04m", "voxels", "sdf_trunc"]),
-        (&["bench", "field", "--help"], &["[possible values: peer, cpu, paper, nerfacto, test, all]"]),
+        (&["bench", "field", "--help"], &["[possible values: peer, cpu, paper, nerfacto, test, gpu, all]"]),
     ];
     for (args, want) in cases {
         let h = stdout(bin().args(args)).replace('\n', " ");
@@ -108,7 +108,7 @@ fn the_binary_runs_from_anywhere_with_its_presets() {
     let tmp = tempfile::tempdir().unwrap();
     let copy = tmp.path().join("nevstereo");
     std::fs::copy(env!("CARGO_BIN_EXE_nevstereo"), &copy).unwrap();
-    for p in ["cpu", "test", "paper", "nerfacto"] {
+    for p in nevstereo_pipeline::config::PRESETS {
         let o = Command::new(&copy)
             .current_dir(tmp.path())
             .env_remove("NEVSTEREO_SHARED")

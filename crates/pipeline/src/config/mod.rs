@@ -311,6 +311,32 @@ mod tests {
         }
     }
 
+    /// The `gpu` preset asks for a GPU and its step's buffers fit the storage bindings of common adapters (each
+    /// at most 1 GiB, 4 GiB in all), where the paper's own batch would not fit one 4 GiB binding.
+    #[test]
+    fn the_gpu_preset_fits_common_adapters() {
+        use nevstereo_field::model::{Model, step::buffer_plan};
+        let c = resolve("gpu", None, &[]).unwrap();
+        assert_eq!(c.field.backend, nevstereo_field::config::BackendChoice::Gpu);
+        let gib = |b: u64| b as f64 / (1u64 << 30) as f64;
+        let model = Model::new(&c.field);
+        let plan = buffer_plan(&model, c.field.batch_rays);
+        let (largest, total) = (plan.iter().map(|p| p.1).max().unwrap(), plan.iter().map(|p| p.1).sum::<u64>());
+        eprintln!("gpu preset: largest buffer {:.2} GiB, {:.2} GiB in all", gib(largest), gib(total));
+        assert!(
+            gib(largest) <= 1.0 && gib(total) <= 4.0,
+            "largest {:.2} GiB, total {:.2} GiB",
+            gib(largest),
+            gib(total)
+        );
+        let paper = resolve("paper", None, &[]).unwrap().field;
+        let largest_paper = buffer_plan(&Model::new(&paper), paper.batch_rays).iter().map(|p| p.1).max().unwrap();
+        assert!(gib(largest_paper) > 4.0, "the paper's batch: largest buffer {:.2} GiB", gib(largest_paper));
+        // the rest is the paper's: its field and schedule
+        let d = nevstereo_field::FieldConfig::default();
+        assert_eq!((c.field.iters, c.field.nerf_samples, &c.field.nerf_grid), (d.iters, d.nerf_samples, &d.nerf_grid));
+    }
+
     #[test]
     fn every_value_has_its_source() {
         let dir = tempfile::tempdir().unwrap();

@@ -12,7 +12,7 @@ use std::collections::BTreeMap;
 use std::path::Path;
 
 /// The built-in presets, in the order `--help` lists them.
-pub const PRESETS: [&str; 4] = ["cpu", "test", "paper", "nerfacto"];
+pub const PRESETS: [&str; 5] = ["cpu", "test", "paper", "nerfacto", "gpu"];
 
 /// The `preset` of a configuration resolved without one (the stages' defaults).
 pub const NO_PRESET: &str = "none";
@@ -57,6 +57,7 @@ pub fn preset_text(name: &str) -> Result<&'static str> {
         "nerfacto" => include_str!("../../../../presets/nerfacto.toml"),
         "cpu" => include_str!("../../../../presets/cpu.toml"),
         "test" => include_str!("../../../../presets/test.toml"),
+        "gpu" => include_str!("../../../../presets/gpu.toml"),
         _ => bail!("unknown preset '{name}' (valid: {})", PRESETS.join(", ")),
     })
 }
