@@ -60,11 +60,32 @@ fn an_orbit_of_a_trained_field_writes_24_frames_whose_depth_is_the_meshs() {
         .arg(&out));
     let summary: serde_json::Value = serde_json::from_str(stdout.lines().last().unwrap()).unwrap();
     assert_eq!(summary["rendered"], 24, "{stdout}");
-    // no ffmpeg here: said, and no MP4; with ffmpeg: both MP4s
-    if common_ffmpeg() {
-        assert!(out.join("rgb.mp4").is_file() && out.join("depth.mp4").is_file());
-    } else {
-        assert!(stderr.contains("ffmpeg is not on the PATH"), "{stderr}");
+    // with ffmpeg on the PATH (CI puts one there): both MP4s, each decoding to 24 frames; then, and without
+    // ffmpeg, a render whose PATH has none says so and writes no MP4
+    match ffmpeg_on_path() {
+        Some(ff) => {
+            for name in ["rgb.mp4", "depth.mp4"] {
+                assert_eq!(decoded_frames(&ff, &out.join(name)), 24, "{name}");
+            }
+            let empty = tmp.path().join("no-tools");
+            std::fs::create_dir_all(&empty).unwrap();
+            let short = tmp.path().join("orbit-no-ffmpeg");
+            let (_, e) = ok(bin()
+                .env("PATH", &empty)
+                .args(["render"])
+                .arg(ckpt.join("checkpoint"))
+                .arg("--data")
+                .arg(&data)
+                .args(["--orbit", "2", "--out"])
+                .arg(&short));
+            assert!(e.contains("ffmpeg is not on the PATH"), "{e}");
+            assert!(!short.join("rgb.mp4").exists());
+        }
+        None => {
+            eprintln!("ffmpeg is not on the PATH: the MP4 path is not checked here (CI installs one)");
+            assert!(stderr.contains("ffmpeg is not on the PATH"), "{stderr}");
+            assert!(!out.join("rgb.mp4").exists());
+        }
     }
     for (dir, ext) in
         [("rgb", "png"), ("depth", "png"), ("depth", "exr"), ("depth_preview", "png"), ("accumulation", "png")]
@@ -105,8 +126,19 @@ fn an_orbit_of_a_trained_field_writes_24_frames_whose_depth_is_the_meshs() {
 /// convention measured 0.59.
 const BOUND: f64 = 0.2;
 
-fn common_ffmpeg() -> bool {
-    std::env::var_os("PATH").is_some_and(|p| std::env::split_paths(&p).any(|d| d.join("ffmpeg").is_file()))
+fn ffmpeg_on_path() -> Option<std::path::PathBuf> {
+    let path = std::env::var_os("PATH")?;
+    std::env::split_paths(&path).map(|d| d.join("ffmpeg")).find(|p| p.is_file())
+}
+
+/// The frames `ffmpeg` decodes from the video `file` (its last progress line's `frame=` count).
+fn decoded_frames(ffmpeg: &std::path::Path, file: &std::path::Path) -> usize {
+    assert!(file.is_file(), "{} is missing", file.display());
+    let o = std::process::Command::new(ffmpeg).arg("-i").arg(file).args(["-f", "null", "-"]).output().unwrap();
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "ffmpeg could not decode {}: {e}", file.display());
+    let last = e.rsplit("frame=").next().unwrap_or("");
+    last.split_whitespace().next().and_then(|n| n.parse().ok()).unwrap_or_else(|| panic!("no frame count: {e}"))
 }
 
 #[test]
