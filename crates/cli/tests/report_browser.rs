@@ -86,6 +86,15 @@ fn the_report_opens_from_disk_in_chromium_with_its_3d_view_and_every_picture() {
     assert_eq!(t["frustaCount"], VIEWS, "input-pose frusta drawn: {t}");
     assert_eq!(t["refinedFrustaCount"], VIEWS, "refined-pose frusta drawn: {t}");
     let images = t["images"].as_array().unwrap();
+    eprintln!(
+        "report in Chromium: canvas luminance variance {variance:.1}, {} views, frusta {} input / {} refined, {} images \
+         and {} videos loaded",
+        t["views"],
+        t["frustaCount"],
+        t["refinedFrustaCount"],
+        images.len(),
+        t["videos"].as_array().map_or(0, |v| v.len())
+    );
     // the 3D view's thumbnails and panel, and the per-view and held-out pictures
     assert!(images.len() > 2 * VIEWS, "only {} images: {t}", images.len());
     for img in images.iter().chain(t["videos"].as_array().unwrap()) {
