@@ -359,3 +359,68 @@ fn exact_depth_at_the_true_poses_stays_near_them() {
     assert!(f.ate_out <= 0.06 * ate_in, "drift ATE {} vs input {ate_in}", f.ate_out);
     assert!(f.rot_out_deg <= 0.15, "drift rotation {} deg", f.rot_out_deg);
 }
+
+/// `revert_to_input`: exact depth and the true poses as the input, and a renderer whose photometric optimum is at
+/// decoy poses (each view's pose turned by 3 degrees about its own centre, about a different axis per view: not a
+/// motion of the whole set, so the views' depth does not agree there), weighted far above the depth term, with the
+/// geometric guard, the input-pose test and the interval checks off. The term drags the views off the true poses
+/// (measured: 0.47 deg on average, and no nearer the decoys, the linearisation of a 3-degree offset being poor),
+/// so the run ends less consistent than its input by the method's own vote (kept 0.813 against 0.867), and the
+/// final check returns the input poses; without the check the run keeps the damaged ones (the test can fail).
+#[test]
+fn a_run_that_ends_less_consistent_than_its_input_returns_the_input_poses() {
+    // the true poses as the input: the depth agrees best there, so any pull away lowers the vote
+    let mut sc = SynthCaseConfig { pose_noise_deg: 0.0, pose_noise_extent: 0.0, ..small(false) };
+    sc.images = true;
+    let case = make_case(&sc);
+    let input: Vec<nevstereo_geom::Pose> = case.views.iter().map(|v| v.pose).collect();
+    let decoys: Vec<nevstereo_geom::Pose> = input
+        .iter()
+        .enumerate()
+        .map(|(i, p)| {
+            let a = i as f64 * 2.4;
+            let axis = Vector3::new(a.cos(), a.sin(), 0.5 * (1.7 * a).sin()).normalize();
+            let turn = nalgebra::Rotation3::from_scaled_axis(axis * 3f64.to_radians()).into_inner();
+            nevstereo_geom::Pose::new(turn * p.r, p.t)
+        })
+        .collect();
+    let decoy = MemorisingRenderer {
+        exact: nevstereo_bench::fixtures::ExactPhotometric(&case.scene),
+        input: decoys,
+        truth: case.gt_poses.clone(),
+    };
+    let cfg = MvcgConfig {
+        grid_w: 0,
+        grid_h: 0,
+        lambda_nerf: 100.0,
+        nerf_hold_linearisation: true,
+        nerf_input_pose_test: false,
+        nerf_geo_guard: false,
+        revert_inconsistent_intervals: false,
+        revert_to_input: true,
+        nerf_pixels_per_view: 64,
+        tau_depth_start: 0.05,
+        tau_reproj_start: 2.0,
+        pose_only_intervals: 0,
+        ..MvcgConfig::default().scaled_schedule(5)
+    };
+    let on = run(&case.views, None, Some(&decoy), &cfg).unwrap();
+    let off = run(&case.views, None, Some(&decoy), &MvcgConfig { revert_to_input: false, ..cfg.clone() }).unwrap();
+    let moved = |out: &nevstereo_mvcg::MvcgOutput| {
+        out.poses.iter().zip(&input).map(|(a, b)| a.rotation_angle_to(b).to_degrees()).sum::<f64>() / input.len() as f64
+    };
+    eprintln!(
+        "with the check: reverted {} (kept {:.3}, moved {:.3} deg); without: kept {:.3}, moved {:.3} deg; {}",
+        on.reverted_to_input,
+        on.kept_fraction,
+        moved(&on),
+        off.kept_fraction,
+        moved(&off),
+        on.photometric_note
+    );
+    assert!(on.photometric, "{}", on.photometric_note);
+    assert!(!off.reverted_to_input && moved(&off) > 0.2, "the decoy did not move the views: {:.3} deg", moved(&off));
+    assert!(on.reverted_to_input, "the run ended less consistent (kept {:.3}) and was kept", off.kept_fraction);
+    assert!(on.poses.iter().zip(&input).all(|(a, b)| a.r == b.r && a.t == b.t), "not the input poses");
+    assert!(on.kept_fraction > off.kept_fraction, "kept {:.3} vs {:.3}", on.kept_fraction, off.kept_fraction);
+}
