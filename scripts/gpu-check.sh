@@ -5,8 +5,8 @@
 #      (train_step), the limits check (train_faults), whole views rendered against the CPU renderer (render_gpu),
 #      the test preset trained on both backends (train_gpu);
 #   2. `bench field` for the peer, cpu and paper presets on both backends (the adapter named in its JSON);
-#   3. the cpu demo with `--backend gpu` (the field stages train and render on the GPU; stereo, Mv-CG (its
-#      photometric Jacobians included) and fusion stay on the CPU).
+#   3. the cpu demo with `--backend gpu` (the field stages train and render on the GPU, Mv-CG's photometric
+#      Jacobians included; stereo, Mv-CG's solver and fusion stay on the CPU).
 # Sized to finish in under 8 minutes on a real GPU (short step counts: 5 timed steps per workload, the demo's
 # own schedule). `--quick` shrinks everything (1 timed step, batches of 256 rays, 512 peer rays, the
 # test-preset demo at 20 iterations of 256 rays, without train_gpu, which takes about 95 s there) to check

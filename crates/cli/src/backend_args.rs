@@ -1,7 +1,6 @@
 //! `--backend auto|cpu|gpu`: where the radiance field trains and renders, a shorthand for
 //! `--set field.backend=...` (so it goes through the one resolver, and `config show` names its source). The 3DGS
-//! rasteriser and Mv-CG's photometric Jacobians have no GPU path yet; the commands say so in the log when a GPU
-//! was asked for.
+//! rasteriser has no GPU path yet; the commands say so in the log when a GPU was asked for.
 
 use anyhow::{Context, Result};
 use clap::Args;
@@ -13,8 +12,8 @@ use nevstereo_pipeline::backbone::Trained;
 pub struct BackendArgs {
     /// Where the field trains and renders: `auto` (a hardware GPU adapter when there is one, named in the log;
     /// else the CPU, saying why), `cpu`, or `gpu` (any adapter, Mesa's software Vulkan device included; an
-    /// error without one). A shorthand for `--set field.backend=...`. The 3DGS rasteriser and Mv-CG's
-    /// photometric Jacobians run on the CPU whatever the backend.
+    /// error without one). A shorthand for `--set field.backend=...`. The field's renders and Mv-CG's
+    /// photometric Jacobians run there too; the 3DGS rasteriser runs on the CPU whatever the backend.
     #[arg(long, value_name = "auto|cpu|gpu")]
     pub backend: Option<BackendChoice>,
 }

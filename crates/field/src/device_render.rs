@@ -1,14 +1,16 @@
-//! Rendering a trained field on the GPU backend: the evaluation forward pass written over the [`Backend`] seam
+//! Rendering a trained field on the GPU backend: the evaluation forward pass written over the [`crate::backend::Backend`] seam
 //! ([`crate::model::step::forward`] with [`Pass::Eval`], the same code as the training step's forward) on the
-//! process's wgpu device, batch by batch. [`crate::TrainedField`] renders through it once
+//! process's wgpu device, batch by batch, and the backward to the rays
+//! ([`crate::model::step::ray_backward`]) for Mv-CG's photometric pose gradients and Jacobians. [`crate::TrainedField`] renders through it once
 //! [`crate::TrainedField::use_backend`] chose a GPU; the CPU's [`crate::model::Workspace::forward`] is the
 //! reference it is tested against (`tests/render_gpu.rs`).
 
+use crate::backend::cpu::composite::Composited;
 use crate::backend::gpu::Gpu;
 use crate::backend::gpu::select::{Chosen, choose};
 use crate::config::BackendChoice;
 use crate::field::{FieldError, RayRender};
-use crate::model::step::{DeviceState, Pass, StepWorkspace, buffer_plan, forward};
+use crate::model::step::{DeviceState, Pass, StepWorkspace, buffer_plan, forward, ray_backward};
 use crate::model::{Model, Rays};
 use crate::stepper::{check_plan, plan_summary};
 use std::sync::Mutex;
@@ -23,8 +25,9 @@ const MIN_BATCH: usize = 64;
 pub struct DeviceRenderer {
     g: &'static Gpu,
     model: Model,
-    st: DeviceState<Gpu>,
-    ws: Mutex<StepWorkspace<Gpu>>,
+    /// The parameters (their gradient buffers take the MLP kernels' unused parameter gradients of
+    /// [`DeviceRenderer::backward_batches`]) and a batch's buffers.
+    state: Mutex<(DeviceState<Gpu>, StepWorkspace<Gpu>)>,
     sizes: String,
     failed: AtomicBool,
 }
@@ -36,8 +39,8 @@ impl std::fmt::Debug for DeviceRenderer {
 }
 
 impl DeviceRenderer {
-    /// Uploads `params` to `g` with buffers for the largest batch (from [`MAX_BATCH`] rays, halved down to
-    /// [`MIN_BATCH`]) that the adapter's limits allow, checked before anything is allocated.
+    /// Uploads `params` to `g` with buffers for the largest batch (from `MAX_BATCH` rays, halved down to
+    /// `MIN_BATCH`) that the adapter's limits allow, checked before anything is allocated.
     pub fn new(g: &'static Gpu, model: &Model, params: &[f32]) -> Result<Self, FieldError> {
         let mut batch = MAX_BATCH;
         while let Err(e) = check_plan(g, model, batch) {
@@ -50,29 +53,12 @@ impl DeviceRenderer {
         let fail = |e| FieldError::Backend(format!("setting up rendering on {} ({sizes}): {e}", g.info.name));
         let st = DeviceState::upload(g, model, params, None).map_err(fail)?;
         let ws = StepWorkspace::new(g, model, batch).map_err(fail)?;
-        Ok(Self { g, model: model.clone(), st, ws: Mutex::new(ws), sizes, failed: AtomicBool::new(false) })
+        Ok(Self { g, model: model.clone(), state: Mutex::new((st, ws)), sizes, failed: AtomicBool::new(false) })
     }
 
     /// The same device for another model of the same parameters (other sample counts).
     pub fn with_model(&self, model: &Model, params: &[f32]) -> Result<Self, FieldError> {
         Self::new(self.g, model, params)
-    }
-
-    /// [`DeviceRenderer::render_rays`], or `None` once the device has failed: the error is logged the first
-    /// time, saying that the CPU renders from then on (the caller's fallback).
-    pub fn render_rays_or_log(&self, rays: &Rays) -> Option<RayRender> {
-        if self.failed.load(Ordering::Relaxed) {
-            return None;
-        }
-        match self.render_rays(rays) {
-            Ok(r) => Some(r),
-            Err(e) => {
-                if !self.failed.swap(true, Ordering::Relaxed) {
-                    tracing::error!("{e}; the CPU renders from now on");
-                }
-                None
-            }
-        }
     }
 
     /// The adapter, for logs.
@@ -83,30 +69,77 @@ impl DeviceRenderer {
     /// Renders normalised rays (distances in normalised units), as [`crate::model::Workspace::forward`] in
     /// evaluation mode; a short last batch is padded with copies of its last ray, whose results are dropped.
     pub fn render_rays(&self, rays: &Rays) -> Result<RayRender, FieldError> {
-        let mut ws = self.ws.lock().unwrap_or_else(|p| p.into_inner());
-        let batch = ws.rays();
-        let bg = vec![self.model.cfg.eval_background; batch];
         let mut out = RayRender::default();
-        for start in (0..rays.len()).step_by(batch) {
-            let end = (start + batch).min(rays.len());
-            let mut sub = rays.slice(start, end);
-            let last = end - start - 1;
-            for _ in end - start..batch {
-                sub.o.push(sub.o[last]);
-                sub.d.push(sub.d[last]);
-                sub.radius.push(sub.radius[last]);
-                sub.prior.push(sub.prior[last]);
-            }
-            let fail = |e| FieldError::Backend(format!("rendering on {} ({}): {e}", self.g.info.name, self.sizes));
-            forward(self.g, &self.model, &self.st, &mut ws, &sub, &bg, Pass::Eval).map_err(fail)?;
-            for o in ws.composited(self.g, &self.model).map_err(fail)?.into_iter().take(end - start) {
+        self.backward_batches(rays, |_, outs| {
+            for o in outs {
                 out.rgb.push(o.rgb);
                 out.acc.push(o.acc);
                 out.median.push(o.median);
                 out.expected.push(o.expected);
             }
+            vec![]
+        })?;
+        Ok(out)
+    }
+
+    /// Renders `rays` batch by batch and runs, per batch, one backward to the rays for each colour gradient that
+    /// `grads(start, outputs)` returns (one `[f32; 3]` per ray of the batch, which starts at ray `start`): per
+    /// ray its result and, per gradient, d / d origin and d / d direction (normalised units), as
+    /// [`crate::model::Workspace::backward_rays`] (the intervals held fixed).
+    pub fn backward_batches(
+        &self,
+        rays: &Rays,
+        mut grads: impl FnMut(usize, &[Composited<f32>]) -> Vec<Vec<[f32; 3]>>,
+    ) -> Result<Vec<Vec<([f64; 3], [f64; 3])>>, FieldError> {
+        let mut guard = self.state.lock().unwrap_or_else(|p| p.into_inner());
+        let (st, ws) = &mut *guard;
+        let batch = ws.rays();
+        let bg = vec![self.model.cfg.eval_background; batch];
+        let fail = |e| FieldError::Backend(format!("rendering on {} ({}): {e}", self.g.info.name, self.sizes));
+        let mut out = Vec::with_capacity(rays.len());
+        for start in (0..rays.len()).step_by(batch) {
+            let end = (start + batch).min(rays.len());
+            let len = end - start;
+            let mut sub = rays.slice(start, end);
+            for _ in len..batch {
+                sub.o.push(sub.o[len - 1]);
+                sub.d.push(sub.d[len - 1]);
+                sub.radius.push(sub.radius[len - 1]);
+                sub.prior.push(sub.prior[len - 1]);
+            }
+            forward(self.g, &self.model, st, ws, &sub, &bg, Pass::Eval).map_err(fail)?;
+            let outs = ws.composited(self.g, &self.model).map_err(fail)?;
+            let sets = grads(start, &outs[..len]);
+            let mut per_ray = vec![Vec::with_capacity(sets.len()); len];
+            for g in sets {
+                assert_eq!(g.len(), len, "one colour gradient per ray of the batch");
+                let mut padded = g;
+                padded.resize(batch, [0.0; 3]);
+                let r = ray_backward(self.g, &self.model, st, ws, &sub, &padded).map_err(fail)?;
+                for (slot, v) in per_ray.iter_mut().zip(r) {
+                    slot.push(v);
+                }
+            }
+            out.extend(per_ray);
         }
         Ok(out)
+    }
+
+    /// `f(self)`, or `None` once the device has failed: the error is logged the first time, saying that the
+    /// CPU renders from then on (the caller's fallback).
+    pub fn or_log<T>(&self, f: impl FnOnce(&Self) -> Result<T, FieldError>) -> Option<T> {
+        if self.failed.load(Ordering::Relaxed) {
+            return None;
+        }
+        match f(self) {
+            Ok(r) => Some(r),
+            Err(e) => {
+                if !self.failed.swap(true, Ordering::Relaxed) {
+                    tracing::error!("{e}; the CPU renders from now on");
+                }
+                None
+            }
+        }
     }
 }
 

@@ -212,7 +212,7 @@ impl TrainedField {
     /// Renders normalised rays in batches (evaluation mode).
     pub fn render_rays(&self, rays: &Rays) -> RayRender {
         if let Some(d) = &self.device
-            && let Some(mut out) = d.render_rays_or_log(rays)
+            && let Some(mut out) = d.or_log(|d| d.render_rays(rays))
         {
             let inv = 1.0 / self.norm.scale as f32;
             out.median.iter_mut().chain(out.expected.iter_mut()).for_each(|v| *v *= inv);
@@ -312,11 +312,36 @@ impl TrainedField {
             return Err(FieldError::Input(format!("{} pixels but {} targets", pixels.len(), target.len())));
         }
         let rays = self.rays(cam, pose, pixels);
-        let r = self.norm.r();
-        let s = self.norm.scale;
         let mut grad = Vector6::zeros();
         let mut loss = 0.0f64;
         let n = pixels.len() as f64;
+        let add = |grad: &mut Vector6<f64>, row: [f64; 6]| {
+            for k in 0..6 {
+                grad[k] += row[k];
+            }
+        };
+        if let Some(d) = &self.device {
+            let mut dloss = 0.0f64;
+            let got = d.or_log(|d| {
+                d.backward_batches(&rays, |start, outs| {
+                    let mut g = vec![[0.0f32; 3]; outs.len()];
+                    for (i, o) in outs.iter().enumerate() {
+                        for c in 0..3 {
+                            let e = (o.rgb[c] - target[start + i][c]) as f64;
+                            dloss += e * e / n;
+                            g[i][c] = (2.0 * e / n) as f32;
+                        }
+                    }
+                    vec![g]
+                })
+            });
+            if let Some(per_ray) = got {
+                for (i, v) in per_ray.iter().enumerate() {
+                    add(&mut grad, self.pose_row(cam, pose, pixels[i], v[0]));
+                }
+                return Ok(PoseGradient { loss: dloss, grad });
+            }
+        }
         let mut ws = Workspace::new(&self.model, RENDER_BATCH.min(pixels.len()));
         for start in (0..pixels.len()).step_by(RENDER_BATCH) {
             let end = (start + RENDER_BATCH).min(pixels.len());
@@ -331,21 +356,24 @@ impl TrainedField {
                 }
             }
             let gr = ws.backward_rays(&self.model, &self.params, &sub, &g);
-            for (i, (go, gd)) in gr.iter().enumerate() {
-                let (_, dw) = cam.ray(pose, pixels[start + i][0], pixels[start + i][1]);
-                // o_n = s R (o - c), d_n = R d  ->  world gradients
-                let gow = r.transpose() * Vector3::from(*go) * s;
-                let gdw = r.transpose() * Vector3::from(*gd);
-                let o = pose.t;
-                // left increment: do = rho + phi x o, dd = phi x d
-                let gphi = o.cross(&gow) + dw.cross(&gdw);
-                for k in 0..3 {
-                    grad[k] += gow[k];
-                    grad[3 + k] += gphi[k];
-                }
+            for (i, v) in gr.into_iter().enumerate() {
+                add(&mut grad, self.pose_row(cam, pose, pixels[start + i], v));
             }
         }
         Ok(PoseGradient { loss, grad })
+    }
+
+    /// The gradient with respect to the left increment `exp(xi) * pose` (translation, then rotation) of a
+    /// pixel's normalised ray gradients `(d / d o_n, d / d d_n)`.
+    fn pose_row(&self, cam: &Pinhole, pose: &Pose, pixel: [f64; 2], (go, gd): ([f64; 3], [f64; 3])) -> [f64; 6] {
+        let (r, s) = (self.norm.r(), self.norm.scale);
+        let (_, dw) = cam.ray(pose, pixel[0], pixel[1]);
+        // o_n = s R (o - c), d_n = R d  ->  world gradients
+        let gow = r.transpose() * Vector3::from(go) * s;
+        let gdw = r.transpose() * Vector3::from(gd);
+        // left increment: do = rho + phi x o, dd = phi x d
+        let gphi = pose.t.cross(&gow) + dw.cross(&gdw);
+        [gow[0], gow[1], gow[2], gphi[0], gphi[1], gphi[2]]
     }
 
     /// The render of each pixel at `pose` and its colour Jacobian with respect to the left increment
@@ -361,9 +389,32 @@ impl TrainedField {
             return Err(FieldError::Input("no pixels".into()));
         }
         let rays = self.rays(cam, pose, pixels);
-        let r = self.norm.r();
-        let s = self.norm.scale;
         let mut out = Vec::with_capacity(pixels.len());
+        if let Some(d) = &self.device {
+            let got = d.or_log(|d| {
+                d.backward_batches(&rays, |_, outs| {
+                    for o in outs {
+                        out.push(PixelPoseJacobian {
+                            rgb: o.rgb.map(|v| v as f64),
+                            jac: [[0.0; 6]; 3],
+                            acc: Some(o.acc as f64),
+                        });
+                    }
+                    (0..3)
+                        .map(|c| (0..outs.len()).map(|_| std::array::from_fn(|k| (k == c) as u8 as f32)).collect())
+                        .collect()
+                })
+            });
+            if let Some(per_ray) = got {
+                for (i, v) in per_ray.into_iter().enumerate() {
+                    for (c, g) in v.into_iter().enumerate() {
+                        out[i].jac[c] = self.pose_row(cam, pose, pixels[i], g);
+                    }
+                }
+                return Ok(out);
+            }
+            out.clear();
+        }
         let mut ws = Workspace::new(&self.model, RENDER_BATCH.min(pixels.len()));
         for start in (0..pixels.len()).step_by(RENDER_BATCH) {
             let end = (start + RENDER_BATCH).min(pixels.len());
@@ -385,16 +436,8 @@ impl TrainedField {
                 let mut g = vec![[0.0f32; 3]; end - start];
                 g.iter_mut().for_each(|x| x[c] = 1.0);
                 let gr = ws.backward_rays(&self.model, &self.params, &sub, &g);
-                for (i, (go, gd)) in gr.iter().enumerate() {
-                    let (_, dw) = cam.ray(pose, pixels[start + i][0], pixels[start + i][1]);
-                    let gow = r.transpose() * Vector3::from(*go) * s;
-                    let gdw = r.transpose() * Vector3::from(*gd);
-                    let gphi = pose.t.cross(&gow) + dw.cross(&gdw);
-                    let row = &mut out[base + i].jac[c];
-                    for k in 0..3 {
-                        row[k] = gow[k];
-                        row[3 + k] = gphi[k];
-                    }
+                for (i, v) in gr.into_iter().enumerate() {
+                    out[base + i].jac[c] = self.pose_row(cam, pose, pixels[start + i], v);
                 }
             }
         }

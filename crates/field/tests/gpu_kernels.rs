@@ -12,7 +12,7 @@ use nevstereo_field::backend::cpu::composite::{
 };
 use nevstereo_field::backend::cpu::encode::{
     EncodeBatch, GridLayout, INSTANT_NGP_PRIMES, ZIPNERF_PRIMES, encode_backward as cpu_backward,
-    encode_forward as cpu_forward,
+    encode_backward_points as cpu_backward_points, encode_forward as cpu_forward,
 };
 use nevstereo_field::backend::cpu::mlp::{MlpLayout, mlp_backward as cpu_mlp_backward, mlp_forward as cpu_mlp_forward};
 use nevstereo_field::backend::gpu::{self, Gpu, GpuError, encode::Scatter};
@@ -111,6 +111,57 @@ fn encode_forward_matches_cpu() {
             want[i],
             scale[i]
         );
+    }
+}
+
+/// The backward to the points and weights, a gather with signed terms: within 1e-5 of each value's magnitude
+/// plus 1e-5 of the mean magnitude (a value that cancels to near zero has no scale of its own).
+#[test]
+fn encode_backward_points_matches_cpu() {
+    let Some(g) = device("encode_backward_points_matches_cpu") else { return };
+    for (features, group, with_aw, seed) in [(2, 1, false, 8), (4, 6, true, 9), (1, 6, true, 10)] {
+        let c = case(features, group, with_aw, seed);
+        let (rows, np, nl) = (c.pts.len() / group, c.pts.len(), c.layout.num_levels());
+        let mut rng = ChaCha8Rng::seed_from_u64(seed + 200);
+        let gout: Vec<f32> = (0..rows * c.layout.out_dim()).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let mut want_p = vec![[0.0f32; 3]; np];
+        let mut want_a = vec![0.0f32; np * nl];
+        let wa = with_aw.then_some(want_a.as_mut_slice());
+        cpu_backward_points(&c.layout, &c.table, &c.pts, group, c.aw.as_deref(), &gout, &mut want_p, wa);
+
+        let (pts, aw) = upload_case(g, &c).unwrap();
+        let table = g.upload("table", &c.table).unwrap();
+        let gout_buf = g.upload("output gradient", &gout).unwrap();
+        let gpts = g.upload("point gradient", &vec![[9.0f32; 3]; np]).unwrap();
+        let gaw = with_aw.then(|| g.upload("weight gradient", &vec![9.0f32; np * nl]).unwrap());
+        gpu::encode::encode_backward_points(
+            g,
+            &c.layout,
+            &table,
+            &pts,
+            group,
+            aw.as_ref(),
+            &gout_buf,
+            &gpts,
+            gaw.as_ref(),
+        )
+        .unwrap();
+        let mut pairs = vec![("points", want_p.concat(), g.read(&gpts).unwrap().concat())];
+        if let Some(b) = &gaw {
+            pairs.push(("weights", want_a.clone(), g.read(b).unwrap()));
+        }
+        for (what, want, got) in pairs {
+            let mean = want.iter().map(|v| v.abs() as f64).sum::<f64>() / want.len() as f64;
+            let scale: Vec<f32> = want.iter().map(|v| v.abs()).collect();
+            let (w, i) = worst(&got, &want, &scale, 1e-5, 1e-5 * mean);
+            let nonzero = want.iter().filter(|v| **v != 0.0).count();
+            eprintln!(
+                "encode backward to the {what} F={features} group={group}: {nonzero}/{} non-zero, worst {w:.4} of the tolerance",
+                want.len()
+            );
+            assert!(nonzero > want.len() / 2, "{what}: the reference is mostly zeros");
+            assert!(w <= 1.0, "{what} {i}: gpu {} cpu {}", got[i], want[i]);
+        }
     }
 }
 

@@ -2,7 +2,8 @@
 //! on the process's adapter, the software Vulkan device included) against the CPU's renderer, on a field trained
 //! by the CPU on a small synthetic scene: colour, accumulation and median / expected depth of whole views, with
 //! and without a depth prior (the refined field's guided sampling), and a batch that is not a multiple of the
-//! device's (the padded last batch).
+//! device's (the padded last batch); and Mv-CG's photometric pose gradient and per-pixel colour Jacobians (the
+//! backward to the rays over the seam, its encoding backward to the points included).
 //!
 //! Without an adapter the test skips with a message, unless `CI` or `NEVSTEREO_REQUIRE_GPU=1` is set: then it
 //! fails (through `gpu::gpu_for_test`, as the kernel tests).
@@ -95,4 +96,77 @@ fn renders_on_the_gpu_match_the_cpu_renderer() {
     // the guided render differs from the unguided one (the prior reached the device's sampling)
     let (moved, _) = diff(&gr.rgb, &gpu.render_view(&v.cam, &v.pose).rgb);
     assert!(moved > 1e-4, "the depth prior changed nothing on the GPU ({moved:.2e})");
+    // the photometric pose gradient and the per-pixel Jacobians, at a pose off the view's by a little
+    let v = &views[5];
+    let pose = v.pose.retract(&nalgebra::Vector6::new(0.01, -0.005, 0.004, 0.01, 0.004, -0.006));
+    let pixels: Vec<[f64; 2]> = (0..300).map(|k| [0.5 + (k * 7 % 40) as f64, 0.5 + (k * 3 % 30) as f64]).collect();
+    let target: Vec<[f32; 3]> = pixels
+        .iter()
+        .map(|p| {
+            let q = v.rgb.pixel(p[0] as u32, p[1] as u32);
+            [q[0], q[1], q[2]]
+        })
+        .collect();
+    let (a, b) = (
+        cpu.pose_gradient(&v.cam, &pose, &pixels, &target).unwrap(),
+        gpu.pose_gradient(&v.cam, &pose, &pixels, &target).unwrap(),
+    );
+    let rel = (a.grad - b.grad).norm() / a.grad.norm();
+    eprintln!(
+        "pose gradient: loss cpu {:.6e} gpu {:.6e}; |gpu - cpu| / |cpu| = {rel:.2e} (|cpu| {:.3e})",
+        a.loss,
+        b.loss,
+        a.grad.norm()
+    );
+    assert!(a.grad.norm() > 1e-4, "a flat pose gradient: a degenerate check");
+    assert!(((a.loss - b.loss) / a.loss).abs() < 1e-5 && rel < 1e-4, "pose gradients apart: {rel:.2e}");
+    let (ja, jb) =
+        (cpu.pose_jacobians(&v.cam, &pose, &pixels).unwrap(), gpu.pose_jacobians(&v.cam, &pose, &pixels).unwrap());
+    let big = ja.iter().flat_map(|p| p.jac.iter().flatten()).fold(0.0f64, |m, x| m.max(x.abs()));
+    let worst = ja
+        .iter()
+        .zip(&jb)
+        .flat_map(|(p, q)| p.jac.iter().flatten().zip(q.jac.iter().flatten()).map(|(x, y)| (x - y).abs()))
+        .fold(0.0f64, f64::max);
+    let rgb =
+        ja.iter().zip(&jb).flat_map(|(p, q)| (0..3).map(move |c| (p.rgb[c] - q.rgb[c]).abs())).fold(0.0, f64::max);
+    eprintln!("pose Jacobians: max |gpu - cpu| {worst:.2e} of max |J| {big:.3e}; colour {rgb:.2e}");
+    assert!(
+        big > 1e-3 && worst < 1e-4 * big && rgb < 1e-4,
+        "Jacobians apart: {worst:.2e} of {big:.3e}, colour {rgb:.2e}"
+    );
+}
+
+/// The seam's backward to the rays on the `Cpu` backend (the same code the GPU runs, with the CPU kernels)
+/// against the CPU renderer's own `Workspace::backward_rays`: the two implementations of the ray backward agree
+/// (this one needs no adapter).
+#[test]
+fn the_seams_ray_backward_on_the_cpu_backend_is_the_workspaces() {
+    use nevstereo_field::backend::Cpu;
+    use nevstereo_field::model::step::{DeviceState, Pass, StepWorkspace, forward, ray_backward};
+    use nevstereo_field::model::{Mode, Workspace};
+    let n = 12;
+    let views: Vec<_> = (0..n).map(|i| make_view(i, n, 40, 30).0).collect();
+    let cfg = FieldConfig { iters: 150, batch_rays: 256, backend: BackendChoice::Cpu, ..common::test_preset() };
+    let f = train(&views, &[], &cfg, TrainOptions::default(), &mut NoCallbacks).unwrap();
+    let v = &views[2];
+    let pixels: Vec<[f64; 2]> = (0..200).map(|k| [0.5 + (k * 7 % 40) as f64, 0.5 + (k * 3 % 30) as f64]).collect();
+    let rays = f.rays(&v.cam, &v.pose, &pixels);
+    let g: Vec<[f32; 3]> = (0..rays.len()).map(|i| [1.0, -0.5 + (i % 3) as f32 * 0.5, 0.25]).collect();
+    let mut ws = Workspace::new(&f.model, rays.len());
+    ws.forward(&f.model, &f.params, &rays, None, Mode::Eval);
+    let want = ws.backward_rays(&f.model, &f.params, &rays, &g);
+    let b = Cpu;
+    let mut st = DeviceState::upload(&b, &f.model, &f.params, None).unwrap();
+    let mut sw = StepWorkspace::new(&b, &f.model, rays.len()).unwrap();
+    let bg = vec![f.model.cfg.eval_background; rays.len()];
+    forward(&b, &f.model, &st, &mut sw, &rays, &bg, Pass::Eval).unwrap();
+    let got = ray_backward(&b, &f.model, &mut st, &mut sw, &rays, &g).unwrap();
+    let flat =
+        |v: &[([f64; 3], [f64; 3])]| v.iter().flat_map(|(o, d)| o.iter().chain(d).copied()).collect::<Vec<f64>>();
+    let (w, h) = (flat(&want), flat(&got));
+    let big = w.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+    let worst = w.iter().zip(&h).map(|(a, b)| (a - b).abs()).fold(0.0f64, f64::max);
+    eprintln!("ray backward, seam on Cpu vs Workspace: max difference {worst:.2e} of max {big:.3e}");
+    assert!(big > 1e-3 && worst < 1e-5 * big, "{worst:.2e} of {big:.3e}");
 }

@@ -56,6 +56,22 @@ pub trait Backend {
         grad: &mut Self::Buffer<f32>,
     ) -> Result<(), Self::Error>;
 
+    /// The gradients with respect to the points (`gpts`) and, with weights, the per-level weights (`gaw`) for
+    /// the level-major output gradient `gout`, written (as [`super::cpu::encode::encode_backward_points`] into
+    /// zeroed outputs).
+    #[allow(clippy::too_many_arguments)]
+    fn encode_backward_points(
+        &self,
+        layout: &GridLayout,
+        table: &Self::Buffer<f32>,
+        pts: &Self::Buffer<[f32; 3]>,
+        group: usize,
+        aw: Option<&Self::Buffer<f32>>,
+        gout: &Self::Buffer<f32>,
+        gpts: &mut Self::Buffer<[f32; 3]>,
+        gaw: Option<&mut Self::Buffer<f32>>,
+    ) -> Result<(), Self::Error>;
+
     /// MLP forward (as [`super::cpu::mlp::mlp_forward`]); returns the offset of the raw output in `acts`.
     fn mlp_forward(
         &self,
@@ -325,6 +341,34 @@ impl Backend for Cpu {
         super::cpu::encode::encode_backward(layout, &[part], grad);
         Ok(())
     }
+    fn encode_backward_points(
+        &self,
+        layout: &GridLayout,
+        table: &Vec<f32>,
+        pts: &Vec<[f32; 3]>,
+        group: usize,
+        aw: Option<&Vec<f32>>,
+        gout: &Vec<f32>,
+        gpts: &mut Vec<[f32; 3]>,
+        gaw: Option<&mut Vec<f32>>,
+    ) -> Result<(), Self::Error> {
+        gpts.iter_mut().for_each(|g| *g = [0.0; 3]);
+        let gaw = gaw.map(|g| {
+            g.iter_mut().for_each(|v| *v = 0.0);
+            g.as_mut_slice()
+        });
+        super::cpu::encode::encode_backward_points(
+            layout,
+            table,
+            pts,
+            group,
+            aw.map(|a| a.as_slice()),
+            gout,
+            gpts,
+            gaw,
+        );
+        Ok(())
+    }
     fn mlp_forward(
         &self,
         mlp: &MlpLayout,
@@ -549,6 +593,19 @@ impl Backend for Gpu {
         grad: &mut DeviceBuffer<f32>,
     ) -> Result<(), GpuError> {
         gpu::encode::encode_backward(self, layout, pts, group, aw, gout, grad, gpu::encode::Scatter::auto(self))
+    }
+    fn encode_backward_points(
+        &self,
+        layout: &GridLayout,
+        table: &DeviceBuffer<f32>,
+        pts: &DeviceBuffer<[f32; 3]>,
+        group: usize,
+        aw: Option<&DeviceBuffer<f32>>,
+        gout: &DeviceBuffer<f32>,
+        gpts: &mut DeviceBuffer<[f32; 3]>,
+        gaw: Option<&mut DeviceBuffer<f32>>,
+    ) -> Result<(), GpuError> {
+        gpu::encode::encode_backward_points(self, layout, table, pts, group, aw, gout, gpts, gaw.map(|g| &*g))
     }
     fn mlp_forward(
         &self,

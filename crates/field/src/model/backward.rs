@@ -365,7 +365,7 @@ fn self_rgb(c: &[f32], w: &[f32], bg: [f32; 3]) -> [f32; 3] {
 
 /// Backward of [`interval_points`] to the ray origin and direction.
 #[allow(clippy::too_many_arguments)]
-fn interval_points_backward(
+pub(super) fn interval_points_backward(
     o: [f64; 3],
     d: [f64; 3],
     radius: f64,

@@ -14,8 +14,11 @@
 
 use super::*;
 use crate::backend::cpu::adam::AdamHyper;
+
+mod ray;
 use crate::backend::gpu::composite::RAY_OUT;
 use crate::backend::seam::Backend;
+pub use ray::ray_backward;
 
 /// One parameter tensor on the backend with its gradient, Adam moments and Adam segments (local offsets).
 pub struct Tensor<B: Backend> {

@@ -163,8 +163,8 @@ pub fn run_locked(input: &Path, out: &Path, cfg: &RunConfig, opts: &RunOptions, 
     if cfg.field.backend != nevstereo_field::config::BackendChoice::Cpu {
         tracing::info!(
             "[field] backend = {}: the field stages train on it (the adapter is named when training starts); \
-             the field renders there too (pairs, depth, held-out views); Mv-CG's photometric Jacobians and the \
-             3DGS rasteriser run on the CPU",
+             the field renders there too (pairs, depth, held-out views, Mv-CG's photometric Jacobians); the \
+             3DGS rasteriser, stereo and Mv-CG's solver run on the CPU",
             cfg.field.backend
         );
     }

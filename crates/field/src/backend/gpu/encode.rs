@@ -1,6 +1,7 @@
 //! The GPU twin of [`crate::backend::cpu::encode`]: the hash-grid encoding forward (a gather, one invocation
-//! per level and row) and its backward to the table (a scatter-add, one invocation per level and point), in
-//! `encode_forward.wgsl` / `encode_backward.wgsl` after the shared cell lookup `encode_cell.wgsl`. The
+//! per level and row), its backward to the table (a scatter-add, one invocation per level and point) and its
+//! backward to the points and per-level weights (a gather, one invocation per point), in `encode_forward.wgsl` /
+//! `encode_backward.wgsl` / `encode_backward_points.wgsl` after the shared cell lookup `encode_cell.wgsl`. The
 //! scatter-add uses native `atomic<f32>` adds when the device has `SHADER_FLOAT32_ATOMIC`
 //! (`scatter_add_native.wgsl`) and a compare-and-swap loop on the bits otherwise (`scatter_add_cas.wgsl`).
 //! Layouts are those of the CPU kernels: points `[x, y, z]`, weights `aw[point * L + level]`, outputs and
@@ -12,6 +13,7 @@ use crate::backend::cpu::encode::GridLayout;
 const CELL: &str = include_str!("encode_cell.wgsl");
 const FORWARD: &str = include_str!("encode_forward.wgsl");
 const BACKWARD: &str = include_str!("encode_backward.wgsl");
+const BACKWARD_POINTS: &str = include_str!("encode_backward_points.wgsl");
 const ADD_NATIVE: &str = include_str!("scatter_add_native.wgsl");
 const ADD_CAS: &str = include_str!("scatter_add_cas.wgsl");
 
@@ -183,4 +185,58 @@ pub fn encode_backward(
     };
     let n = pts.len * layout.num_levels();
     gpu.dispatch(K, &pipe, bytemuck::bytes_of(&p), &[&levels.buf, &pts.buf, aw_buf, &gout.buf, &grad.buf], n)
+}
+
+/// Backward to the points and the per-level weights (as [`crate::backend::cpu::encode::encode_backward_points`]
+/// into zeroed outputs): writes `gpts` (one per point) and, with weights, `gaw` (`point * L + level`) for the
+/// level-major output gradient `gout`.
+#[allow(clippy::too_many_arguments)]
+pub fn encode_backward_points(
+    gpu: &Gpu,
+    layout: &GridLayout,
+    table: &DeviceBuffer<f32>,
+    pts: &DeviceBuffer<[f32; 3]>,
+    group: usize,
+    aw: Option<&DeviceBuffer<f32>>,
+    gout: &DeviceBuffer<f32>,
+    gpts: &DeviceBuffer<[f32; 3]>,
+    gaw: Option<&DeviceBuffer<f32>>,
+) -> Result<(), GpuError> {
+    const K: &str = "encode_backward_points";
+    if table.len != layout.params {
+        return Err(args(
+            K,
+            format!("table `{}` holds {} values, the layout {}", table.name, table.len, layout.params),
+        ));
+    }
+    let (p, levels) = prepare(K, gpu, layout, pts, group, aw)?;
+    let need = p.rows as usize * layout.out_dim();
+    if gout.len < need {
+        return Err(args(K, format!("output gradient `{}` holds {} values, want {need}", gout.name, gout.len)));
+    }
+    if gpts.len != pts.len {
+        return Err(args(K, format!("point gradient `{}` holds {}, want {} points", gpts.name, gpts.len, pts.len)));
+    }
+    match (aw, gaw) {
+        (Some(a), Some(g)) if g.len != a.len => {
+            return Err(args(K, format!("weight gradient `{}` holds {}, want {}", g.name, g.len, a.len)));
+        }
+        (None, Some(_)) | (Some(_), None) => {
+            return Err(args(K, "a weight gradient goes with weights, and only with them".into()));
+        }
+        _ => {}
+    }
+    // two dummies without weights: one buffer may not be bound read-only and writable in one dispatch
+    let (dummy_aw, dummy_gaw);
+    let (aw_buf, gaw_buf) = match (aw, gaw) {
+        (Some(a), Some(g)) => (&a.buf, &g.buf),
+        _ => {
+            dummy_aw = gpu.zeros::<f32>("no weights", 1)?;
+            dummy_gaw = gpu.zeros::<f32>("no weight gradient", 1)?;
+            (&dummy_aw.buf, &dummy_gaw.buf)
+        }
+    };
+    let pipe = gpu.kernel(K, || format!("{CELL}\n{BACKWARD_POINTS}"))?;
+    let bufs = [&levels.buf, &pts.buf, aw_buf, &table.buf, &gout.buf, &gpts.buf, gaw_buf];
+    gpu.dispatch(K, &pipe, bytemuck::bytes_of(&p), &bufs, pts.len)
 }

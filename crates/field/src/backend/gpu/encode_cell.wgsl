@@ -1,5 +1,6 @@
-// Shared by encode_forward.wgsl and encode_backward.wgsl: the bindings common to both and the cell lookup of
-// cpu/encode.rs (`cell_c` and `corner_weights`), operation for operation in the same order.
+// Shared by encode_forward.wgsl, encode_backward.wgsl and encode_backward_points.wgsl: the bindings common to
+// them and the cell lookup of cpu/encode.rs (`cell_c` and `corner_weights`), operation for operation in the same
+// order.
 
 struct Params {
     rows: u32,      // output rows (points / group)
@@ -26,6 +27,7 @@ struct Level {
 struct Cell {
     idx: array<u32, 8>,
     w: array<f32, 8>,
+    fr: array<f32, 3>,  // the fractional position in the cell (cpu: `Cell::frac`)
 }
 
 @group(0) @binding(0) var<uniform> P: Params;
@@ -53,6 +55,7 @@ fn cell(lvl: Level, pi: u32) -> Cell {
         fr[a] = w;
     }
     var c: Cell;
+    c.fr = fr;
     if (lvl.hashed != 0u) {
         let mask = lvl.entries - 1u;
         let x0 = p[0] * P.p0;
