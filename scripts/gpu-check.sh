@@ -9,7 +9,8 @@
 #      Jacobians included; stereo, Mv-CG's solver and fusion stay on the CPU).
 # Sized to finish in under 8 minutes on a real GPU (short step counts: 5 timed steps per workload, the demo's
 # own schedule). `--quick` shrinks everything (1 timed step, batches of 256 rays, 512 peer rays, the
-# test-preset demo at 20 iterations of 256 rays, without train_gpu, which takes about 95 s there) to check
+# test-preset demo at 20 iterations of 256 rays with one virtual view per camera and no photometric term in
+# Mv-CG, without train_gpu, which takes about 95 s there) to check
 # the script end to end on a software device (lavapipe), where the figures are a correctness run, not speed
 # figures. Not yet run on a real GPU: the 8 minutes are a design target (the demo's stereo and Mv-CG stay on
 # the CPU cores).
@@ -40,7 +41,9 @@ bin=target/release/nevstereo
 export NEVSTEREO_REQUIRE_GPU=1
 if [ "$quick" = 1 ]; then
   steps=1; max_batch=256; peer_rays=512; demo_preset=test
-  demo_sets=(--set field.iters=20 --set field.batch_rays=256)
+  # the software device renders about 50x slower than the CPU: one virtual view per camera and Mv-CG without
+  # its photometric term keep the demo's rendering to a few minutes there (render_gpu covers the Jacobians)
+  demo_sets=(--set field.iters=20 --set field.batch_rays=256 --set pairs.views=1 --set mvcg.lambda_nerf=0)
   tests=(--test gpu_kernels --test gpu_losses --test gpu_select --test train_step --test train_faults --test render_gpu)
 else
   steps=5; max_batch=4096; peer_rays=4096; demo_preset=cpu; demo_sets=()
