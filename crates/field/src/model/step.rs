@@ -581,35 +581,8 @@ pub fn train_backward<B: Backend>(
         }
     }
     b.write(&mut nerf.g_w, &gw)?;
-    let rgb = Some(&ws.rgb);
-    b.composite_backward(
-        nr,
-        nk,
-        &nerf.t,
-        &nerf.sigma,
-        rgb,
-        [0.0; 3],
-        &nerf.w,
-        &ws.g_rgb,
-        Some(&nerf.g_w),
-        &mut nerf.g_sigma,
-        Some(&mut ws.g_c),
-    )?;
-    let dout = model.dmlps[kn].out_dim();
-    sigma_to_raw(b, nerf, dout)?;
-    let g_c = b.read(&ws.g_c)?;
-    let g_out_c: Vec<f32> = g_c.iter().zip(&ws.h_rgb).map(|(g, c)| g * c * (1.0 - c)).collect();
-    b.write(&mut ws.g_out_c, &g_out_c)?;
-    let (rows, bn) = (nr * nk, cfg.bottleneck);
-    let (dst, cst) = st.tensors.split_at_mut(2 * kn + 2);
-    let ct = &mut cst[0];
-    let gx = Some((&mut ws.g_xc, bn));
-    b.mlp_backward(&model.cmlp, &ct.p, &ws.xc, rows, &ws.acts_c, &ws.g_out_c, &mut ct.g, gx, &mut ws.scratch)?;
-    let g_xc = b.read(&ws.g_xc)?;
-    for i in 0..rows {
-        nerf.h_gout[i * dout + 1..(i + 1) * dout].copy_from_slice(&g_xc[i * bn..(i + 1) * bn]);
-    }
-    b.write(&mut nerf.gout, &nerf.h_gout)?;
+    nerf_head_backward(b, model, st, ws, None)?;
+    let (dst, _) = st.tensors.split_at_mut(2 * kn + 2);
     // density MLPs and grids of every level
     let (grids, dmlps) = dst.split_at_mut(kn + 1);
     for (k, l) in ws.lv.iter_mut().enumerate() {
@@ -623,6 +596,54 @@ pub fn train_backward<B: Backend>(
     }
     let nb = nr.max(1) as f64;
     Ok(StepLosses { data: total[0] / nb, mse: total[1] / nb, distortion: total[2] / nb, interlevel: total[3] / nb })
+}
+
+/// The NeRF level's backward from the colour gradient on the backend (`g_rgb`) and the weight gradient (`g_w`,
+/// the background folded in) through the compositing and the colour head, into the level's output gradient
+/// (`gout`: the density column and the bottleneck); the colour head's input gradient goes into `full` (all its
+/// input columns, for the rays' backward) or else the workspace's bottleneck-wide `g_xc`, and is returned.
+fn nerf_head_backward<B: Backend>(
+    b: &B,
+    model: &Model,
+    st: &mut DeviceState<B>,
+    ws: &mut StepWorkspace<B>,
+    full: Option<&mut B::Buffer<f32>>,
+) -> Result<Vec<f32>, B::Error> {
+    let kn = model.num_levels() - 1;
+    let StepWorkspace { rays, lv, xc, acts_c, rgb, g_c, g_out_c, g_xc, g_rgb, scratch, h_rgb, .. } = ws;
+    let nerf = lv.last_mut().expect("levels");
+    let (nr, nk) = (*rays, nerf.n);
+    b.composite_backward(
+        nr,
+        nk,
+        &nerf.t,
+        &nerf.sigma,
+        Some(rgb),
+        [0.0; 3],
+        &nerf.w,
+        g_rgb,
+        Some(&nerf.g_w),
+        &mut nerf.g_sigma,
+        Some(g_c),
+    )?;
+    let dout = model.dmlps[kn].out_dim();
+    sigma_to_raw(b, nerf, dout)?;
+    let gc = b.read(g_c)?;
+    let goc: Vec<f32> = gc.iter().zip(h_rgb.iter()).map(|(g, c)| g * c * (1.0 - c)).collect();
+    b.write(g_out_c, &goc)?;
+    let (rows, bn) = (nr * nk, model.cfg.bottleneck);
+    let (gx, cols) = match full {
+        Some(g) => (g, model.cmlp.in_dim()),
+        None => (g_xc, bn),
+    };
+    let ct = &mut st.tensors[2 * kn + 2];
+    b.mlp_backward(&model.cmlp, &ct.p, xc, rows, acts_c, g_out_c, &mut ct.g, Some((&mut *gx, cols)), scratch)?;
+    let host = b.read(gx)?;
+    for i in 0..rows {
+        nerf.h_gout[i * dout + 1..(i + 1) * dout].copy_from_slice(&host[i * cols..i * cols + bn]);
+    }
+    b.write(&mut nerf.gout, &nerf.h_gout)?;
+    Ok(host)
 }
 
 /// The density column of the level's output gradient from `g_sigma` (as the CPU step's `sigma_to_raw`):

@@ -60,6 +60,17 @@ fn args(kernel: &'static str, msg: String) -> GpuError {
     GpuError::Args { kernel, msg }
 }
 
+/// Checks that `buf` (the table or its gradient, `what`) holds the layout's parameters.
+fn check_table(kernel: &'static str, layout: &GridLayout, buf: &DeviceBuffer<f32>, what: &str) -> Result<(), GpuError> {
+    if buf.len != layout.params {
+        return Err(args(
+            kernel,
+            format!("{what} `{}` holds {} values, the layout {}", buf.name, buf.len, layout.params),
+        ));
+    }
+    Ok(())
+}
+
 /// Checks the shared arguments and returns the uniform parameters and the level table.
 fn prepare(
     kernel: &'static str,
@@ -117,12 +128,7 @@ pub fn encode_forward(
     out: &DeviceBuffer<f32>,
 ) -> Result<(), GpuError> {
     const K: &str = "encode_forward";
-    if table.len != layout.params {
-        return Err(args(
-            K,
-            format!("table `{}` holds {} values, the layout {}", table.name, table.len, layout.params),
-        ));
-    }
+    check_table(K, layout, table, "table")?;
     let (p, levels) = prepare(K, gpu, layout, pts, group, aw)?;
     let need = p.rows as usize * layout.out_dim();
     if out.len < need {
@@ -154,12 +160,7 @@ pub fn encode_backward(
     scatter: Scatter,
 ) -> Result<(), GpuError> {
     const K: &str = "encode_backward";
-    if grad.len != layout.params {
-        return Err(args(
-            K,
-            format!("gradient `{}` holds {} values, the layout {}", grad.name, grad.len, layout.params),
-        ));
-    }
+    check_table(K, layout, grad, "gradient")?;
     let (p, levels) = prepare(K, gpu, layout, pts, group, aw)?;
     let need = p.rows as usize * layout.out_dim();
     if gout.len < need {
@@ -203,12 +204,7 @@ pub fn encode_backward_points(
     gaw: Option<&DeviceBuffer<f32>>,
 ) -> Result<(), GpuError> {
     const K: &str = "encode_backward_points";
-    if table.len != layout.params {
-        return Err(args(
-            K,
-            format!("table `{}` holds {} values, the layout {}", table.name, table.len, layout.params),
-        ));
-    }
+    check_table(K, layout, table, "table")?;
     let (p, levels) = prepare(K, gpu, layout, pts, group, aw)?;
     let need = p.rows as usize * layout.out_dim();
     if gout.len < need {

@@ -33,44 +33,11 @@ pub fn ray_backward<B: Backend>(
         gw[ray * nk..(ray + 1) * nk].iter_mut().for_each(|v| *v = -gb);
     }
     b.write(&mut nerf.g_w, &gw)?;
-    b.composite_backward(
-        nr,
-        nk,
-        &nerf.t,
-        &nerf.sigma,
-        Some(&ws.rgb),
-        [0.0; 3],
-        &nerf.w,
-        &ws.g_rgb,
-        Some(&nerf.g_w),
-        &mut nerf.g_sigma,
-        Some(&mut ws.g_c),
-    )?;
-    let dout = model.dmlps[kn].out_dim();
-    sigma_to_raw(b, nerf, dout)?;
-    let g_c = b.read(&ws.g_c)?;
-    let g_out_c: Vec<f32> = g_c.iter().zip(&ws.h_rgb).map(|(g, c)| g * c * (1.0 - c)).collect();
-    b.write(&mut ws.g_out_c, &g_out_c)?;
     // the colour head's whole input gradient: the bottleneck and the direction encoding
     let (rows, bn, cin) = (nr * nk, cfg.bottleneck, model.cmlp.in_dim());
-    let mut g_xc = b.zeros::<f32>("g_xc (rays)", rows * cin)?;
-    let ct = &mut st.tensors[2 * kn + 2];
-    b.mlp_backward(
-        &model.cmlp,
-        &ct.p,
-        &ws.xc,
-        rows,
-        &ws.acts_c,
-        &ws.g_out_c,
-        &mut ct.g,
-        Some((&mut g_xc, cin)),
-        &mut ws.scratch,
-    )?;
-    let g_xc = b.read(&g_xc)?;
-    for i in 0..rows {
-        nerf.h_gout[i * dout + 1..(i + 1) * dout].copy_from_slice(&g_xc[i * cin..i * cin + bn]);
-    }
-    b.write(&mut nerf.gout, &nerf.h_gout)?;
+    let mut full = b.zeros::<f32>("g_xc (rays)", rows * cin)?;
+    let g_xc = nerf_head_backward(b, model, st, ws, Some(&mut full))?;
+    let nerf = ws.lv.last_mut().expect("levels");
     // the density MLP to the features, then the encoding to the points and weights
     let (grid, dm) = (&model.grids[kn], &model.dmlps[kn]);
     let d = &mut st.tensors[kn + 1 + kn];
