@@ -159,7 +159,9 @@ pub fn evaluate(field: &TrainedField, views: &[LoadedView], preview_dir: Option<
                     invalid = Some(1.0 - m.valid_fraction);
                 }
                 // no valid GT, or no valid prediction where the GT is valid: nothing to score
-                Err(nevstereo_eval::EvalError::Empty(msg)) => tracing::warn!("{msg}"),
+                Err(nevstereo_eval::EvalError::Empty(msg) | nevstereo_eval::EvalError::NoPrediction(msg)) => {
+                    tracing::warn!("{msg}")
+                }
                 Err(e) => return Err(e.into()),
             }
         }

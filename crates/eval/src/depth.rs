@@ -107,7 +107,7 @@ pub fn frame_depth_metrics(name: &str, pred: &DepthMap, gt: &DepthMap, cfg: &Dep
         return Err(EvalError::Empty(format!("frame '{name}': the GT depth has no valid pixel")));
     }
     if pairs.is_empty() {
-        return Err(EvalError::Empty(format!(
+        return Err(EvalError::NoPrediction(format!(
             "frame '{name}': the prediction has no valid pixel where the GT is valid"
         )));
     }
@@ -149,6 +149,29 @@ pub fn aggregate(frames: Vec<FrameDepthMetrics>) -> Result<DepthMetrics> {
 pub fn depth_metrics(pairs: &[(String, DepthMap, DepthMap)], cfg: &DepthConfig) -> Result<DepthMetrics> {
     let frames = pairs.iter().map(|(n, p, g)| frame_depth_metrics(n, p, g, cfg)).collect::<Result<Vec<_>>>()?;
     aggregate(frames)
+}
+
+/// [`depth_metrics`] of a product's frames where a frame whose prediction has no valid pixel (a map filtered to
+/// nothing, [`EvalError::NoPrediction`]) does not stop the evaluation: it is named in the second value, has no
+/// error figures, and counts with a valid share of 0 in the mean valid share. `None` when every frame is such.
+pub fn depth_metrics_of_set(
+    pairs: &[(String, DepthMap, DepthMap)],
+    cfg: &DepthConfig,
+) -> Result<(Option<DepthMetrics>, Vec<String>)> {
+    let (mut frames, mut empty) = (vec![], vec![]);
+    for (n, p, g) in pairs {
+        match frame_depth_metrics(n, p, g, cfg) {
+            Ok(f) => frames.push(f),
+            Err(EvalError::NoPrediction(_)) => empty.push(n.clone()),
+            Err(e) => return Err(e),
+        }
+    }
+    if frames.is_empty() {
+        return Ok((None, empty));
+    }
+    let mut m = aggregate(frames)?;
+    m.valid_fraction *= m.n_frames as f64 / (m.n_frames + empty.len()) as f64;
+    Ok((Some(m), empty))
 }
 
 /// The grid on which a prediction and a GT depth map of different sizes are compared.
@@ -289,6 +312,26 @@ pub fn absrel_map(pred: &DepthMap, gt: &DepthMap) -> Result<Image<f32>> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_frame_filtered_to_nothing_counts_with_no_valid_pixels() {
+        let gt = Image::from_vec(4, 1, 1, vec![1.0, 2.0, 4.0, 0.0]).unwrap();
+        let good = Image::from_vec(4, 1, 1, vec![1.1, 2.2, 4.4, 3.0]).unwrap();
+        let none = Image::from_vec(4, 1, 1, vec![0.0, f32::NAN, 0.0, 3.0]).unwrap();
+        let pairs = vec![("a".to_string(), good.clone(), gt.clone()), ("b".to_string(), none.clone(), gt.clone())];
+        let e = depth_metrics(&pairs, &DepthConfig::default()).unwrap_err();
+        assert!(matches!(e, EvalError::NoPrediction(_)) && e.to_string().contains("frame 'b'"), "{e}");
+        let (m, empty) = depth_metrics_of_set(&pairs, &DepthConfig::default()).unwrap();
+        let m = m.unwrap();
+        assert_eq!((m.n_frames, empty), (1, vec!["b".to_string()]));
+        assert!((m.valid_fraction - 0.5).abs() < 1e-12 && (m.metric.absrel - 0.1).abs() < 1e-6, "{m:?}");
+        // every frame empty: no figures, every frame named; a GT without valid pixels is still an error
+        let (m, empty) = depth_metrics_of_set(&pairs[1..], &DepthConfig::default()).unwrap();
+        assert!(m.is_none() && empty == ["b"]);
+        let no_gt = Image::from_vec(4, 1, 1, vec![0.0; 4]).unwrap();
+        let bad = vec![("c".to_string(), good, no_gt)];
+        assert!(matches!(depth_metrics_of_set(&bad, &DepthConfig::default()), Err(EvalError::Empty(_))));
+    }
 
     #[test]
     fn analytic_cases() {

@@ -36,6 +36,10 @@ pub enum EvalError {
     /// An input with nothing to evaluate (empty mesh, no valid pixels, no frames).
     #[error("empty input: {0}")]
     Empty(String),
+    /// A depth prediction with no valid pixel where its ground truth has some (a map filtered to nothing): the
+    /// frame's valid share is 0 and it has no error figures ([`depth::depth_metrics_of_set`] counts it so).
+    #[error("empty input: {0}")]
+    NoPrediction(String),
     /// An input that cannot be evaluated for another reason.
     #[error("invalid input: {0}")]
     Invalid(String),

@@ -34,11 +34,26 @@ fn depth_product(dir: &Path, run_scene: &Scene, gt: &Scene) -> Result<Option<(Va
     if pairs.is_empty() {
         return Ok(None);
     }
-    let m = nevstereo_eval::depth::depth_metrics(&pairs, &Default::default())?;
+    // a frame filtered to nothing counts with a valid share of 0 and is named, rather than failing the run's
+    // evaluation
+    let (m, empty) = nevstereo_eval::depth::depth_metrics_of_set(&pairs, &Default::default())?;
+    if !empty.is_empty() {
+        tracing::warn!(
+            "{}: {} of {} frames have no valid depth where the GT has some ({}); they count with a valid share of 0",
+            dir.display(),
+            empty.len(),
+            pairs.len(),
+            empty.join(", ")
+        );
+    }
+    let Some(m) = m else { return Ok(None) };
     let per_frame: Vec<f64> = m.frames.iter().map(|f| f.metric.absrel).collect();
     let mut v = serde_json::to_value(&m)?;
     if let Some(o) = v.as_object_mut() {
         o.remove("frames");
+        if !empty.is_empty() {
+            o.insert("empty_frames".into(), json!(empty));
+        }
     }
     Ok(Some((v, per_frame)))
 }
