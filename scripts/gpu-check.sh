@@ -6,7 +6,8 @@
 #      the test preset trained on both backends (train_gpu);
 #   2. `bench field` for the peer, cpu and paper presets on both backends (the adapter named in its JSON);
 #   3. the cpu demo with `--backend gpu` (the field stages train and render on the GPU, Mv-CG's photometric
-#      Jacobians included; stereo, Mv-CG's solver and fusion stay on the CPU).
+#      Jacobians included; stereo, Mv-CG's solver and fusion stay on the CPU), then its refined field rendering
+#      the held-out views with `render --backend gpu`.
 # Sized to finish in under 8 minutes on a real GPU (short step counts: 5 timed steps per workload, the demo's
 # own schedule). `--quick` shrinks everything (1 timed step, batches of 256 rays, 512 peer rays, the
 # test-preset demo at 20 iterations of 256 rays with one virtual view per camera and no photometric term in
@@ -81,6 +82,10 @@ done
 rm -rf "$out/demo"
 run demo_gpu "$out/demo.log" "$bin" demo --preset "$demo_preset" --backend gpu "${demo_sets[@]}" \
   --out "$out/demo" --json
+# the demo's refined field rendering its held-out views on the GPU (seconds and PSNR in its JSON)
+rm -rf "$out/render"
+run render_val_gpu "$out/render.log" "$bin" --quiet render "$out/demo/run/field" --data "$out/demo/run/poses" \
+  --split val --backend gpu --out "$out/render" --json
 
 python3 - "$results" "$out/summary.json" "$quick" "$(( $(date +%s) - t_start ))" <<'EOF'
 import json, sys
@@ -104,6 +109,12 @@ for line in open(results):
     if name == "gpu_tests":
         s["adapters"] = sorted({l.split("adapter ", 1)[1].strip() for l in text.splitlines() if "adapter " in l})[:5]
         s["results"] = [l for l in text.splitlines() if l.startswith("test result")]
+    if name == "render_val_gpu" and last:
+        try:
+            r = json.loads(last[-1])
+            s.update({"views": r.get("rendered"), "render_seconds": r.get("seconds"), "mean_psnr": r.get("mean_psnr")})
+        except ValueError as e:
+            s["parse_error"] = str(e)
     if name == "demo_gpu":
         s["backend_lines"] = [l for l in text.splitlines() if "backend" in l][:6]
         if last:
