@@ -25,14 +25,13 @@ impl BackendArgs {
     }
 }
 
-/// Makes a loaded backbone render on `choice` (`what`: the command, for the log): a field through
-/// [`nevstereo_field::TrainedField::use_backend`] (where it renders is logged); the 3DGS rasteriser stays on the
+/// Makes a loaded backbone render on `choice` (`what`: the command, for messages): a field through
+/// [`nevstereo_field::TrainedField::use_backend`] (which logs where it renders); the 3DGS rasteriser stays on the
 /// CPU, said when a GPU was asked for.
 pub fn render_on(what: &str, trained: &mut Trained, choice: BackendChoice) -> Result<()> {
     match trained {
         Trained::Field(f) => {
-            let on = f.use_backend(choice).with_context(|| format!("{what}: choosing where the field renders"))?;
-            tracing::info!("{what}: the field renders on {on}");
+            f.use_backend(choice).with_context(|| format!("{what}: choosing where the field renders"))?;
         }
         Trained::Gaussians(_) if choice != BackendChoice::Cpu => {
             tracing::warn!("{what}: backend {choice}: the 3DGS rasteriser has no GPU path yet; it renders on the CPU")

@@ -34,8 +34,7 @@ pub fn run(a: PairsArgs) -> Result<()> {
     let scene = nevstereo_io::read_scene(&a.data).with_context(|| format!("reading {}", a.data.display()))?;
     anyhow::ensure!(scene.has_poses(), "{}: the data set has frames without poses", a.data.display());
     let run_cfg = a.cfg.resolve_with(None, &a.backend.sets())?.config;
-    let on = field.use_backend(run_cfg.field.backend).context("pairs: choosing where the field renders")?;
-    tracing::info!("pairs: the field renders on {on}");
+    field.use_backend(run_cfg.field.backend).context("pairs: choosing where the field renders")?;
     let cfg: PairConfig = run_cfg.pairs;
     let mut notes = vec![];
     let extra = nevstereo_pipeline::stages::extra_field(&field, &cfg)?;

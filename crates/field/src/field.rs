@@ -320,19 +320,23 @@ impl TrainedField {
                 grad[k] += row[k];
             }
         };
+        // the loss terms of rendered colours `rgb` of pixels `start..` and their colour gradients
+        let residual = |loss: &mut f64, start: usize, rgb: &mut dyn Iterator<Item = [f32; 3]>| -> Vec<[f32; 3]> {
+            rgb.enumerate()
+                .map(|(i, q)| {
+                    std::array::from_fn(|c| {
+                        let e = (q[c] - target[start + i][c]) as f64;
+                        *loss += e * e / n;
+                        (2.0 * e / n) as f32
+                    })
+                })
+                .collect()
+        };
         if let Some(d) = &self.device {
             let mut dloss = 0.0f64;
             let got = d.or_log(|d| {
                 d.backward_batches(&rays, |start, outs| {
-                    let mut g = vec![[0.0f32; 3]; outs.len()];
-                    for (i, o) in outs.iter().enumerate() {
-                        for c in 0..3 {
-                            let e = (o.rgb[c] - target[start + i][c]) as f64;
-                            dloss += e * e / n;
-                            g[i][c] = (2.0 * e / n) as f32;
-                        }
-                    }
-                    vec![g]
+                    vec![residual(&mut dloss, start, &mut outs.iter().map(|o| o.rgb))]
                 })
             });
             if let Some(per_ray) = got {
@@ -347,14 +351,7 @@ impl TrainedField {
             let end = (start + RENDER_BATCH).min(pixels.len());
             let sub = rays.slice(start, end);
             ws.forward(&self.model, &self.params, &sub, None, Mode::Eval);
-            let mut g = vec![[0.0f32; 3]; end - start];
-            for i in 0..end - start {
-                for c in 0..3 {
-                    let e = (ws.out.rgb[i][c] - target[start + i][c]) as f64;
-                    loss += e * e / n;
-                    g[i][c] = (2.0 * e / n) as f32;
-                }
-            }
+            let g = residual(&mut loss, start, &mut ws.out.rgb[..end - start].iter().copied());
             let gr = ws.backward_rays(&self.model, &self.params, &sub, &g);
             for (i, v) in gr.into_iter().enumerate() {
                 add(&mut grad, self.pose_row(cam, pose, pixels[start + i], v));
@@ -592,10 +589,11 @@ impl TrainedField {
 
     /// Renders on the backend of `choice` from now on (`auto`: a hardware GPU when there is one, else the CPU;
     /// `gpu`: any adapter, the software one included; `cpu`), with the parameters as they are now (a later
-    /// change to `params` needs another call). Returns what was chosen, for logs and reports.
+    /// change to `params` needs another call). What was chosen goes to the log and is returned (for reports).
     pub fn use_backend(&mut self, choice: crate::config::BackendChoice) -> Result<String, FieldError> {
         let (device, what) = crate::device_render::device_renderer(choice, &self.model, &self.params)?;
         self.device = device.map(std::sync::Arc::new);
+        tracing::info!("the field renders on {what}");
         Ok(what)
     }
 

@@ -15,7 +15,7 @@ use crate::backend::cpu::encode::{
 };
 use crate::backend::cpu::losses::{charbonnier, distortion, interlevel};
 use crate::backend::cpu::mip::{
-    HEX, contract, contract_backward, erf_weight_grad, erf_weights_f32, hex_points, hex_points_backward,
+    HEX, contract, contract_backward, erf_weight_grad, erf_weights_f32, eval_pattern, hex_points, hex_points_backward,
 };
 use crate::backend::cpu::mlp::{MlpLayout, mlp_backward, mlp_forward};
 use crate::backend::cpu::resample::{RayWarp, sample_intervals, truncated_gaussian_edges};
@@ -529,7 +529,7 @@ impl Workspace {
                                 let (rot, rev) = if train {
                                     (rng.random_range(0.0..std::f64::consts::TAU), rng.random_bool(0.5))
                                 } else {
-                                    (if i % 2 == 1 { std::f64::consts::FRAC_PI_6 } else { 0.0 }, i % 2 == 1)
+                                    eval_pattern(i)
                                 };
                                 interval_points(
                                     o,

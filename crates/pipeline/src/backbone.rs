@@ -115,14 +115,13 @@ pub fn load(
     })
 }
 
-/// `field` rendering on `backend` (`[field] backend`: `auto` takes a hardware GPU when there is one); where it
-/// renders goes to the log.
+/// `field` rendering on `backend` (`[field] backend`: `auto` takes a hardware GPU when there is one; logged by
+/// [`nevstereo_field::TrainedField::use_backend`]).
 pub fn on_backend(
     mut field: nevstereo_field::TrainedField,
     backend: nevstereo_field::config::BackendChoice,
 ) -> Result<nevstereo_field::TrainedField> {
-    let what = field.use_backend(backend).context("choosing where the field renders")?;
-    tracing::debug!("field renders on {what}");
+    field.use_backend(backend).context("choosing where the field renders")?;
     Ok(field)
 }
 

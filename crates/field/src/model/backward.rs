@@ -210,7 +210,7 @@ impl Workspace {
                     for i in 0..n {
                         let t0 = lb.t[ray * (n + 1) + i] as f64;
                         let t1 = lb.t[ray * (n + 1) + i + 1] as f64;
-                        let (rot, rev) = (if i % 2 == 1 { std::f64::consts::FRAC_PI_6 } else { 0.0 }, i % 2 == 1);
+                        let (rot, rev) = eval_pattern(i);
                         let base = (r * n + i) * group;
                         interval_points_backward(
                             o,

@@ -293,11 +293,10 @@ fn draws(model: &Model, rays: &Rays, k: usize, pass: Pass) -> Draws {
     let Pass::Train { step, .. } = pass else {
         // evaluation, as `Workspace::forward` in `Mode::Eval`: the middle of each stratum, every ray with a prior
         // guided, and the two hexagonal patterns alternating along the ray
-        let pattern = |i: usize| if i % 2 == 1 { (std::f64::consts::FRAC_PI_6, true) } else { (0.0, false) };
         return Draws {
             jitter: vec![0.5; nr],
             guided: (0..nr).map(has_prior).collect(),
-            rot: (0..nr).flat_map(|_| (0..n).map(pattern)).collect(),
+            rot: (0..nr).flat_map(|_| (0..n).map(eval_pattern)).collect(),
         };
     };
     let mut d = Draws { jitter: vec![0.0; nr], guided: vec![false; nr], rot: Vec::with_capacity(nr * n) };

@@ -238,9 +238,18 @@ fn hex_trig_of(rotation: f64, reverse: bool) -> [(f64, f64); HEX] {
     })
 }
 
-/// The two patterns of evaluation (`(0, forward)` and `(pi/6, reversed)`, alternating along a ray), computed once.
-static EVAL_TRIG: std::sync::LazyLock<[[(f64, f64); HEX]; 2]> =
-    std::sync::LazyLock::new(|| [hex_trig_of(0.0, false), hex_trig_of(std::f64::consts::FRAC_PI_6, true)]);
+/// The hexagonal pattern (rotation, reversed) of interval `i` of a ray in evaluation: `(0, forward)` and
+/// `(pi/6, reversed)` alternating along the ray (training draws them at random).
+#[inline]
+pub fn eval_pattern(i: usize) -> (f64, bool) {
+    if i % 2 == 1 { (std::f64::consts::FRAC_PI_6, true) } else { (0.0, false) }
+}
+
+/// The two patterns of evaluation ([`eval_pattern`]), computed once.
+static EVAL_TRIG: std::sync::LazyLock<[[(f64, f64); HEX]; 2]> = std::sync::LazyLock::new(|| {
+    let (a, b) = (eval_pattern(0), eval_pattern(1));
+    [hex_trig_of(a.0, a.1), hex_trig_of(b.0, b.1)]
+});
 
 /// [`hex_trig_of`], from the table for evaluation's two patterns (the same bits: the same expression, computed
 /// once; renders call it for every interval and the sines and cosines were a twentieth of their time).

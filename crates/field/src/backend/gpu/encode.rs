@@ -60,6 +60,20 @@ fn args(kernel: &'static str, msg: String) -> GpuError {
     GpuError::Args { kernel, msg }
 }
 
+/// The buffer to bind for an optional input: the input, else a one-value stand-in created into `slot` (the
+/// shaders read it only when their flag says the input is bound, but every binding needs a buffer).
+fn bind_or_dummy<'a>(
+    gpu: &Gpu,
+    buf: Option<&'a DeviceBuffer<f32>>,
+    slot: &'a mut Option<DeviceBuffer<f32>>,
+    name: &str,
+) -> Result<&'a wgpu::Buffer, GpuError> {
+    match buf {
+        Some(b) => Ok(&b.buf),
+        None => Ok(&slot.insert(gpu.zeros::<f32>(name, 1)?).buf),
+    }
+}
+
 /// Checks that `buf` (the table or its gradient, `what`) holds the layout's parameters.
 fn check_table(kernel: &'static str, layout: &GridLayout, buf: &DeviceBuffer<f32>, what: &str) -> Result<(), GpuError> {
     if buf.len != layout.params {
@@ -134,14 +148,8 @@ pub fn encode_forward(
     if out.len < need {
         return Err(args(K, format!("output `{}` holds {} values, want rows x L x F = {need}", out.name, out.len)));
     }
-    let dummy;
-    let aw_buf = match aw {
-        Some(a) => &a.buf,
-        None => {
-            dummy = gpu.zeros::<f32>("no weights", 1)?;
-            &dummy.buf
-        }
-    };
+    let mut dummy = None;
+    let aw_buf = bind_or_dummy(gpu, aw, &mut dummy, "no weights")?;
     let pipe = gpu.kernel(K, || format!("{CELL}\n{FORWARD}"))?;
     let n = p.rows as usize * layout.num_levels();
     gpu.dispatch(K, &pipe, bytemuck::bytes_of(&p), &[&levels.buf, &pts.buf, aw_buf, &table.buf, &out.buf], n)
@@ -172,14 +180,8 @@ pub fn encode_backward(
             format!("native float atomics asked for, but {} lacks SHADER_FLOAT32_ATOMIC", gpu.info.name),
         ));
     }
-    let dummy;
-    let aw_buf = match aw {
-        Some(a) => &a.buf,
-        None => {
-            dummy = gpu.zeros::<f32>("no weights", 1)?;
-            &dummy.buf
-        }
-    };
+    let mut dummy = None;
+    let aw_buf = bind_or_dummy(gpu, aw, &mut dummy, "no weights")?;
     let pipe = match scatter {
         Scatter::Native => gpu.kernel("encode_backward_native", || format!("{CELL}\n{ADD_NATIVE}\n{BACKWARD}"))?,
         Scatter::Cas => gpu.kernel("encode_backward_cas", || format!("{CELL}\n{ADD_CAS}\n{BACKWARD}"))?,
@@ -223,15 +225,9 @@ pub fn encode_backward_points(
         _ => {}
     }
     // two dummies without weights: one buffer may not be bound read-only and writable in one dispatch
-    let (dummy_aw, dummy_gaw);
-    let (aw_buf, gaw_buf) = match (aw, gaw) {
-        (Some(a), Some(g)) => (&a.buf, &g.buf),
-        _ => {
-            dummy_aw = gpu.zeros::<f32>("no weights", 1)?;
-            dummy_gaw = gpu.zeros::<f32>("no weight gradient", 1)?;
-            (&dummy_aw.buf, &dummy_gaw.buf)
-        }
-    };
+    let (mut dummy_aw, mut dummy_gaw) = (None, None);
+    let aw_buf = bind_or_dummy(gpu, aw, &mut dummy_aw, "no weights")?;
+    let gaw_buf = bind_or_dummy(gpu, gaw, &mut dummy_gaw, "no weight gradient")?;
     let pipe = gpu.kernel(K, || format!("{CELL}\n{BACKWARD_POINTS}"))?;
     let bufs = [&levels.buf, &pts.buf, aw_buf, &table.buf, &gout.buf, &gpts.buf, gaw_buf];
     gpu.dispatch(K, &pipe, bytemuck::bytes_of(&p), &bufs, pts.len)

@@ -78,7 +78,7 @@ pub fn ray_backward<B: Backend>(
         for i in 0..nk {
             let (t0, t1) = (t[ray * (nk + 1) + i] as f64, t[ray * (nk + 1) + i + 1] as f64);
             // the evaluation's patterns, as the forward drew them
-            let (rot, rev) = (if i % 2 == 1 { std::f64::consts::FRAC_PI_6 } else { 0.0 }, i % 2 == 1);
+            let (rot, rev) = eval_pattern(i);
             let base = (ray * nk + i) * group;
             let (gp, ga) = (&gpts[base..base + group], &gaw[base * nl..(base + group) * nl]);
             let rad = rays.radius[ray] as f64;

@@ -58,6 +58,46 @@ fn prefetch(base: *const f32, c: &Cells, n: usize, f: usize) {
     }
 }
 
+/// The cells of every point of `pts`, 16 at a time: while `visit(point, cells, lane)` handles the points of one
+/// batch, the next batch's cells are computed and their corners prefetched from `base` (the level's table or
+/// gradient, `f` values per entry), so the cache misses overlap.
+///
+/// # Safety
+/// `K`'s instruction set must be available.
+#[inline(always)]
+unsafe fn for_each_cell<K: CellKernel>(
+    lc: &LevelConsts<f32>,
+    pts: &[[f32; 3]],
+    base: *const f32,
+    f: usize,
+    mut visit: impl FnMut(usize, &Cells, usize),
+) {
+    let npts = pts.len();
+    let nb = npts.div_ceil(L);
+    let mut cur = EMPTY;
+    let mut next = EMPTY;
+    if nb > 0 {
+        // SAFETY: K's instruction set is available (the caller).
+        unsafe { K::cells(lc, &pts[..npts.min(L)], &mut cur) };
+        prefetch(base, &cur, npts.min(L), f);
+    }
+    for b in 0..nb {
+        let q0 = b * L;
+        let n = (npts - q0).min(L);
+        if b + 1 < nb {
+            let q1 = q0 + L;
+            let n1 = (npts - q1).min(L);
+            // SAFETY: as above.
+            unsafe { K::cells(lc, &pts[q1..q1 + n1], &mut next) };
+            prefetch(base, &next, n1, f);
+        }
+        for q in 0..n {
+            visit(q0 + q, &cur, q);
+        }
+        std::mem::swap(&mut cur, &mut next);
+    }
+}
+
 /// The forward loop of `fwd_level` for f32.
 ///
 /// # Safety
@@ -75,53 +115,33 @@ pub(super) unsafe fn fwd<K: CellKernel, const F: usize>(
     aw: Option<&[f32]>,
     out: &mut [f32],
 ) {
-    let npts = pts.len();
     let inv_g = 1.0 / group as f32;
-    let nb = npts.div_ceil(L);
-    let mut cur = EMPTY;
-    let mut next = EMPTY;
-    if nb > 0 {
-        // SAFETY: K's instruction set is available (the caller).
-        unsafe { K::cells(lc, &pts[..npts.min(L)], &mut cur) };
-        prefetch(tab.as_ptr(), &cur, npts.min(L), F);
-    }
     let mut acc = [0.0f32; F];
-    for b in 0..nb {
-        let q0 = b * L;
-        let n = (npts - q0).min(L);
-        if b + 1 < nb {
-            let q1 = q0 + L;
-            let n1 = (npts - q1).min(L);
-            // SAFETY: as above.
-            unsafe { K::cells(lc, &pts[q1..q1 + n1], &mut next) };
-            prefetch(tab.as_ptr(), &next, n1, F);
-        }
-        for q in 0..n {
-            let pi = q0 + q;
-            let mut f = [0.0f32; F];
-            for k in 0..8 {
-                let base = cur.idx[k][q] as usize * F;
-                let w = cur.w[k][q];
-                for j in 0..F {
-                    // SAFETY: idx < entries (as `cell_c`) and tab.len() == entries * F.
-                    f[j] += w * unsafe { *tab.get_unchecked(base + j) };
-                }
-            }
-            let s = match aw {
-                Some(a) => a[pi * nl + li] * inv_g,
-                None => inv_g,
-            };
+    let visit = |pi: usize, cur: &Cells, q: usize| {
+        let mut f = [0.0f32; F];
+        for k in 0..8 {
+            let base = cur.idx[k][q] as usize * F;
+            let w = cur.w[k][q];
             for j in 0..F {
-                acc[j] += s * f[j];
-            }
-            if (pi + 1).is_multiple_of(group) {
-                let r = pi / group;
-                out[r * F..r * F + F].copy_from_slice(&acc);
-                acc = [0.0; F];
+                // SAFETY: idx < entries (as `cell_c`) and tab.len() == entries * F.
+                f[j] += w * unsafe { *tab.get_unchecked(base + j) };
             }
         }
-        std::mem::swap(&mut cur, &mut next);
-    }
+        let s = match aw {
+            Some(a) => a[pi * nl + li] * inv_g,
+            None => inv_g,
+        };
+        for j in 0..F {
+            acc[j] += s * f[j];
+        }
+        if (pi + 1).is_multiple_of(group) {
+            let r = pi / group;
+            out[r * F..r * F + F].copy_from_slice(&acc);
+            acc = [0.0; F];
+        }
+    };
+    // SAFETY: K's instruction set is available (the caller).
+    unsafe { for_each_cell::<K>(lc, pts, tab.as_ptr(), F, visit) }
 }
 
 /// The backward loop of `bwd_level` for f32, one part.
@@ -140,48 +160,29 @@ pub(super) unsafe fn bwd<K: CellKernel, const F: usize>(
     assert!(grad.len() >= lvl.entries * F);
     let inv_g = 1.0 / part.group as f32;
     let rows = part.pts.len() / part.group;
-    let npts = part.pts.len();
     let gl = &part.gout[li * rows * F..(li + 1) * rows * F];
-    let nb = npts.div_ceil(L);
-    let mut cur = EMPTY;
-    let mut next = EMPTY;
-    if nb > 0 {
-        // SAFETY: K's instruction set is available (the caller).
-        unsafe { K::cells(lc, &part.pts[..npts.min(L)], &mut cur) };
-        prefetch(grad.as_ptr(), &cur, npts.min(L), F);
-    }
-    for b in 0..nb {
-        let q0 = b * L;
-        let n = (npts - q0).min(L);
-        if b + 1 < nb {
-            let q1 = q0 + L;
-            let n1 = (npts - q1).min(L);
-            // SAFETY: as above.
-            unsafe { K::cells(lc, &part.pts[q1..q1 + n1], &mut next) };
-            prefetch(grad.as_ptr(), &next, n1, F);
+    let base = grad.as_ptr();
+    let visit = |pi: usize, cur: &Cells, q: usize| {
+        let r = pi / part.group;
+        let go = &gl[r * F..r * F + F];
+        if go.iter().all(|v| *v == 0.0) {
+            return;
         }
-        for q in 0..n {
-            let pi = q0 + q;
-            let r = pi / part.group;
-            let go = &gl[r * F..r * F + F];
-            if go.iter().all(|v| *v == 0.0) {
-                continue;
-            }
-            let s = match part.aw {
-                Some(a) => a[pi * nl + li] * inv_g,
-                None => inv_g,
-            };
-            for k in 0..8 {
-                let wk = cur.w[k][q] * s;
-                let base = cur.idx[k][q] as usize * F;
-                for j in 0..F {
-                    // SAFETY: idx < entries (as `cell_c`) and grad.len() >= entries * F (asserted above).
-                    unsafe { *grad.get_unchecked_mut(base + j) += wk * go[j] };
-                }
+        let s = match part.aw {
+            Some(a) => a[pi * nl + li] * inv_g,
+            None => inv_g,
+        };
+        for k in 0..8 {
+            let wk = cur.w[k][q] * s;
+            let base = cur.idx[k][q] as usize * F;
+            for j in 0..F {
+                // SAFETY: idx < entries (as `cell_c`) and grad.len() >= entries * F (asserted above).
+                unsafe { *grad.get_unchecked_mut(base + j) += wk * go[j] };
             }
         }
-        std::mem::swap(&mut cur, &mut next);
-    }
+    };
+    // SAFETY: K's instruction set is available (the caller); `base` is only prefetched from.
+    unsafe { for_each_cell::<K>(lc, part.pts, base, F, visit) }
 }
 
 /// Which vector build the f32 level loops take.
